@@ -1,0 +1,76 @@
+"""The package's exceptions: one root, :class:`StackError`, and a child per kind of mistake.
+
+Every message names what was wrong and, where there is a finite set, the valid choices, so
+the command line can print it as one line and exit with status 2.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Iterable
+
+
+def _choices(valid: Iterable[str], limit: int = 40) -> str:
+    names = sorted(valid)
+    shown = ", ".join(names[:limit])
+    return shown + (f", … ({len(names)} in all)" if len(names) > limit else "")
+
+
+class StackError(Exception):
+    """Root of every error this package raises on purpose."""
+
+
+class InvalidArgument(StackError, ValueError):
+    """A value of the wrong shape, sign or kind was given."""
+
+
+class UnknownName(InvalidArgument):
+    """A name (robot, frame, controller, preset, …) that is not among the valid ones."""
+
+    def __init__(self, kind: str, name: str, valid: Iterable[str]):
+        self.kind, self.name, self.valid = kind, name, sorted(valid)
+        super().__init__(f"unknown {kind} {name!r}; valid {kind}s: {_choices(self.valid)}")
+
+
+class UnknownRobot(UnknownName):
+    def __init__(self, name: str, valid: Iterable[str]):
+        super().__init__("robot", name, valid)
+        self.args = (str(self.args[0]) + " (or give the path of a .urdf file)",)
+
+
+class FrameNotFound(UnknownName):
+    def __init__(self, name: str, valid: Iterable[str]):
+        super().__init__("frame", name, valid)
+
+
+class RobotLoadError(StackError):
+    """A URDF that is missing, malformed or that Pinocchio cannot build a model from."""
+
+
+class MeshNotFound(RobotLoadError):
+    """``package://`` or relative mesh URIs that resolve to no file."""
+
+    def __init__(self, uris: list[str], package_dirs: list[str]):
+        self.uris = uris
+        searched = ", ".join(package_dirs) if package_dirs else "none given"
+        more = f" and {len(uris) - 3} more" if len(uris) > 3 else ""
+        super().__init__(
+            f"{len(uris)} mesh URI(s) do not resolve, e.g. {', '.join(uris[:3])}{more}; "
+            f"package directories searched: {searched}; pass --package-dir DIR (the folder "
+            "that holds the package folder) or load without meshes"
+        )
+
+
+class Unreachable(StackError):
+    """A task-space target outside the arm's workspace."""
+
+
+class NotConverged(StackError):
+    """An iterative solver (numerical IK) stopped before reaching its tolerance."""
+
+
+class SimulationDiverged(StackError):
+    """A run produced NaN/inf or left its state bound; ``time`` and ``cause`` say where and why."""
+
+    def __init__(self, time: float, cause: str):
+        self.time, self.cause = time, cause
+        super().__init__(f"simulation diverged at t = {time:.6g} s: {cause}")

@@ -1,0 +1,136 @@
+"""Inverse kinematics: the analytic 2R solution and damped-least-squares for any arm."""
+
+from __future__ import annotations
+
+from typing import NamedTuple
+
+import numpy as np
+import pinocchio as pin
+
+from stack._checks import as_vector
+from stack.errors import InvalidArgument, NotConverged, Unreachable
+from stack.task_space import TaskSpace
+
+
+def ik_2r(x: float, y: float, a1: float, a2: float, elbow: int = 1) -> np.ndarray:
+    """Joint angles (θ1, θ2) [rad] placing a 2R arm's tip at (x, y) [m].
+
+    ``elbow = +1`` takes sin θ2 ≥ 0 (the report's IK2R), ``-1`` the other solution. Raises
+    Unreachable outside the annulus |a1 − a2| ≤ r ≤ a1 + a2.
+    """
+    if elbow not in (1, -1):
+        raise InvalidArgument(f"elbow must be +1 or -1, got {elbow!r}")
+    r2 = x * x + y * y
+    c2 = (r2 - a1 * a1 - a2 * a2) / (2 * a1 * a2)
+    if not -1.0 - 1e-12 <= c2 <= 1.0 + 1e-12:
+        raise Unreachable(
+            f"target ({x:.6g}, {y:.6g}) m is at radius {np.sqrt(r2):.6g} m; reachable radii: "
+            f"{abs(a1 - a2):.6g} m to {a1 + a2:.6g} m"
+        )
+    c2 = min(1.0, max(-1.0, c2))
+    s2 = elbow * np.sqrt(1.0 - c2 * c2)
+    return np.array([np.arctan2(y, x) - np.arctan2(a2 * s2, a1 + a2 * c2), np.arctan2(s2, c2)])
+
+
+class TwoLinkGeometry(NamedTuple):
+    """A planar 2R arm read off its model: link lengths [m] and zero-angle offsets [rad]."""
+
+    a1: float
+    a2: float
+    offset1: float
+    offset2: float
+    base: np.ndarray  # joint 1's position in task coordinates [m]
+
+    @classmethod
+    def from_task(cls, task: TaskSpace) -> TwoLinkGeometry:
+        model = task.robot.model
+        if task.kind != "planar" or model.nv != 2 or model.njoints != 3:
+            raise InvalidArgument(
+                f"analytic 2R IK needs a planar arm with 2 revolute joints; {task.robot.name!r} "
+                f"has nv = {model.nv} and task kind {task.kind!r}: use ik_dls"
+            )
+        data = model.createData()
+        q0 = pin.neutral(model)
+        pin.forwardKinematics(model, data, q0)
+        p1 = task.S @ data.oMi[1].translation
+        p2 = task.S @ data.oMi[2].translation
+        tip = task.S @ pin.updateFramePlacement(model, data, task.frame_id).translation
+        d1, d2 = p2 - p1, tip - p2
+        off1 = np.arctan2(d1[1], d1[0])
+        return cls(
+            float(np.linalg.norm(d1)),
+            float(np.linalg.norm(d2)),
+            float(off1),
+            float(np.arctan2(d2[1], d2[0]) - off1),
+            p1,
+        )
+
+    def ik(self, x, elbow: int = 1) -> np.ndarray:
+        x = as_vector("x", x, 2) - self.base
+        th = ik_2r(x[0], x[1], self.a1, self.a2, elbow)
+        return np.array([th[0] - self.offset1, th[1] - self.offset2])
+
+
+def ik_dls(
+    task: TaskSpace,
+    x_target,
+    q0=None,
+    *,
+    tol: float = 1e-10,
+    max_iter: int = 200,
+    damping: float = 1e-6,
+    restarts: int = 8,
+    seed: int = 0,
+) -> np.ndarray:
+    """Configuration placing the task coordinates at ``x_target`` by damped least squares.
+
+    Levenberg-Marquardt: q ← q ⊕ Jᵀ(JJᵀ + λ²I)⁻¹(x_target − x(q)), λ² starting at ``damping``
+    [m²], shrunk after a step that lowers the error and grown after one that does not; steps are
+    capped at 0.5 rad. Starts from ``q0`` (default: the robot's home), then from up to
+    ``restarts`` seeded random configurations within the joint limits, until
+    |x_target − x(q)| < ``tol`` [m]. Raises NotConverged with the best residual otherwise (an
+    unreachable target ends here).
+    """
+    robot = task.robot
+    x_target = task.check_x(x_target, "x_target")
+    if robot.nq != robot.nv:
+        raise InvalidArgument("ik_dls handles arms whose configuration is a plain vector (nq = nv)")
+    q = robot.home.copy() if q0 is None else robot.check_q(q0, "q0")
+    model, data = robot.model, robot.model.createData()
+    zero = np.zeros(robot.nv)
+    eye = np.eye(task.m)
+    rng = np.random.default_rng(seed)
+    lo = np.where(np.isfinite(model.lowerPositionLimit), model.lowerPositionLimit, -np.pi)
+    hi = np.where(np.isfinite(model.upperPositionLimit), model.upperPositionLimit, np.pi)
+    best = np.inf
+
+    def residual(q):
+        st = task.evaluate(model, data, q, zero)
+        return x_target - st.x, st.J
+
+    for attempt in range(restarts + 1):
+        if attempt:
+            q = rng.uniform(np.maximum(lo, -np.pi), np.minimum(hi, np.pi))
+        e, J = residual(q)
+        err, lam2 = float(np.linalg.norm(e)), damping
+        for _ in range(max_iter):
+            if err < tol:
+                return q
+            dq = J.T @ np.linalg.solve(J @ J.T + lam2 * eye, e)
+            norm = np.linalg.norm(dq)
+            if norm > 0.5:
+                dq *= 0.5 / norm
+            q_new = pin.integrate(model, q, dq)
+            e_new, J_new = residual(q_new)
+            err_new = float(np.linalg.norm(e_new))
+            if err_new < err:
+                q, e, J, err, lam2 = q_new, e_new, J_new, err_new, max(lam2 * 0.1, damping)
+            else:
+                lam2 *= 10.0
+                if lam2 > 1e6:
+                    break
+        best = min(best, err)
+    raise NotConverged(
+        f"numerical IK did not reach {x_target.tolist()} m from {restarts + 1} starts "
+        f"(best residual {best:.3g} m > tol {tol:g} m): the target may be outside the workspace"
+    )

@@ -1,0 +1,326 @@
+"""URDF or catalogue name → :class:`Robot`: a Pinocchio model with its frames, limits and dynamics.
+
+All rigid-body quantities come from Pinocchio (CRBA, RNEA, ABA, generalised gravity, frame
+placements); nothing is re-derived here. World convention: z up, gravity −z, 9.81 m/s².
+"""
+
+from __future__ import annotations
+
+import copy
+import xml.etree.ElementTree as ET
+from pathlib import Path
+
+import numpy as np
+import pinocchio as pin
+
+from stack import catalogue
+from stack._checks import as_vector
+from stack.errors import FrameNotFound, MeshNotFound, RobotLoadError
+from stack.model_check import Finding, check_model, unresolved_meshes
+
+GRAVITY = np.array([0.0, 0.0, -9.81])  # [m/s^2], world frame
+
+
+class Robot:
+    """A rigid-body model of an arm and the frame it controls.
+
+    Parameters are set by :func:`load_robot`; a Robot is otherwise a thin, read-mostly wrapper:
+    ``model`` is Pinocchio's model (shared with anything built from this Robot) and ``data`` a
+    work buffer for this object's own methods. Controllers and plants create their own data.
+
+    Attributes
+    ----------
+    name : catalogue name or the URDF's file stem.
+    model : pin.Model, reduced by any locked joints.
+    ee_frame : name of the end-effector frame; ``ee_frame_id`` its index.
+    task_kind : ``"planar"`` or ``"position"``: the default task space for this arm.
+    home : a default configuration [rad].
+    findings : the model check's findings (:mod:`stack.model_check`).
+    """
+
+    def __init__(
+        self,
+        model: pin.Model,
+        *,
+        name: str,
+        urdf_path: Path,
+        urdf_xml: str,
+        ee_frame: str,
+        task_kind: str,
+        home: np.ndarray,
+        package_dirs: list[Path],
+        findings: list[Finding],
+        full_model: pin.Model,
+        locked_joint_ids: list[int],
+        q_locked: np.ndarray,
+    ):
+        self.model = model
+        self.data = model.createData()
+        self.name = name
+        self.urdf_path = urdf_path
+        self.urdf_xml = urdf_xml
+        self.task_kind = task_kind
+        self.package_dirs = package_dirs
+        self.findings = findings
+        self._full_model = full_model
+        self._locked_joint_ids = locked_joint_ids
+        self._q_locked = q_locked
+        self._visual_model: pin.GeometryModel | None = None
+        self.ee_frame_id = self.frame_id(ee_frame)
+        self.ee_frame = ee_frame
+        self.home = self.check_q(home, "home")
+
+    # ----------------------------------------------------------------- description
+    @property
+    def nq(self) -> int:
+        return self.model.nq
+
+    @property
+    def nv(self) -> int:
+        return self.model.nv
+
+    @property
+    def joint_names(self) -> list[str]:
+        return list(self.model.names)[1:]
+
+    @property
+    def frame_names(self) -> list[str]:
+        return [f.name for f in self.model.frames]
+
+    @property
+    def q_lower(self) -> np.ndarray:
+        """Lower joint position limits [rad or m]."""
+        return self.model.lowerPositionLimit.copy()
+
+    @property
+    def q_upper(self) -> np.ndarray:
+        return self.model.upperPositionLimit.copy()
+
+    @property
+    def effort_limit(self) -> np.ndarray:
+        """Joint effort limits [N·m or N]; 0 where the URDF gives none."""
+        return self.model.effortLimit.copy()
+
+    @property
+    def velocity_limit(self) -> np.ndarray:
+        """Joint velocity limits [rad/s or m/s]."""
+        return self.model.velocityLimit.copy()
+
+    @property
+    def gravity_enabled(self) -> bool:
+        return bool(np.any(self.model.gravity.linear != 0))
+
+    def frame_id(self, name: str) -> int:
+        """Index of frame ``name``; raises FrameNotFound listing the valid frames."""
+        if not self.model.existFrame(name):
+            raise FrameNotFound(name, self.frame_names)
+        return self.model.getFrameId(name)
+
+    def __repr__(self) -> str:
+        return (
+            f"Robot({self.name!r}, nq={self.nq}, nv={self.nv}, ee={self.ee_frame!r}, "
+            f"task={self.task_kind!r}, gravity={'on' if self.gravity_enabled else 'off'})"
+        )
+
+    # ----------------------------------------------------------------- checks
+    def check_q(self, q, name: str = "q") -> np.ndarray:
+        return as_vector(name, q, self.nq)
+
+    def check_v(self, v, name: str = "v") -> np.ndarray:
+        return as_vector(name, v, self.nv)
+
+    # ----------------------------------------------------------------- kinematics
+    def frame_placement(self, q, frame: str | None = None) -> pin.SE3:
+        """World placement of ``frame`` (default: the end effector) at ``q``."""
+        frame_id = self.ee_frame_id if frame is None else self.frame_id(frame)
+        q = self.check_q(q)
+        pin.forwardKinematics(self.model, self.data, q)
+        return pin.updateFramePlacement(self.model, self.data, frame_id).copy()
+
+    def frame_position(self, q, frame: str | None = None) -> np.ndarray:
+        """World position of ``frame`` at ``q`` [m]."""
+        return self.frame_placement(q, frame).translation.copy()
+
+    # ----------------------------------------------------------------- dynamics
+    def mass_matrix(self, q) -> np.ndarray:
+        """Joint-space inertia M(q) (CRBA), full and symmetric [kg·m²]."""
+        q = self.check_q(q)
+        M = pin.crba(self.model, self.data, q)
+        return np.triu(M) + np.triu(M, 1).T
+
+    def nonlinear_effects(self, q, v) -> np.ndarray:
+        """n(q, v) = C(q, v)·v + g(q) [N·m]."""
+        return pin.nonLinearEffects(self.model, self.data, self.check_q(q), self.check_v(v)).copy()
+
+    def gravity(self, q) -> np.ndarray:
+        """Generalised gravity g(q) [N·m]."""
+        return pin.computeGeneralizedGravity(self.model, self.data, self.check_q(q)).copy()
+
+    def inverse_dynamics(self, q, v, a) -> np.ndarray:
+        """τ = M(q)·a + n(q, v) by RNEA [N·m]."""
+        a = as_vector("a", a, self.nv)
+        return pin.rnea(self.model, self.data, self.check_q(q), self.check_v(v), a).copy()
+
+    def forward_dynamics(self, q, v, tau) -> np.ndarray:
+        """a = M(q)⁻¹(τ − n(q, v)) by ABA [rad/s²]."""
+        tau = as_vector("tau", tau, self.nv)
+        return pin.aba(self.model, self.data, self.check_q(q), self.check_v(v), tau).copy()
+
+    # ----------------------------------------------------------------- copies
+    def copy(self) -> Robot:
+        """An independent copy (own model and data): what a perturbed plant is built from."""
+        other = copy.copy(self)
+        other.model = self.model.copy()
+        other.data = other.model.createData()
+        other._visual_model = None
+        return other
+
+    def with_gravity(self, enabled: bool) -> Robot:
+        """A copy with gravity on (9.81 m/s² along −z) or off."""
+        other = self.copy()
+        other.model.gravity = pin.Motion(GRAVITY if enabled else np.zeros(3), np.zeros(3))
+        return other
+
+    # ----------------------------------------------------------------- geometry
+    @property
+    def visual_model(self) -> pin.GeometryModel:
+        """The visual geometry (meshes or URDF primitives), built on first use."""
+        if self._visual_model is None:
+            dirs = [str(d) for d in self.package_dirs]
+            geom = pin.buildGeomFromUrdfString(
+                self._full_model, self.urdf_xml, pin.GeometryType.VISUAL, package_dirs=dirs
+            )
+            if self._locked_joint_ids:
+                _, geom = pin.buildReducedModel(
+                    self._full_model, geom, self._locked_joint_ids, self._q_locked
+                )
+            self._visual_model = geom
+        return self._visual_model
+
+
+def _read_urdf(path: Path) -> str:
+    if not path.is_file():
+        raise RobotLoadError(f"URDF file {str(path)!r} does not exist")
+    text = path.read_text(encoding="utf-8", errors="replace")
+    try:
+        root = ET.fromstring(text)
+    except ET.ParseError as exc:
+        raise RobotLoadError(f"URDF file {str(path)!r} is not well-formed XML: {exc}") from None
+    if root.tag != "robot":
+        raise RobotLoadError(f"URDF file {str(path)!r} has root <{root.tag}>, expected <robot>")
+    return text
+
+
+def _default_ee_frame(model: pin.Model) -> str:
+    """The last frame of the kinematic chain: the deepest body or fixed frame."""
+    best, best_depth = model.frames[-1].name, -1
+    for frame in model.frames:
+        depth, j = 0, frame.parentJoint
+        while j > 0:
+            depth, j = depth + 1, model.parents[j]
+        if frame.type in (pin.FrameType.BODY, pin.FrameType.FIXED_JOINT) and depth >= best_depth:
+            best, best_depth = frame.name, depth
+    return best
+
+
+def _task_kind(model: pin.Model) -> str:
+    """``"planar"`` when every revolute axis is parallel (the arm moves in a plane)."""
+    from stack.model_check import revolute_axes_world
+
+    axes = revolute_axes_world(model, pin.neutral(model))
+    if model.nv == len(axes) >= 2 and np.all(
+        np.linalg.norm(np.cross(axes, axes[0]), axis=1) < 1e-9
+    ):
+        return "planar"
+    return "position"
+
+
+def load_robot(
+    spec: str | Path = "two_link",
+    *,
+    package_dirs: list[str | Path] | tuple = (),
+    ee_frame: str | None = None,
+    gravity: bool = True,
+    locked_joints: list[str] | tuple = (),
+    require_meshes: bool = True,
+    home=None,
+) -> Robot:
+    """Build a :class:`Robot` from a catalogue name or a URDF path.
+
+    Parameters
+    ----------
+    spec : a catalogued arm's name (``"two_link"``, the default, ``"two_link_unit"``, …) or the
+        path of a ``.urdf`` file.
+    package_dirs : directories that hold the packages of ``package://`` mesh URIs.
+    ee_frame : the end-effector frame; default: the catalogue's, or the chain's last frame.
+    gravity : gravity 9.81 m/s² along −z when True, none when False.
+    locked_joints : joint names removed from the model, held at their home (or zero) value.
+    require_meshes : raise MeshNotFound when a mesh URI resolves to no file (else a finding).
+    home : a default configuration [rad]; default: the catalogue's, or the middle of the limits
+        clipped to ±0 where the limits are infinite.
+
+    Raises
+    ------
+    UnknownRobot, RobotLoadError, MeshNotFound, FrameNotFound, InvalidArgument
+    """
+    spec_str = str(spec)
+    arm = None
+    if spec_str.endswith(".urdf") or "/" in spec_str or Path(spec_str).suffix:
+        path = Path(spec_str).expanduser()
+        name = path.stem
+    else:
+        arm = catalogue.arm_spec(spec_str)
+        path = catalogue.urdf_path(arm)
+        name = arm.name
+    dirs = [Path(d).expanduser() for d in package_dirs]
+    if arm is not None:
+        dirs += catalogue.package_dirs(arm)
+    for d in dirs:
+        if not d.is_dir():
+            raise RobotLoadError(f"package directory {str(d)!r} does not exist")
+    xml = _read_urdf(path)
+    missing = unresolved_meshes(xml, path.parent, dirs)
+    if missing and require_meshes:
+        raise MeshNotFound(missing, [str(d) for d in dirs])
+    try:
+        full_model = pin.buildModelFromXML(xml)
+    except (RuntimeError, ValueError) as exc:
+        raise RobotLoadError(f"Pinocchio cannot build a model from {str(path)!r}: {exc}") from None
+    full_model.gravity = pin.Motion(GRAVITY if gravity else np.zeros(3), np.zeros(3))
+
+    lock = list(locked_joints) or (list(arm.locked_joints) if arm else [])
+    lock_ids, q_full = [], pin.neutral(full_model)
+    for i, joint in enumerate(lock):
+        if not full_model.existJointName(joint):
+            from stack.errors import UnknownName
+
+            raise UnknownName("joint", joint, list(full_model.names)[1:])
+        jid = full_model.getJointId(joint)
+        lock_ids.append(jid)
+        if arm and arm.locked_values and not locked_joints:
+            q_full[full_model.joints[jid].idx_q] = arm.locked_values[i]
+    model = pin.buildReducedModel(full_model, lock_ids, q_full) if lock_ids else full_model
+
+    frame = ee_frame or (arm.ee_frame if arm else _default_ee_frame(model))
+    if home is None and arm is not None and arm.home is not None:
+        home = np.array(arm.home)
+    if home is None:
+        lo, hi = model.lowerPositionLimit, model.upperPositionLimit
+        finite = np.isfinite(lo) & np.isfinite(hi) & (hi - lo < 1e3)
+        home = np.where(finite, 0.5 * (lo + hi), 0.0)
+        home = pin.neutral(model) if model.nq != model.nv else home
+    findings = check_model(model, xml, path.parent, dirs)
+    return Robot(
+        model,
+        name=name,
+        urdf_path=path,
+        urdf_xml=xml,
+        ee_frame=frame,
+        task_kind=arm.task if arm else _task_kind(model),
+        home=home,
+        package_dirs=dirs,
+        findings=findings,
+        full_model=full_model,
+        locked_joint_ids=lock_ids,
+        q_locked=q_full,
+    )

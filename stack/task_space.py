@@ -1,0 +1,150 @@
+"""What is tracked: the end-effector coordinates x(q), their Jacobian J (m × nv) and drift J̇·v.
+
+Kinds
+-----
+``planar``   m = 2: the two in-plane coordinates of a planar arm, in the report's (X, Y). The
+             plane is normal to the common joint axis a; X is the world axis most normal to a
+             (world x for the shipped arms) and Y = a × X, so a positive joint angle turns X
+             towards Y (θ = 0 horizontal, positive θ1 raises the arm).
+``position`` m = 3: the frame's world position.
+
+Everything comes from Pinocchio frame quantities in the LOCAL_WORLD_ALIGNED convention: the
+linear rows of the frame Jacobian and the frame's classical acceleration at a = 0, which is
+exactly J̇·v for the tracked point.
+
+Damping near singularities
+--------------------------
+:func:`damped_inverse_spd` inverts J M⁻¹ Jᵀ (for Λ) and J Jᵀ (for J⁺) in their eigenbasis and
+adds λ² only along directions whose eigenvalue w falls below ``rcond · w_max``, with
+λ² = (1 − (w/threshold)²) · threshold: exact away from singularities, bounded (≤ 1/threshold)
+at them, continuous in between.
+"""
+
+from __future__ import annotations
+
+from typing import NamedTuple
+
+import numpy as np
+import pinocchio as pin
+
+from stack._checks import as_vector
+from stack.errors import InvalidArgument
+from stack.model_check import revolute_axes_world
+from stack.robot import Robot
+
+KINDS = ("planar", "position")
+LWA = pin.ReferenceFrame.LOCAL_WORLD_ALIGNED
+RCOND = 1e-3  # damping threshold relative to the largest eigenvalue
+
+
+class TaskState(NamedTuple):
+    """Task quantities at one state: x [m], dx = J·v [m/s], J (m × nv), dJ_v = J̇·v [m/s²]."""
+
+    x: np.ndarray
+    dx: np.ndarray
+    J: np.ndarray
+    dJ_v: np.ndarray
+
+
+def damped_inverse_spd(A: np.ndarray, rcond: float = RCOND) -> np.ndarray:
+    """Inverse of a symmetric positive semi-definite matrix, damped along near-null directions."""
+    w, V = np.linalg.eigh(A)
+    threshold = rcond * max(w[-1], np.finfo(float).tiny)
+    low = w < threshold
+    if low.any():
+        w = w + np.where(low, (1.0 - (np.maximum(w, 0.0) / threshold) ** 2) * threshold, 0.0)
+    return (V / w) @ V.T
+
+
+def plane_axes(robot: Robot) -> np.ndarray:
+    """The (2, 3) world directions (X, Y) of a planar arm's plane; see the module docstring."""
+    axes = revolute_axes_world(robot.model, pin.neutral(robot.model))
+    if len(axes) == 0 or np.any(np.linalg.norm(np.cross(axes, axes[0]), axis=1) > 1e-9):
+        raise InvalidArgument(
+            f"robot {robot.name!r} is not planar (its joint axes are not all parallel); "
+            "use task kind 'position'"
+        )
+    a = axes[0] / np.linalg.norm(axes[0])
+    world = np.eye(3)
+    ex = world[np.argmin(np.abs(world @ a))]
+    ex = ex - (ex @ a) * a
+    ex /= np.linalg.norm(ex)
+    S = np.array([ex, np.cross(a, ex)])
+    S[np.abs(S) < 1e-12] = 0.0  # exact zeros for axis-aligned planes
+    return S
+
+
+class TaskSpace:
+    """The tracked coordinates of one frame.
+
+    Parameters
+    ----------
+    robot : the arm.
+    kind : ``"planar"`` or ``"position"``; default: the robot's ``task_kind``.
+    frame : the tracked frame; default: the robot's end effector.
+    """
+
+    def __init__(self, robot: Robot, kind: str | None = None, frame: str | None = None):
+        kind = kind or robot.task_kind
+        if kind not in KINDS:
+            raise InvalidArgument(f"unknown task kind {kind!r}; valid kinds: {', '.join(KINDS)}")
+        self.robot = robot
+        self.kind = kind
+        self.frame = frame or robot.ee_frame
+        self.frame_id = robot.frame_id(self.frame)
+        self.S = plane_axes(robot) if kind == "planar" else np.eye(3)  # rows: world directions
+        self.m = self.S.shape[0]
+        self._zero_v = np.zeros(robot.nv)
+
+    def __repr__(self) -> str:
+        return f"TaskSpace({self.kind!r}, frame={self.frame!r}, m={self.m})"
+
+    # --------------------------------------------------------------- hot path (no checks)
+    def evaluate(self, model: pin.Model, data: pin.Data, q: np.ndarray, v: np.ndarray) -> TaskState:
+        """x, J·v, J and J̇·v at (q, v) with one kinematics pass on ``data``."""
+        pin.forwardKinematics(model, data, q, v, self._zero_v)
+        J6 = pin.computeFrameJacobian(model, data, q, self.frame_id, LWA)
+        oMf = pin.updateFramePlacement(model, data, self.frame_id)
+        acc = pin.getFrameClassicalAcceleration(model, data, self.frame_id, LWA).linear
+        S = self.S
+        J = S @ J6[:3]
+        return TaskState(S @ oMf.translation, J @ v, J, S @ acc)
+
+    def position_of(self, model: pin.Model, data: pin.Data, q: np.ndarray) -> np.ndarray:
+        pin.forwardKinematics(model, data, q)
+        return self.S @ pin.updateFramePlacement(model, data, self.frame_id).translation
+
+    # --------------------------------------------------------------- user-facing
+    def x(self, q) -> np.ndarray:
+        """Task position x(q) [m]."""
+        return self.position_of(self.robot.model, self.robot.data, self.robot.check_q(q))
+
+    def jacobian(self, q) -> np.ndarray:
+        """Task Jacobian J(q), shape (m, nv) [m/rad]."""
+        return self.state(q, self._zero_v).J
+
+    def dJ_v(self, q, v) -> np.ndarray:
+        """Drift J̇(q, v)·v [m/s²]."""
+        return self.state(q, v).dJ_v
+
+    def state(self, q, v) -> TaskState:
+        robot = self.robot
+        return self.evaluate(robot.model, robot.data, robot.check_q(q), robot.check_v(v))
+
+    def inertia(self, q) -> np.ndarray:
+        """Task-space inertia Λ = (J M⁻¹ Jᵀ)⁻¹ [kg], damped near singularities."""
+        M = self.robot.mass_matrix(q)
+        J = self.jacobian(q)
+        return damped_inverse_spd(J @ np.linalg.solve(M, J.T))
+
+    def bias(self, q, v) -> np.ndarray:
+        """Task-space bias force μ = Λ(J M⁻¹ n − J̇·v) [N], so Λẍ + μ = J̄ᵀτ."""
+        q, v = self.robot.check_q(q), self.robot.check_v(v)
+        M = self.robot.mass_matrix(q)
+        n = self.robot.nonlinear_effects(q, v)
+        st = self.state(q, v)
+        Lambda = damped_inverse_spd(st.J @ np.linalg.solve(M, st.J.T))
+        return Lambda @ (st.J @ np.linalg.solve(M, n) - st.dJ_v)
+
+    def check_x(self, x, name: str = "x") -> np.ndarray:
+        return as_vector(name, x, self.m)

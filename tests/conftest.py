@@ -1,0 +1,60 @@
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+sys.path.insert(0, str(Path(__file__).parent))
+
+import stack  # noqa: E402
+from stack.task_space import TaskSpace  # noqa: E402
+
+
+@pytest.fixture(scope="session")
+def two_link():
+    return stack.load_robot("two_link")
+
+
+@pytest.fixture(scope="session")
+def two_link_no_g():
+    return stack.load_robot("two_link", gravity=False)
+
+
+@pytest.fixture(scope="session")
+def two_link_task(two_link):
+    return TaskSpace(two_link)
+
+
+@pytest.fixture
+def rng():
+    return np.random.default_rng(1234)
+
+
+
+
+def planar_chain_urdf(lengths, masses, name="chain") -> str:
+    """A planar chain like the shipped arm (joints about world −y), for redundancy tests."""
+    parts, parent = [], "base"
+    for i, (a, m) in enumerate(zip(lengths, masses), start=1):
+        origin = '0 0 0" rpy="1.5707963267948966 0 0' if i == 1 else f'{lengths[i - 2]} 0 0'
+        parts.append(
+            f'<joint name="joint{i}" type="revolute"><parent link="{parent}"/>'
+            f'<child link="link{i}"/><origin xyz="{origin}"/><axis xyz="0 0 1"/>'
+            '<limit lower="-6.3" upper="6.3" effort="200" velocity="10"/></joint>'
+            f'<link name="link{i}"><inertial><origin xyz="{a / 2} 0 0"/><mass value="{m}"/>'
+            f'<inertia ixx="0.001" ixy="0" ixz="0" iyy="{m * a * a / 12}" iyz="0" '
+            f'izz="{m * a * a / 12}"/></inertial></link>'
+        )
+        parent = f"link{i}"
+    parts.append(
+        f'<joint name="tip_joint" type="fixed"><parent link="{parent}"/><child link="tip"/>'
+        f'<origin xyz="{lengths[-1]} 0 0"/></joint><link name="tip"/>'
+    )
+    return f'<?xml version="1.0"?><robot name="{name}"><link name="base"/>{"".join(parts)}</robot>'
+
+
+@pytest.fixture(scope="session")
+def three_link(tmp_path_factory):
+    path = tmp_path_factory.mktemp("urdf") / "three_link.urdf"
+    path.write_text(planar_chain_urdf([0.5, 0.4, 0.3], [2.0, 1.5, 1.0], "three_link"))
+    return stack.load_robot(path, home=[0.3, 0.8, 0.6])
