@@ -1,0 +1,159 @@
+"""The one interface every control law implements.
+
+A controller is built with its gains (validated: positive, a scalar, a per-axis vector or a
+matrix) and the model it believes in; the runner calls :meth:`Controller.reset` once with the
+control period, then :meth:`Controller.compute` at each control step k with the time, the
+measured state and the reference sample. The command is joint torques [N·m] for torque
+controllers (``command == "torque"``) and joint velocities [rad/s] for kinematic controllers
+(``command == "velocity"``).
+"""
+
+from __future__ import annotations
+
+from abc import ABC, abstractmethod
+from typing import NamedTuple
+
+import numpy as np
+import pinocchio as pin
+
+from stack._checks import as_vector
+from stack.errors import InvalidArgument
+from stack.robot import Robot
+
+
+class Reference(NamedTuple):
+    """The reference at one control step; fields a controller does not use may be None.
+
+    q, v, a : joint position [rad], velocity [rad/s], acceleration [rad/s²].
+    x, dx, ddx : task position [m], velocity [m/s], acceleration [m/s²].
+    """
+
+    q: np.ndarray | None = None
+    v: np.ndarray | None = None
+    a: np.ndarray | None = None
+    x: np.ndarray | None = None
+    dx: np.ndarray | None = None
+    ddx: np.ndarray | None = None
+
+
+class Controller(ABC):
+    """Base of every control law.
+
+    Class attributes
+    ----------------
+    name : the registry name (``--controller NAME``).
+    command : ``"torque"`` or ``"velocity"``.
+    space : ``"joint"`` or ``"task"``: which reference fields it reads.
+    needs : the reference fields it reads, e.g. ``("q", "v", "a")``.
+    """
+
+    name: str = ""
+    command: str = "torque"
+    space: str = "joint"
+    needs: tuple[str, ...] = ("q", "v", "a")
+    gain_names: tuple[str, ...] = ()
+
+    def __init__(self, robot: Robot):
+        self.robot = robot
+        self.model = robot.model
+        self.data = robot.model.createData()  # the controller's own work buffer
+        self.dt = 0.0
+
+    def reset(self, dt: float) -> None:
+        """Start a run with control period ``dt`` [s]: clears internal state."""
+        self.dt = float(dt)
+
+    @abstractmethod
+    def compute(self, t: float, q: np.ndarray, v: np.ndarray, ref: Reference) -> np.ndarray:
+        """The command at time ``t`` [s] for the measured state (q, v)."""
+
+    @property
+    def state(self) -> dict[str, np.ndarray]:
+        """Internal state (the integral of the error, where there is one)."""
+        return {}
+
+    @property
+    def gains(self) -> dict[str, list]:
+        """The gains as plain lists (diagonals where the matrix is diagonal), for logs."""
+        out = {}
+        for name in self.gain_names:
+            K = getattr(self, name)
+            diagonal = np.count_nonzero(K - np.diag(np.diag(K))) == 0
+            out[name] = np.diag(K).tolist() if diagonal else K.tolist()
+        return out
+
+    def __repr__(self) -> str:
+        def fmt(values):
+            values = np.asarray(values)
+            if values.ndim == 1 and np.all(values == values[0]):
+                return f"{values[0]:g}"
+            return np.array2string(values, precision=4, separator=", ")
+
+        parts = [f"{k}={fmt(v)}" for k, v in self.gains.items()]
+        return f"{type(self).__name__}({self.robot.name!r}{''.join(', ' + p for p in parts)})"
+
+
+def saturate(tau: np.ndarray, limit: np.ndarray | None) -> np.ndarray:
+    """Clip torques to ±limit (no-op where limit is None)."""
+    return tau if limit is None else np.clip(tau, -limit, limit)
+
+
+class NullSpacePosture:
+    """A joint-space posture torque τ0 = Kp (q_home − q) − Kd v projected by Nᵀ = I − Jᵀ J̄ᵀ.
+
+    J̄ = M⁻¹ Jᵀ Λ is the dynamically consistent generalised inverse, so the projected torque
+    produces no task-space acceleration: it shapes only the self-motion of a redundant arm.
+    """
+
+    def __init__(self, q_home: np.ndarray, kp: np.ndarray, kd: np.ndarray, model: pin.Model):
+        self.q_home, self.kp, self.kd, self.model = q_home, kp, kd, model
+
+    def torque(self, q, v, J, Jbar_T) -> np.ndarray:
+        e = pin.difference(self.model, q, self.q_home)
+        tau0 = self.kp @ e - self.kd @ v
+        return tau0 - J.T @ (Jbar_T @ tau0)
+
+
+ANTI_WINDUP = ("none", "clamp", "back-calculation")
+
+
+class ErrorIntegral:
+    """∫e dt for the PID laws, with the report's update order and optional anti-windup.
+
+    The report adds e·dt to the integral *before* computing the torque of the same step
+    (``ei = ei + q_tilda*dt; tau = ... + Ki*ei``); :meth:`add` does the same.
+
+    Anti-windup (off by default, so the report's runs are reproduced):
+
+    ``clamp``  conditional integration: a step's increment is taken back on every axis whose
+               command saturates while the error pushes further into the saturation (for a
+               task-space integral, on all axes when any joint saturates).
+    ``back-calculation``  the integral is bled by Ki⁻¹ (τ_sat − τ_cmd)·dt / T_t (mapped to task
+               space by (Jᵀ)⁺ for a task-space integral), T_t = ``tracking_time`` [s].
+
+    Both need the torque limit [N·m] the controller saturates against.
+    """
+
+    def __init__(self, size: int, mode: str | None, limit, nv: int, tracking_time: float = 0.1):
+        mode = mode or "none"
+        if mode not in ANTI_WINDUP:
+            raise InvalidArgument(
+                f"unknown anti-windup {mode!r}; valid choices: {', '.join(ANTI_WINDUP)}"
+            )
+        if mode != "none" and limit is None:
+            raise InvalidArgument(f"anti-windup {mode!r} needs a torque limit")
+        if tracking_time <= 0:
+            raise InvalidArgument(f"tracking_time must be positive [s], got {tracking_time}")
+        self.mode = mode
+        self.limit = None if limit is None else as_vector("torque_limit", limit, nv)
+        self.tracking_time = float(tracking_time)
+        self.value = np.zeros(size)
+
+    def reset(self) -> None:
+        self.value = np.zeros_like(self.value)
+
+    def add(self, e: np.ndarray, dt: float) -> None:
+        self.value += e * dt
+
+    def wound_up(self, tau: np.ndarray) -> bool:
+        return self.mode != "none" and bool(np.any(np.abs(tau) > self.limit))

@@ -1,0 +1,90 @@
+"""Kinematic (velocity-command) control: the report's E1–E4.
+
+Joint space, e = q_d − q:
+- ``kinematic-open``  q̇ = q̇_d                                  (E1)
+- ``kinematic-p``     q̇ = q̇_d + Kp e                           (E2, Kp = λ)
+- ``kinematic-pi``    q̇ = q̇_d + Kp e + Ki ∫e dt                (E3; the integral updated
+                       before use, as the report's PID codes do)
+Task space, e = x_d − x:
+- ``resolved-rate``   q̇ = J⁺(ẋ_d + Kp e)                      (E4, Γ = Kp)
+  J⁺ = Jᵀ(JJᵀ)⁻¹ damped along near-singular directions (see :mod:`stack.task_space`):
+  exact away from singularities, bounded joint speeds at them.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import pinocchio as pin
+
+from stack._checks import as_gain
+from stack.controllers.base import Controller, Reference
+from stack.robot import Robot
+from stack.task_space import TaskSpace, damped_inverse_spd
+
+
+class KinematicOpenLoop(Controller):
+    name = "kinematic-open"
+    command = "velocity"
+    needs = ("q", "v")
+
+    def compute(self, t, q, v, ref: Reference) -> np.ndarray:
+        return ref.v.copy()
+
+
+class KinematicP(Controller):
+    name = "kinematic-p"
+    command = "velocity"
+    needs = ("q", "v")
+    gain_names = ("kp",)
+
+    def __init__(self, robot: Robot, kp=4.0):
+        super().__init__(robot)
+        self.kp = as_gain("kp", kp, robot.nv)
+
+    def compute(self, t, q, v, ref: Reference) -> np.ndarray:
+        return ref.v + self.kp @ pin.difference(self.model, q, ref.q)
+
+
+class KinematicPI(Controller):
+    name = "kinematic-pi"
+    command = "velocity"
+    needs = ("q", "v")
+    gain_names = ("kp", "ki")
+
+    def __init__(self, robot: Robot, kp=4.0, ki=1.0):
+        super().__init__(robot)
+        self.kp = as_gain("kp", kp, robot.nv)
+        self.ki = as_gain("ki", ki, robot.nv)
+        self.integral = np.zeros(robot.nv)
+
+    def reset(self, dt: float) -> None:
+        super().reset(dt)
+        self.integral = np.zeros(self.robot.nv)
+
+    @property
+    def state(self):
+        return {"integral": self.integral.copy()}
+
+    def compute(self, t, q, v, ref: Reference) -> np.ndarray:
+        e = pin.difference(self.model, q, ref.q)
+        self.integral += e * self.dt
+        return ref.v + self.kp @ e + self.ki @ self.integral
+
+
+class ResolvedRate(Controller):
+    name = "resolved-rate"
+    command = "velocity"
+    space = "task"
+    needs = ("x", "dx")
+    gain_names = ("kp",)
+
+    def __init__(self, robot: Robot, task: TaskSpace, kp=4.0):
+        super().__init__(robot)
+        self.task = task
+        self.kp = as_gain("kp", kp, task.m)
+        self._zero = np.zeros(robot.nv)
+
+    def compute(self, t, q, v, ref: Reference) -> np.ndarray:
+        st = self.task.evaluate(self.model, self.data, q, self._zero)
+        J = st.J
+        return J.T @ (damped_inverse_spd(J @ J.T) @ (ref.dx + self.kp @ (ref.x - st.x)))

@@ -1,0 +1,171 @@
+"""Task-space torque controllers (the report's E9–E12), for any task of dimension m ≤ nv.
+
+With e = x_d − x, ė = ẋ_d − J v, Λ = (J M⁻¹ Jᵀ)⁻¹ (damped near singularities, see
+:mod:`stack.task_space`) and J̄ᵀ = Λ J M⁻¹:
+
+- ``task-feed-forward``  at the desired joint state (q_d, v_d) of the IK-mapped reference:
+                         F = Λ_d (ẍ_d − J̇_d v_d) + J̄_dᵀ n(q_d, v_d), τ = J_dᵀ F        (E9)
+- ``operational-space``  F = Λ (ẍ_d + Kd ė + Kp e − J̇ v) + J̄ᵀ n, τ = Jᵀ F            (E10)
+                         (for a square J: τ = M J⁻¹(ẍ_d + Kd ė + Kp e − J̇ v) + n, the
+                         report's eqs. 16–17; with a perfect model ë + Kd ė + Kp e = 0)
+- ``task-pd-gravity``    τ = Jᵀ (Kp e + Kd ė) + g(q)                                    (E11)
+- ``task-pid-gravity``   τ = Jᵀ (Kp e + Ki ∫e dt + Kd ė) + g(q)                         (E12)
+
+Redundant arms (m < nv) add a posture torque projected by Nᵀ = I − Jᵀ J̄ᵀ (dynamically
+consistent: no task-space acceleration), pulling towards ``q_home`` with gains
+``kp_posture``, ``kd_posture`` [N·m/rad, N·m·s/rad]. Near a singular configuration Λ and J⁺
+are damped, so torques stay bounded; the task error then grows along the lost direction
+instead of the torque.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import pinocchio as pin
+
+from stack._checks import as_gain
+from stack.controllers.base import Controller, ErrorIntegral, NullSpacePosture, Reference
+from stack.robot import Robot
+from stack.task_space import TaskSpace, damped_inverse_spd
+
+
+class TaskController(Controller):
+    """Shared set-up: the task space and, on a redundant arm, the null-space posture."""
+
+    space = "task"
+    needs = ("x", "dx", "ddx")
+
+    def __init__(self, robot: Robot, task: TaskSpace, kp_posture=10.0, kd_posture=None):
+        super().__init__(robot)
+        self.task = task
+        self.posture = None
+        if task.m < robot.nv:
+            kp_n = as_gain("kp_posture", kp_posture, robot.nv)
+            kd_n = as_gain(
+                "kd_posture",
+                2 * np.sqrt(np.diag(kp_n)) if kd_posture is None else kd_posture,
+                robot.nv,
+            )
+            self.posture = NullSpacePosture(robot.home.copy(), kp_n, kd_n, robot.model)
+
+    def _dynamics(self, q, v, J):
+        """M⁻¹Jᵀ, Λ, J̄ᵀ and n at (q, v) (needs the kinematics already on self.data)."""
+        M = pin.crba(self.model, self.data, q)
+        M = np.triu(M) + np.triu(M, 1).T
+        n = pin.nonLinearEffects(self.model, self.data, q, v)
+        Minv_Jt = np.linalg.solve(M, J.T)
+        Lambda = damped_inverse_spd(J @ Minv_Jt)
+        return Lambda, (Minv_Jt @ Lambda).T, n
+
+    def _posture(self, q, v, J, Jbar_T=None):
+        if self.posture is None:
+            return 0.0
+        if Jbar_T is None:
+            _, Jbar_T, _ = self._dynamics(q, v, J)
+        return self.posture.torque(q, v, J, Jbar_T)
+
+
+class TaskFeedForward(TaskController):
+    """E9: the task-space inverse dynamics of the reference, evaluated on the reference."""
+
+    name = "task-feed-forward"
+    needs = ("q", "v", "x", "dx", "ddx")
+
+    def compute(self, t, q, v, ref: Reference) -> np.ndarray:
+        st = self.task.evaluate(self.model, self.data, ref.q, ref.v)
+        Lambda, Jbar_T, n = self._dynamics(ref.q, ref.v, st.J)
+        return st.J.T @ (Lambda @ (ref.ddx - st.dJ_v) + Jbar_T @ n)
+
+
+class OperationalSpace(TaskController):
+    """E10: task-space computed torque (operational-space control)."""
+
+    name = "operational-space"
+    gain_names = ("kp", "kd")
+
+    def __init__(self, robot: Robot, task: TaskSpace, kp=4.0, kd=4.0, **posture):
+        super().__init__(robot, task, **posture)
+        self.kp = as_gain("kp", kp, task.m)
+        self.kd = as_gain("kd", kd, task.m)
+
+    def compute(self, t, q, v, ref: Reference) -> np.ndarray:
+        st = self.task.evaluate(self.model, self.data, q, v)
+        Lambda, Jbar_T, n = self._dynamics(q, v, st.J)
+        a_x = ref.ddx + self.kd @ (ref.dx - st.dx) + self.kp @ (ref.x - st.x) - st.dJ_v
+        tau = st.J.T @ (Lambda @ a_x + Jbar_T @ n)
+        return tau + self._posture(q, v, st.J, Jbar_T)
+
+
+class TaskPDGravity(TaskController):
+    """E11: τ = Jᵀ(Kp e + Kd ė) + g(q)."""
+
+    name = "task-pd-gravity"
+    needs = ("x", "dx")
+    gain_names = ("kp", "kd")
+
+    def __init__(self, robot: Robot, task: TaskSpace, kp=4.0, kd=4.0, **posture):
+        super().__init__(robot, task, **posture)
+        self.kp = as_gain("kp", kp, task.m)
+        self.kd = as_gain("kd", kd, task.m)
+
+    def compute(self, t, q, v, ref: Reference) -> np.ndarray:
+        st = self.task.evaluate(self.model, self.data, q, v)
+        F = self.kp @ (ref.x - st.x) + self.kd @ (ref.dx - st.dx)
+        g = pin.computeGeneralizedGravity(self.model, self.data, q)
+        return st.J.T @ F + g + self._posture(q, v, st.J)
+
+
+class TaskPIDGravity(TaskController):
+    """E12: τ = Jᵀ(Kp e + Ki ∫e dt + Kd ė) + g(q), the integral in task space [m·s]."""
+
+    name = "task-pid-gravity"
+    needs = ("x", "dx")
+    gain_names = ("kp", "ki", "kd")
+
+    def __init__(
+        self,
+        robot: Robot,
+        task: TaskSpace,
+        kp=16.0,
+        ki=0.5,
+        kd=8.0,
+        anti_windup=None,
+        torque_limit=None,
+        tracking_time=0.1,
+        **posture,
+    ):
+        super().__init__(robot, task, **posture)
+        m = task.m
+        self.kp = as_gain("kp", kp, m)
+        self.ki = as_gain("ki", ki, m)
+        self.kd = as_gain("kd", kd, m)
+        if anti_windup not in (None, "none") and torque_limit is None:
+            torque_limit = robot.effort_limit
+        self.integral = ErrorIntegral(m, anti_windup, torque_limit, robot.nv, tracking_time)
+
+    def reset(self, dt: float) -> None:
+        super().reset(dt)
+        self.integral.reset()
+
+    @property
+    def state(self):
+        return {"integral": self.integral.value.copy()}
+
+    def compute(self, t, q, v, ref: Reference) -> np.ndarray:
+        st = self.task.evaluate(self.model, self.data, q, v)
+        e = ref.x - st.x
+        integral = self.integral
+        integral.add(e, self.dt)
+        g = pin.computeGeneralizedGravity(self.model, self.data, q)
+        J = st.J
+        F = self.kp @ e + self.kd @ (ref.dx - st.dx) + self.ki @ integral.value
+        tau = J.T @ F + g
+        if integral.wound_up(tau):
+            if integral.mode == "clamp":
+                integral.value -= e * self.dt
+                tau = tau - J.T @ (self.ki @ (e * self.dt))
+            else:
+                excess = np.clip(tau, -integral.limit, integral.limit) - tau
+                dF = np.linalg.lstsq(J.T, excess, rcond=None)[0]
+                integral.value += np.linalg.solve(self.ki, dF) * (self.dt / integral.tracking_time)
+        return tau + self._posture(q, v, J)

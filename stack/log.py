@@ -1,0 +1,201 @@
+"""Run logs: preallocated arrays, metrics, and the CSV / NPZ / summary.json files.
+
+File contract (other scripts read these names; keep them stable)
+------------------------------------------------------------------
+``log.csv``: header row, then one row per control step k: ``t``, ``q1..qn``, ``v1..vn``,
+``tau1..taun`` (applied), ``tau_cmd1..tau_cmdn``, ``q_ref1..q_refn`` and, where a task space
+is used, ``x1..xm``, ``x_ref1..x_refm``: 1-based, SI units, full double precision (17
+significant digits). For kinematic runs the tau columns are absent and ``v`` holds the
+commanded joint velocity.
+
+``summary.json``: ``metrics`` → ``joint`` (and ``task`` where a task space is used), each with
+``rms``, ``max``, ``final``, ``steady_state`` (norms of the error vector [rad] or [m]), and
+``metrics.settling_time`` [s], ``metrics.effort`` [N²·m²·s], ``metrics.saturated_time`` [s],
+``metrics.diverged``; ``settings``; ``divergence`` (time and cause, or null); ``version``.
+
+Metric definitions
+------------------
+error e_k = reference − actual; |·| the Euclidean norm at each step.
+rms = sqrt(mean |e_k|²); max = max |e_k|; final = |e_N|; steady_state = mean |e_k| over the
+last 10 % of the run (``STEADY_FRACTION``); settling_time = the first time after which |e|
+stays within 2 % of its maximum (``SETTLING_BAND``) in the tracked space (task if used, else
+joint), NaN if it never does; effort = Σ τ_kᵀτ_k dt (applied torque); saturated_time = dt ×
+number of steps whose commanded torque exceeded a limit.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+STEADY_FRACTION = 0.1
+SETTLING_BAND = 0.02
+
+
+@dataclass
+class RunLog:
+    """Arrays of a run (rows = control steps); ``n_rows`` rows are filled."""
+
+    t: np.ndarray
+    q: np.ndarray
+    v: np.ndarray
+    q_ref: np.ndarray
+    tau: np.ndarray | None = None
+    tau_cmd: np.ndarray | None = None
+    x: np.ndarray | None = None
+    x_ref: np.ndarray | None = None
+    dt: float = 0.0
+    torque_limit: np.ndarray | None = None
+    settings: dict = field(default_factory=dict)
+    divergence: dict | None = None
+    wall_time: float = float("nan")
+
+    @classmethod
+    def allocate(cls, t, nq, nv, q_ref, *, torque: bool, x_ref=None, **kw) -> RunLog:
+        n = len(t)
+        return cls(
+            t=t,
+            q=np.full((n, nq), np.nan),
+            v=np.full((n, nv), np.nan),
+            q_ref=q_ref,
+            tau=np.full((n, nv), np.nan) if torque else None,
+            tau_cmd=np.full((n, nv), np.nan) if torque else None,
+            x=np.full((n, x_ref.shape[1]), np.nan) if x_ref is not None else None,
+            x_ref=x_ref,
+            **kw,
+        )
+
+    def truncate(self, n_rows: int) -> None:
+        """Keep the first ``n_rows`` rows (after a divergence)."""
+        for name in ("t", "q", "v", "q_ref", "tau", "tau_cmd", "x", "x_ref"):
+            value = getattr(self, name)
+            if value is not None:
+                setattr(self, name, value[:n_rows])
+
+    @property
+    def diverged(self) -> bool:
+        return self.divergence is not None
+
+    @property
+    def kinematic(self) -> bool:
+        return self.tau is None
+
+    # ------------------------------------------------------------------ metrics
+    def metrics(self) -> dict:
+        out: dict = {"joint": error_metrics(self.t, self.q_ref - self.q)}
+        tracked = self.q_ref - self.q
+        if self.x is not None:
+            tracked = self.x_ref - self.x
+            out["task"] = error_metrics(self.t, tracked)
+        out["settling_time"] = settling_time(self.t, tracked)
+        if self.tau is not None and len(self.t):
+            out["effort"] = float(np.sum(self.tau * self.tau) * self.dt)
+            if self.torque_limit is not None:
+                over = np.any(np.abs(self.tau_cmd) > self.torque_limit, axis=1)
+                out["saturated_time"] = float(np.count_nonzero(over) * self.dt)
+            else:
+                out["saturated_time"] = 0.0
+        else:
+            out["effort"], out["saturated_time"] = 0.0, 0.0
+        out["diverged"] = self.diverged
+        return out
+
+    # ------------------------------------------------------------------ files
+    def columns(self) -> tuple[list[str], np.ndarray]:
+        nq, nv = self.q.shape[1], self.v.shape[1]
+        names = ["t"] + [f"q{i}" for i in range(1, nq + 1)] + [f"v{i}" for i in range(1, nv + 1)]
+        blocks = [self.t[:, None], self.q, self.v]
+        if self.tau is not None:
+            names += [f"tau{i}" for i in range(1, nv + 1)]
+            names += [f"tau_cmd{i}" for i in range(1, nv + 1)]
+            blocks += [self.tau, self.tau_cmd]
+        names += [f"q_ref{i}" for i in range(1, nq + 1)]
+        blocks.append(self.q_ref)
+        if self.x is not None:
+            m = self.x.shape[1]
+            names += [f"x{i}" for i in range(1, m + 1)] + [f"x_ref{i}" for i in range(1, m + 1)]
+            blocks += [self.x, self.x_ref]
+        return names, np.hstack(blocks)
+
+    def save_csv(self, path: str | Path) -> None:
+        names, table = self.columns()
+        np.savetxt(path, table, delimiter=",", header=",".join(names), comments="", fmt="%.17g")
+
+    def save_npz(self, path: str | Path) -> None:
+        arrays = {
+            k: getattr(self, k) for k in ("t", "q", "v", "q_ref", "tau", "tau_cmd", "x", "x_ref")
+        }
+        arrays = {k: v for k, v in arrays.items() if v is not None}
+        np.savez(path, dt=self.dt, settings=json.dumps(self.settings), **arrays)
+
+    def summary(self) -> dict:
+        from stack import __version__
+
+        return {
+            "version": __version__,
+            "metrics": self.metrics(),
+            "settings": self.settings,
+            "divergence": self.divergence,
+            "steps": int(len(self.t)),
+            "wall_time": self.wall_time,
+        }
+
+    def save(self, directory: str | Path) -> Path:
+        """Write ``log.csv``, ``log.npz`` and ``summary.json`` into ``directory``."""
+        directory = Path(directory)
+        directory.mkdir(parents=True, exist_ok=True)
+        self.save_csv(directory / "log.csv")
+        self.save_npz(directory / "log.npz")
+        (directory / "summary.json").write_text(json.dumps(_jsonable(self.summary()), indent=2))
+        return directory
+
+
+def error_metrics(t: np.ndarray, error: np.ndarray) -> dict:
+    norm = np.linalg.norm(error, axis=1)
+    if len(norm) == 0:
+        return {"rms": math.nan, "max": math.nan, "final": math.nan, "steady_state": math.nan}
+    window = t >= t[0] + (1.0 - STEADY_FRACTION) * (t[-1] - t[0])
+    return {
+        "rms": float(np.sqrt(np.mean(norm**2))),
+        "max": float(norm.max()),
+        "final": float(norm[-1]),
+        "steady_state": float(norm[window].mean()),
+    }
+
+
+def settling_time(t: np.ndarray, error: np.ndarray) -> float:
+    norm = np.linalg.norm(error, axis=1)
+    if len(norm) == 0 or not np.all(np.isfinite(norm)):
+        return math.nan
+    band = SETTLING_BAND * norm.max()
+    outside = np.nonzero(norm > band)[0]
+    if len(outside) == 0:
+        return float(t[0])
+    last = outside[-1]
+    return float(t[last + 1]) if last + 1 < len(t) else math.nan
+
+
+def _jsonable(obj):
+    if isinstance(obj, dict):
+        return {k: _jsonable(v) for k, v in obj.items()}
+    if isinstance(obj, (list, tuple)):
+        return [_jsonable(v) for v in obj]
+    if isinstance(obj, np.ndarray):
+        return _jsonable(obj.tolist())
+    if isinstance(obj, (np.floating, float)):
+        return None if not math.isfinite(obj) else float(obj)
+    if isinstance(obj, np.integer):
+        return int(obj)
+    if isinstance(obj, np.bool_):
+        return bool(obj)
+    return obj
+
+
+def load_csv(path: str | Path) -> dict[str, np.ndarray]:
+    """Columns of a ``log.csv`` by name."""
+    table = np.genfromtxt(path, delimiter=",", names=True)
+    return {name: np.asarray(table[name]) for name in table.dtype.names}

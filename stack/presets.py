@@ -1,0 +1,155 @@
+"""The report's experiments E1–E12 as scenarios (``--preset report-eN``).
+
+Each uses the report's arm, gravity, initial state, gains, dt, duration, the ``report``
+integrator and no torque limit, so each reproduces the report's own method to rounding error.
+The report gives no gains for E3, E4 and E8; the choices are stated in ``PRESET_HELP``.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from stack.errors import UnknownName
+from stack.scenario import Scenario
+
+_REPORT = {"integrator": "report", "torque_limit": "none"}
+_KINEMATIC = dict(
+    robot="two_link_unit",
+    space="joint",
+    trajectory="report-cubic",
+    q0="ref",
+    q0_offset=-0.1,
+    dt=0.1,
+    duration=8.0,
+    gravity=False,
+    **_REPORT,
+)
+_OFF_CIRCLE = [-np.pi / 4, np.pi / 3]
+
+PRESETS: dict[str, dict] = {
+    "report-e1": dict(_KINEMATIC, controller="kinematic-open"),
+    "report-e2": dict(_KINEMATIC, controller="kinematic-p", kp=4.0),
+    "report-e3": dict(_KINEMATIC, controller="kinematic-pi", kp=4.0, ki=1.0),
+    "report-e4": dict(
+        _KINEMATIC,
+        space="task",
+        controller="resolved-rate",
+        trajectory="line",
+        params={"start": [1.0, 1.0], "goal": [-1.0, 1.5], "tf": 8.0},
+        kp=4.0,
+    ),
+    "report-e5": dict(
+        space="joint",
+        controller="feed-forward",
+        trajectory="report-sine",
+        gravity=False,
+        q0=[0.0, np.pi / 3 - np.pi / 4],
+        v0=[0.2 * np.pi / 2, 0.0],
+        dt=0.01,
+        duration=30.0,
+        **_REPORT,
+    ),
+    "report-e6": dict(
+        space="joint",
+        controller="computed-torque",
+        trajectory="report-sine",
+        kp=4.0,
+        kd=4.0,
+        q0=[0.0, np.pi / 12],
+        dt=0.01,
+        duration=30.0,
+        **_REPORT,
+    ),
+    "report-e7": dict(
+        space="joint",
+        controller="pid-gravity",
+        trajectory="report-sine",
+        kp=4.0,
+        kd=4.0,
+        ki=4.0,
+        q0=[0.0, np.pi / 3 - np.pi / 12],
+        dt=0.01,
+        duration=15.0,
+        **_REPORT,
+    ),
+    "report-e8": dict(
+        space="task",
+        controller="backstepping",
+        trajectory="report-circle",
+        kp=4.0,
+        kd=4.0,
+        gravity=False,
+        q0=_OFF_CIRCLE,
+        dt=0.01,
+        duration=30.0,
+        **_REPORT,
+    ),
+    "report-e9": dict(
+        space="task",
+        controller="task-feed-forward",
+        trajectory="report-circle",
+        gravity=False,
+        q0="ref",
+        v0="ref",
+        dt=0.01,
+        duration=30.0,
+        **_REPORT,
+    ),
+    "report-e10": dict(
+        space="task",
+        controller="operational-space",
+        trajectory="report-circle",
+        kp=4.0,
+        kd=4.0,
+        gravity=False,
+        q0=_OFF_CIRCLE,
+        dt=0.01,
+        duration=30.0,
+        **_REPORT,
+    ),
+    "report-e11": dict(
+        space="task",
+        controller="task-pd-gravity",
+        trajectory="report-circle",
+        kp=4.0,
+        kd=4.0,
+        q0=_OFF_CIRCLE,
+        dt=0.01,
+        duration=30.0,
+        **_REPORT,
+    ),
+    "report-e12": dict(
+        space="task",
+        controller="task-pid-gravity",
+        trajectory="report-circle",
+        kp=16.0,
+        kd=8.0,
+        ki=0.5,
+        q0=_OFF_CIRCLE,
+        dt=0.01,
+        duration=30.0,
+        **_REPORT,
+    ),
+}
+
+PRESET_HELP = {
+    "report-e1": "kinematic open loop on the unit arm: the 0.1 rad offset stays",
+    "report-e2": "kinematic P, λ = 4: the offset shrinks by (1 − λ dt) = 0.6 per step",
+    "report-e3": "kinematic PI (gains not in the report: Kp = 4, Ki = 1 [1/s²])",
+    "report-e4": "resolved-rate task control, Γ = 4 (not in the report), line (1, 1) → (−1, 1.5) m",
+    "report-e5": "feed-forward inverse dynamics, g = 0, started on the sine: slow drift",
+    "report-e6": "computed torque, Kp = Kd = 4, g = 9.81: converges to the sine",
+    "report-e7": "joint PID + gravity, Kp = Kd = Ki = 4, 15 s: error almost zero",
+    "report-e8": "backstepping, k1 = k2 = 4 [1/s] (not in the report), g = 0: V decreases",
+    "report-e9": "task feed-forward inverse dynamics on the circle, g = 0, started on it",
+    "report-e10": "task-space computed torque, Kp = Kd = 4, g = 0: converges to the circle",
+    "report-e11": "task PD + gravity compensation, Kp = Kd = 4: a steady offset remains",
+    "report-e12": "task PID + gravity, Kp = 16, Kd = 8, Ki = 0.5: the integral removes it",
+}
+
+
+def preset(name: str) -> Scenario:
+    """The scenario of preset ``name``; raises UnknownName listing the presets."""
+    if name not in PRESETS:
+        raise UnknownName("preset", name, PRESETS)
+    return Scenario(preset=name, **PRESETS[name])

@@ -1,0 +1,126 @@
+"""A run's reference, sampled up front at every control time: joint and task parts.
+
+A joint trajectory gives q, v, a; where a task space is used, x = x(q_d), ẋ = J v_d and
+ẍ = J a_d + J̇ v_d follow exactly. A task trajectory gives x, ẋ, ẍ; the joint part comes from
+inverse kinematics at every sample (analytic 2R IK with a fixed elbow for the planar 2-link
+arms, damped least squares continued from the previous sample otherwise), with
+v_d = J⁺ẋ_d and a_d = J⁺(ẍ_d − J̇ v_d). An unreachable sample raises Unreachable naming its time.
+"""
+
+from __future__ import annotations
+
+from typing import NamedTuple
+
+import numpy as np
+
+from stack.controllers.base import Reference
+from stack.errors import InvalidArgument, NotConverged, Unreachable
+from stack.kinematics import TwoLinkGeometry, ik_dls
+from stack.task_space import TaskSpace, damped_inverse_spd
+from stack.trajectories import Trajectory
+
+
+class ReferenceArrays(NamedTuple):
+    """Reference rows, one per control step; task fields None when no task space is used."""
+
+    q: np.ndarray
+    v: np.ndarray
+    a: np.ndarray
+    x: np.ndarray | None = None
+    dx: np.ndarray | None = None
+    ddx: np.ndarray | None = None
+
+    def at(self, k: int) -> Reference:
+        if self.x is None:
+            return Reference(self.q[k], self.v[k], self.a[k])
+        return Reference(self.q[k], self.v[k], self.a[k], self.x[k], self.dx[k], self.ddx[k])
+
+
+def _pinv(J: np.ndarray) -> np.ndarray:
+    return J.T @ damped_inverse_spd(J @ J.T)
+
+
+def joint_from_task(
+    task: TaskSpace, t: np.ndarray, x, dx, ddx, *, elbow: int = 1, q_seed=None
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Joint reference (q, v, a) for a sampled task reference; see the module docstring."""
+    robot = task.robot
+    model, data = robot.model, robot.model.createData()
+    n = len(t)
+    q = np.empty((n, robot.nq))
+    v = np.empty((n, robot.nv))
+    a = np.empty((n, robot.nv))
+    try:
+        geometry = TwoLinkGeometry.from_task(task)
+    except InvalidArgument:
+        geometry = None
+    q_prev = robot.home if q_seed is None else robot.check_q(q_seed, "q_seed")
+    for k in range(n):
+        try:
+            if geometry is not None:
+                q_k = geometry.ik(x[k], elbow)
+            else:
+                q_k = ik_dls(task, x[k], q_prev, tol=1e-11, restarts=2 if k == 0 else 0)
+        except (Unreachable, NotConverged) as exc:
+            raise Unreachable(f"task reference unreachable at t = {t[k]:.6g} s: {exc}") from None
+        st = task.evaluate(model, data, q_k, np.zeros(robot.nv))
+        J_pinv = _pinv(st.J)
+        v_k = J_pinv @ dx[k]
+        drift = task.evaluate(model, data, q_k, v_k).dJ_v
+        q[k], v[k], a[k] = q_k, v_k, J_pinv @ (ddx[k] - drift)
+        q_prev = q_k
+    if geometry is not None:  # keep the angles continuous along the run (no 2π jumps)
+        q = np.unwrap(q, axis=0)
+    return q, v, a
+
+
+def task_from_joint(task: TaskSpace, q, v, a) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Exact task reference of a joint reference: x(q), J v, J a + J̇ v."""
+    model, data = task.robot.model, task.robot.model.createData()
+    x = np.empty((len(q), task.m))
+    dx, ddx = np.empty_like(x), np.empty_like(x)
+    for k in range(len(q)):
+        st = task.evaluate(model, data, q[k], v[k])
+        x[k], dx[k], ddx[k] = st.x, st.dx, st.J @ a[k] + st.dJ_v
+    return x, dx, ddx
+
+
+def sample_reference(
+    t: np.ndarray,
+    trajectory: Trajectory,
+    space: str,
+    robot,
+    task: TaskSpace | None = None,
+    *,
+    elbow: int = 1,
+    q_seed=None,
+) -> ReferenceArrays:
+    """Sample ``trajectory`` (in ``space`` = "joint" or "task") at the times ``t``."""
+    s = trajectory.sample_many(t)
+    if space == "joint":
+        if trajectory.dim != robot.nv:
+            raise InvalidArgument(
+                f"joint trajectory has {trajectory.dim} coordinates, the arm {robot.name!r} "
+                f"has {robot.nv} joints"
+            )
+        if task is None:
+            return ReferenceArrays(s.value, s.derivative, s.second_derivative)
+        return ReferenceArrays(
+            s.value,
+            s.derivative,
+            s.second_derivative,
+            *task_from_joint(task, s.value, s.derivative, s.second_derivative),
+        )
+    if space != "task":
+        raise InvalidArgument(f"unknown reference space {space!r}; valid: joint, task")
+    if task is None:
+        task = TaskSpace(robot)
+    if trajectory.dim != task.m:
+        raise InvalidArgument(
+            f"task trajectory has {trajectory.dim} coordinates, the task space {task.kind!r} "
+            f"has {task.m}"
+        )
+    q, v, a = joint_from_task(
+        task, t, s.value, s.derivative, s.second_derivative, elbow=elbow, q_seed=q_seed
+    )
+    return ReferenceArrays(q, v, a, s.value, s.derivative, s.second_derivative)

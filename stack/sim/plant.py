@@ -1,0 +1,170 @@
+"""The simulated arm: forward dynamics by ABA on a possibly perturbed copy of the robot.
+
+Friction (plant only: no controller models it)
+    τ_f = b ⊙ v + c ⊙ sign(v), b [N·m·s/rad], c [N·m], per joint. At v = 0 the Coulomb term is
+    zero (sign(0) = 0): there is no stiction model, so a joint at rest under a torque below c
+    starts to move, and with explicit integration the Coulomb term can chatter around v = 0
+    with an amplitude of about c·dt/M per step.
+
+Torque saturation
+    The applied torque is the command clipped to ±limit: the URDF's effort limits (``"urdf"``;
+    joints with no limit stay unlimited), a user vector, or none.
+
+Joint position limits
+    With ``position_limits=True`` a joint that crosses a finite limit is put back on it and its
+    velocity into the limit is zeroed (a perfectly inelastic stop), after each step; off by
+    default. Continuous joints have no limits.
+
+Model mismatch
+    ``Mismatch(mass_scale, payload)`` scales every link's (or each link's) mass and rotational
+    inertia, and adds a point payload [kg] at the end-effector frame, in the plant's copy only.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+import pinocchio as pin
+
+from stack._checks import as_vector
+from stack.errors import InvalidArgument
+from stack.robot import Robot
+
+
+@dataclass(frozen=True)
+class Friction:
+    b: np.ndarray  # viscous [N·m·s/rad]
+    c: np.ndarray  # Coulomb [N·m]
+
+    @classmethod
+    def make(cls, nv: int, b=0.0, c=0.0) -> Friction:
+        b = np.broadcast_to(np.asarray(b, dtype=float), (nv,)) if np.ndim(b) == 0 else b
+        c = np.broadcast_to(np.asarray(c, dtype=float), (nv,)) if np.ndim(c) == 0 else c
+        b, c = as_vector("friction b", b, nv), as_vector("friction c", c, nv)
+        if np.any(b < 0) or np.any(c < 0):
+            raise InvalidArgument(f"friction must be non-negative, got b = {b}, c = {c}")
+        return cls(b.copy(), c.copy())
+
+    def torque(self, v: np.ndarray) -> np.ndarray:
+        return self.b * v + self.c * np.sign(v)
+
+    @property
+    def active(self) -> bool:
+        return bool(np.any(self.b) or np.any(self.c))
+
+
+@dataclass(frozen=True)
+class Mismatch:
+    mass_scale: float | tuple = 1.0  # scale of every link's inertia, or one per link
+    payload: float = 0.0  # point mass at the end effector [kg]
+
+    @property
+    def active(self) -> bool:
+        return np.any(np.asarray(self.mass_scale) != 1.0) or self.payload != 0.0
+
+
+def perturbed_model(robot: Robot, mismatch: Mismatch) -> pin.Model:
+    """A copy of ``robot.model`` with scaled link inertias and a payload at the end effector."""
+    model = robot.model.copy()
+    nlinks = model.njoints - 1
+    scale = np.asarray(mismatch.mass_scale, dtype=float)
+    scale = np.full(nlinks, float(scale)) if scale.ndim == 0 else scale
+    if scale.shape != (nlinks,) or np.any(scale <= 0) or not np.all(np.isfinite(scale)):
+        raise InvalidArgument(
+            f"mass_scale must be positive, a scalar or {nlinks} values (one per link), "
+            f"got {mismatch.mass_scale!r}"
+        )
+    for j in range(1, model.njoints):
+        Y = model.inertias[j]
+        s = scale[j - 1]
+        model.inertias[j] = pin.Inertia(Y.mass * s, Y.lever, Y.inertia * s)
+    if mismatch.payload < 0 or not np.isfinite(mismatch.payload):
+        raise InvalidArgument(f"payload must be a non-negative mass [kg], got {mismatch.payload}")
+    if mismatch.payload > 0:
+        frame = model.frames[robot.ee_frame_id]
+        point = pin.Inertia(mismatch.payload, np.zeros(3), np.zeros((3, 3)))
+        model.appendBodyToJoint(frame.parentJoint, point, frame.placement)
+    return model
+
+
+def resolve_torque_limit(robot: Robot, torque_limit) -> np.ndarray | None:
+    """``"urdf"`` → the effort limits (inf where absent), None/"none" → None, else a vector."""
+    if torque_limit is None or (isinstance(torque_limit, str) and torque_limit == "none"):
+        return None
+    if isinstance(torque_limit, str):
+        if torque_limit != "urdf":
+            raise InvalidArgument(
+                f"torque limit {torque_limit!r}: give 'urdf', 'none' or numbers [N·m]"
+            )
+        limit = robot.effort_limit
+        return np.where(limit > 0, limit, np.inf)
+    limit = np.asarray(torque_limit, dtype=float)
+    limit = np.full(robot.nv, float(limit)) if limit.ndim == 0 else limit
+    limit = as_vector("torque limit", limit, robot.nv)
+    if np.any(limit <= 0):
+        raise InvalidArgument(f"torque limits must be positive [N·m], got {limit}")
+    return limit
+
+
+class Plant:
+    """The simulated arm: ``acceleration(q, v, τ)`` by ABA, friction, saturation, limits."""
+
+    def __init__(
+        self,
+        robot: Robot,
+        *,
+        friction: Friction | None = None,
+        torque_limit="urdf",
+        mismatch: Mismatch | None = None,
+        position_limits: bool = False,
+    ):
+        self.robot = robot
+        self.mismatch = mismatch or Mismatch()
+        self.model = perturbed_model(robot, self.mismatch) if self.mismatch.active else robot.model
+        self.data = self.model.createData()
+        self.friction = friction or Friction.make(robot.nv)
+        self._friction_on = self.friction.active
+        self.torque_limit = resolve_torque_limit(robot, torque_limit)
+        self.position_limits = position_limits
+        lo, hi = self.model.lowerPositionLimit, self.model.upperPositionLimit
+        self._limited = (
+            position_limits
+            and robot.nq == robot.nv
+            and bool(np.any(np.isfinite(lo) & (hi - lo < 1e10)))
+        )
+
+    def __repr__(self) -> str:
+        return (
+            f"Plant({self.robot.name!r}, friction={self._friction_on}, "
+            f"torque_limit={'none' if self.torque_limit is None else self.torque_limit.tolist()}, "
+            f"mismatch={self.mismatch})"
+        )
+
+    def saturate(self, tau: np.ndarray) -> np.ndarray:
+        limit = self.torque_limit
+        return tau if limit is None else np.clip(tau, -limit, limit)
+
+    def acceleration(self, q: np.ndarray, v: np.ndarray, tau: np.ndarray) -> np.ndarray:
+        """Joint acceleration [rad/s²] under the applied torque τ (friction subtracted)."""
+        if self._friction_on:
+            tau = tau - self.friction.torque(v)
+        return pin.aba(self.model, self.data, q, v, tau)
+
+    def enforce_limits(self, q: np.ndarray, v: np.ndarray) -> None:
+        """Inelastic stop at finite joint limits (in place); no-op when limits are off."""
+        if not self._limited:
+            return
+        lo, hi = self.model.lowerPositionLimit, self.model.upperPositionLimit
+        below, above = q < lo, q > hi
+        if below.any() or above.any():
+            np.clip(q, lo, hi, out=q)
+            v[below & (v < 0)] = 0.0
+            v[above & (v > 0)] = 0.0
+
+    def energy(self, q: np.ndarray, v: np.ndarray) -> float:
+        """Kinetic + potential energy of the plant's model [J]."""
+        return float(
+            pin.computeKineticEnergy(self.model, self.data, q, v)
+            + pin.computePotentialEnergy(self.model, self.data, q)
+        )

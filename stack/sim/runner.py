@@ -1,0 +1,126 @@
+"""The closed loop: controller + plant + integrator + log, one control step at a time.
+
+At step k (t_k = k·dt, k = 0..N, N = round(duration/dt), as the report's ``t = 0:dt:ts``) the
+controller sees the state at t_k and the reference at t_k; its command is saturated, logged
+and held over [t_k, t_k+1) while the integrator advances the plant. A kinematic controller's
+velocity command drives the joints directly (the log's ``v`` holds it). The run stops at the
+first NaN/inf or state beyond ``state_bound`` (|q| or |v|), keeping every row up to there.
+"""
+
+from __future__ import annotations
+
+import time
+
+import numpy as np
+
+from stack.controllers.base import Controller
+from stack.errors import InvalidArgument
+from stack.log import RunLog
+from stack.reference import ReferenceArrays
+from stack.sim.integrators import INTEGRATORS, STEPS, step_kinematic
+from stack.sim.plant import Plant
+from stack.task_space import TaskSpace
+
+STATE_BOUND = 1e3  # [rad] and [rad/s]: beyond this the run has diverged
+
+
+def time_grid(duration: float, dt: float) -> np.ndarray:
+    """t_k = k·dt for k = 0..N with N = round(duration/dt) [s]."""
+    if not (dt > 0 and np.isfinite(dt)):
+        raise InvalidArgument(f"dt must be a positive time step [s], got {dt}")
+    if not (duration > 0 and np.isfinite(duration)):
+        raise InvalidArgument(f"duration must be positive [s], got {duration}")
+    n = int(round(duration / dt))
+    if n < 1:
+        raise InvalidArgument(f"duration {duration} s is shorter than one step dt = {dt} s")
+    return np.arange(n + 1) * dt
+
+
+def simulate(
+    controller: Controller,
+    plant: Plant,
+    reference: ReferenceArrays,
+    t: np.ndarray,
+    q0,
+    v0=None,
+    *,
+    integrator: str = "rk4",
+    task: TaskSpace | None = None,
+    state_bound: float = STATE_BOUND,
+    settings: dict | None = None,
+    progress=None,
+) -> RunLog:
+    """Run the closed loop over the times ``t`` and return its log (see the module docstring)."""
+    if integrator not in INTEGRATORS:
+        raise InvalidArgument(
+            f"unknown integrator {integrator!r}; valid integrators: {', '.join(INTEGRATORS)}"
+        )
+    robot = plant.robot
+    q = robot.check_q(q0, "q0").copy()
+    v = np.zeros(robot.nv) if v0 is None else robot.check_v(v0, "v0").copy()
+    dt = float(t[1] - t[0]) if len(t) > 1 else 0.0
+    kinematic = controller.command == "velocity"
+    log = RunLog.allocate(
+        t,
+        robot.nq,
+        robot.nv,
+        reference.q,
+        torque=not kinematic,
+        x_ref=reference.x if task is not None else None,
+        dt=dt,
+        torque_limit=None if kinematic else plant.torque_limit,
+        settings=dict(settings or {}, integrator=integrator, dt=dt),
+    )
+    controller.reset(dt)
+    step = STEPS[integrator]
+    model = plant.model
+    Q, V, TAU, TAU_CMD = log.q, log.v, log.tau, log.tau_cmd
+    n = len(t)
+    start = time.perf_counter()
+    rows = n
+    for k in range(n):
+        tk = t[k]
+        u = controller.compute(tk, q, v, reference.at(k))
+        Q[k] = q
+        if kinematic:
+            V[k] = u
+            if not np.all(np.abs(u) < state_bound):
+                rows = _diverged(log, k + 1, tk, u, "joint velocity command")
+                break
+            if k + 1 < n:
+                q = step_kinematic(model, q, u, dt)
+        else:
+            V[k] = v
+            TAU_CMD[k] = u
+            tau = plant.saturate(u)
+            TAU[k] = tau
+            if not np.all(np.abs(u) < np.inf):
+                rows = _diverged(log, k + 1, tk, u, "torque command")
+                break
+            if k + 1 < n:
+                q, v = step(plant, q, v, tau, dt)
+                plant.enforce_limits(q, v)
+        if not (np.all(np.abs(q) < state_bound) and np.all(np.abs(v) < state_bound)):
+            rows = _diverged(log, k + 1, t[min(k + 1, n - 1)], np.r_[q, v], "state")
+            break
+        if progress is not None and k % 256 == 0:
+            progress(k, n)
+    log.wall_time = time.perf_counter() - start
+    if rows < n:
+        log.truncate(rows)
+    if task is not None and rows:
+        data = robot.model.createData()
+        for k in range(len(log.t)):
+            log.x[k] = task.position_of(robot.model, data, log.q[k])
+    return log
+
+
+def _diverged(log: RunLog, rows: int, time_s: float, values: np.ndarray, what: str) -> int:
+    if np.any(np.isnan(values)):
+        cause = f"{what} is NaN"
+    elif np.any(np.isinf(values)):
+        cause = f"{what} is infinite"
+    else:
+        cause = f"{what} left the bound |·| < {STATE_BOUND:g} (max {np.max(np.abs(values)):.3g})"
+    log.divergence = {"time": float(time_s), "cause": cause}
+    return rows
