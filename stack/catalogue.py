@@ -1,16 +1,45 @@
 """The named arms: where each URDF lives, its end effector, home posture and locked joints.
 
 Shipped arms live in the project's ``urdf/`` folder (installed as ``stack/urdf`` in a wheel).
+Arms with ``source="example-robot-data"`` come from the installed example-robot-data
+distribution, located through its file list (``importlib.metadata``), never a fixed path.
+
+Per-arm defaults for the command line are in ``ArmSpec.extra`` (see :data:`EXTRA_KEYS`).
 """
 
 from __future__ import annotations
 
+import functools
+import importlib.metadata
 from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
 
-from stack.errors import UnknownRobot
+from stack.errors import RobotLoadError, UnknownRobot
+
+ERD = "example-robot-data"
+SOURCES = ("shipped", ERD)
+
+#: What ``ArmSpec.extra`` holds for the example-robot-data arms (units in brackets):
+#: ``dof`` the number of joints after locking; ``circle_radius`` [m] and ``circle_normal`` (3,)
+#: a task-space circle centred on the end effector's home position, in the plane normal to
+#: ``circle_normal`` (world frame); ``sine_amplitude`` (nv,) [rad] a joint sine about home that
+#: stays inside the limits; ``joint_kp`` [1/s²], ``joint_kd`` [1/s] joint-space computed-torque
+#: gains, ``task_kp``, ``task_kd`` the task-space ones, ``null_kp``, ``null_kd`` the null-space
+#: posture gains; every kd = 2·sqrt(kp) (critically damped error dynamics).
+EXTRA_KEYS = (
+    "dof",
+    "circle_radius",
+    "circle_normal",
+    "sine_amplitude",
+    "joint_kp",
+    "joint_kd",
+    "task_kp",
+    "task_kd",
+    "null_kp",
+    "null_kd",
+)
 
 
 @dataclass(frozen=True)
@@ -20,11 +49,18 @@ class ArmSpec:
     Attributes
     ----------
     name : the catalogue name (``--robot NAME``).
-    urdf : path of the URDF, or a callable's result resolved by :func:`urdf_path`.
+    description : one line for ``--list-robots``.
+    urdf : the URDF's path relative to the source's folder, resolved by :func:`urdf_path`:
+        ``urdf/`` for ``source="shipped"``, ``share/example-robot-data/`` for
+        ``source="example-robot-data"`` (e.g. ``robots/ur_description/urdf/ur5_robot.urdf``).
     ee_frame : the end-effector frame tracked by default.
     task : ``"planar"`` (2 in-plane coordinates) or ``"position"`` (3-D position).
-    home : a configuration away from singularities and limits [rad], or None for q = 0.
-    locked_joints : joints removed from the model (held at their ``home_locked`` value).
+    source : ``"shipped"`` or ``"example-robot-data"``.
+    home : a configuration of the model after locking, away from singularities and limits
+        [rad], or None for the middle of the limits.
+    locked_joints : joints removed from the model with ``pin.buildReducedModel``, held at
+        ``locked_values`` (one per locked joint; empty: 0).
+    extra : per-arm defaults for the command line (:data:`EXTRA_KEYS`).
     """
 
     name: str
@@ -48,6 +84,147 @@ def shipped_urdf_dir() -> Path:
     raise FileNotFoundError("the shipped urdf/ folder is missing from this installation")
 
 
+def _gains(kp: float) -> tuple[float, float]:
+    """(kp, kd) with kd = 2·sqrt(kp): critically damped e'' + kd·e' + kp·e = 0."""
+    return float(kp), float(2.0 * np.sqrt(kp))
+
+
+def _erd_arm(
+    name: str,
+    description: str,
+    urdf: str,
+    ee_frame: str,
+    home: tuple[float, ...],
+    *,
+    circle_radius: float,
+    circle_normal: tuple[float, float, float],
+    sine_amplitude: tuple[float, ...],
+    joint_kp: float = 100.0,
+    task_kp: float = 100.0,
+    null_kp: float = 10.0,
+    locked_joints: tuple[str, ...] = (),
+    locked_values: tuple[float, ...] = (),
+) -> ArmSpec:
+    if len(sine_amplitude) != len(home):
+        raise ValueError(f"{name}: one sine amplitude per joint")
+    joint_kp, joint_kd = _gains(joint_kp)
+    task_kp, task_kd = _gains(task_kp)
+    null_kp, null_kd = _gains(null_kp)
+    extra = {
+        "dof": len(home),
+        "circle_radius": float(circle_radius),
+        "circle_normal": tuple(float(c) for c in circle_normal),
+        "sine_amplitude": tuple(float(a) for a in sine_amplitude),
+        "joint_kp": joint_kp,
+        "joint_kd": joint_kd,
+        "task_kp": task_kp,
+        "task_kd": task_kd,
+        "null_kp": null_kp,
+        "null_kd": null_kd,
+    }
+    return ArmSpec(
+        name,
+        description,
+        urdf,
+        ee_frame=ee_frame,
+        task="position",
+        source=ERD,
+        home=tuple(float(q) for q in home),
+        locked_joints=locked_joints,
+        locked_values=locked_values,
+        extra=extra,
+    )
+
+
+_UR = "robots/ur_description/urdf/{}_robot.urdf"
+
+# Homes checked by tests/test_catalogue.py: every joint ≥ 0.2 rad inside its limits, smallest
+# singular value of the 3-D position Jacobian > 0.05 m/rad; the default circle (centred on the
+# home end-effector position, in the world y–z plane: normal +x, facing the arm) is reachable
+# by IK inside the limits with the singular value > 0.03 m/rad; home ± sine_amplitude stays
+# ≥ 0.1 rad inside the limits. Gains: ω = 10 rad/s joint and task space, √10 rad/s null space.
+# z1: its 'gripperStator' name is both a joint and a link (ambiguous for getFrameId), so the end
+# effector is 'gripperMover', the gripper hinge 0.1 m past the last wrist joint.
+ERD_ARMS: tuple[ArmSpec, ...] = (
+    _erd_arm(
+        "ur3",
+        "Universal Robots UR3, 6-DOF (example-robot-data)",
+        _UR.format("ur3"),
+        "tool0",
+        (0.0, -1.2, 1.6, -1.9, -1.57, 0.0),
+        circle_radius=0.05,
+        circle_normal=(1.0, 0.0, 0.0),
+        sine_amplitude=(0.3,) * 6,
+    ),
+    _erd_arm(
+        "ur5",
+        "Universal Robots UR5, 6-DOF (example-robot-data)",
+        _UR.format("ur5"),
+        "tool0",
+        (0.0, -1.2, 1.6, -1.9, -1.57, 0.0),
+        circle_radius=0.1,
+        circle_normal=(1.0, 0.0, 0.0),
+        sine_amplitude=(0.3,) * 6,
+    ),
+    _erd_arm(
+        "ur10",
+        "Universal Robots UR10, 6-DOF (example-robot-data)",
+        _UR.format("ur10"),
+        "tool0",
+        (0.0, -1.2, 1.6, -1.9, -1.57, 0.0),
+        circle_radius=0.15,
+        circle_normal=(1.0, 0.0, 0.0),
+        sine_amplitude=(0.3,) * 6,
+    ),
+    _erd_arm(
+        "panda",
+        "Franka Emika Panda, 7-DOF, fingers locked (example-robot-data)",
+        "robots/panda_description/urdf/panda.urdf",
+        "panda_hand_tcp",
+        (0.0, -np.pi / 4, 0.0, -3 * np.pi / 4, 0.0, np.pi / 2, np.pi / 4),
+        circle_radius=0.1,
+        circle_normal=(1.0, 0.0, 0.0),
+        sine_amplitude=(0.3,) * 7,
+        locked_joints=("panda_finger_joint1", "panda_finger_joint2"),
+        locked_values=(0.02, 0.02),
+    ),
+    _erd_arm(
+        "xarm7",
+        "UFACTORY xArm7, 7-DOF (example-robot-data)",
+        "robots/xarm_description/urdf/xarm7.urdf",
+        "link_eef",
+        (0.0, -0.3, 0.0, 1.0, 0.0, 1.3, 0.0),
+        circle_radius=0.1,
+        circle_normal=(1.0, 0.0, 0.0),
+        sine_amplitude=(0.3,) * 7,
+    ),
+    _erd_arm(
+        "z1",
+        "Unitree Z1, 6-DOF, gripper locked (example-robot-data)",
+        "robots/z1_description/urdf/z1.urdf",
+        "gripperMover",
+        (0.0, 1.2, -1.2, 0.0, 0.0, 0.0),
+        circle_radius=0.08,
+        circle_normal=(1.0, 0.0, 0.0),
+        sine_amplitude=(0.2,) * 6,
+        locked_joints=("jointGripper",),
+        locked_values=(0.0,),
+    ),
+    _erd_arm(
+        "so101",
+        "SO-ARM101 (LeRobot), 5-DOF, gripper locked (example-robot-data)",
+        "robots/so_arm_description/urdf/so101.urdf",
+        "gripper_frame_link",
+        (0.0, -0.5, 0.5, 0.5, 0.0),
+        circle_radius=0.04,
+        circle_normal=(1.0, 0.0, 0.0),
+        sine_amplitude=(0.2,) * 5,
+        locked_joints=("gripper",),
+        locked_values=(0.0,),
+    ),
+)
+
+
 ARMS: dict[str, ArmSpec] = {
     spec.name: spec
     for spec in (
@@ -67,6 +244,7 @@ ARMS: dict[str, ArmSpec] = {
             task="planar",
             home=(np.pi / 4, np.pi / 2),
         ),
+        *ERD_ARMS,
     )
 }
 
@@ -79,11 +257,75 @@ def arm_spec(name: str) -> ArmSpec:
         raise UnknownRobot(name, ARMS) from None
 
 
+@functools.cache
+def erd_share_dir() -> Path:
+    """The ``share`` folder holding ``example-robot-data/``: the package directory of its URIs.
+
+    Found from the installed distribution's file list, so it works for any install prefix.
+    Raises RobotLoadError when example-robot-data is not installed.
+    """
+    try:
+        dist = importlib.metadata.distribution(ERD)
+    except importlib.metadata.PackageNotFoundError:
+        raise RobotLoadError(
+            f"the {ERD} arms need the {ERD} package, which is not installed: "
+            f"python -m pip install {ERD}"
+        ) from None
+    for file in dist.files or ():
+        parts = file.parts
+        for i in range(len(parts) - 2):
+            if parts[i : i + 3] == ("share", ERD, "robots"):
+                share = Path(dist.locate_file(Path(*parts[: i + 1])))
+                if (share / ERD / "robots").is_dir():
+                    return share
+    raise RobotLoadError(
+        f"the installed {ERD} distribution (version {dist.version}) lists no "
+        f"share/{ERD}/robots folder; reinstall it: python -m pip install --force-reinstall {ERD}"
+    )
+
+
 def urdf_path(spec: ArmSpec) -> Path:
     """Where the URDF of a catalogued arm is on this machine."""
+    if spec.source == ERD:
+        path = erd_share_dir() / ERD / spec.urdf
+        if not path.is_file():
+            raise RobotLoadError(
+                f"arm {spec.name!r}: {ERD} has no {spec.urdf!r} (looked in {path.parent}); "
+                f"this catalogue was written for {ERD} 6"
+            )
+        return path
+    if spec.source != "shipped":
+        raise RobotLoadError(
+            f"arm {spec.name!r} has unknown source {spec.source!r}; valid: {', '.join(SOURCES)}"
+        )
     return shipped_urdf_dir() / spec.urdf
 
 
 def package_dirs(spec: ArmSpec) -> list[Path]:
-    """Package directories for the ``package://`` URIs of a catalogued arm."""
+    """Package directories for the ``package://`` URIs of a catalogued arm.
+
+    For example-robot-data, ``package://example-robot-data/robots/...`` resolves in the
+    ``share`` folder that holds ``example-robot-data/``.
+    """
+    if spec.source == ERD:
+        return [erd_share_dir()]
     return []
+
+
+def arm_dof(spec: ArmSpec) -> int:
+    """Degrees of freedom after locking: stored in ``extra["dof"]``, else the home's length."""
+    if "dof" in spec.extra:
+        return int(spec.extra["dof"])
+    if spec.home is not None:
+        return len(spec.home)
+    from stack.robot import load_robot
+
+    return load_robot(spec.name).nv
+
+
+def list_arms() -> list[tuple[str, int, str, str]]:
+    """(name, DOF after locking, end-effector frame, description) of every catalogued arm.
+
+    Reads the catalogue only (no model is loaded); the tests check the DOF against the models.
+    """
+    return [(s.name, arm_dof(s), s.ee_frame, s.description) for s in ARMS.values()]

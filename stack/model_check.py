@@ -1,8 +1,14 @@
 """Plain-words checks of a robot description, run at load time.
 
-Each finding is a :class:`Finding` with a level (``"warning"`` or ``"error"``) and a message a
-user can act on. Checks: links whose zero mass makes M singular, joints without effort limits,
-mesh URIs that resolve to no file, and a planar arm whose joint axes are parallel to gravity.
+Each finding is a :class:`Finding` with a level (``"info"``, ``"warning"`` or ``"error"``) and a
+message a user can act on. :func:`check_model` returns the warnings and errors of
+
+* the Pinocchio model: joints that move no mass (M singular), and a planar arm whose joint
+  axes are parallel to gravity;
+* the URDF text (:mod:`stack.urdf_inspect`, one place for each rule): mimic joints, moved
+  links without mass, joints without effort limits, and mesh URIs that resolve to no file.
+  URDF findings about joints that are not in the model (locked out) are left out, and a
+  massless link is not reported again when its joint is already reported as moving no mass.
 """
 
 from __future__ import annotations
@@ -16,7 +22,7 @@ import pinocchio as pin
 
 
 class Finding(NamedTuple):
-    level: str  # "warning" or "error"
+    level: str  # "info", "warning" or "error"
     message: str
 
     def __str__(self) -> str:
@@ -71,7 +77,7 @@ def revolute_axes_world(model: pin.Model, q: np.ndarray) -> np.ndarray:
     Read from the angular rows of the world-frame joint Jacobian (a revolute column's angular
     part is its unit axis); prismatic columns, with zero angular part, are left out.
     """
-    J = pin.computeJointJacobians(model, model.createData(), q)
+    J = pin.computeJointJacobians(model, model.createData(), q).reshape(6, model.nv)  # nv = 1: 1-D
     angular = J[3:, :].T
     return angular[np.linalg.norm(angular, axis=1) > 0.5]
 
@@ -79,11 +85,15 @@ def revolute_axes_world(model: pin.Model, q: np.ndarray) -> np.ndarray:
 def check_model(
     model: pin.Model, urdf_xml: str, urdf_dir: Path, package_dirs: list[Path]
 ) -> list[Finding]:
-    """Run every check on a built model and its URDF text; return the findings."""
+    """Run every check on a built model and its URDF text; return the warnings and errors."""
+    from stack.urdf_inspect import inspect_items  # imports this module
+
     findings: list[Finding] = []
     subtree = _subtree_mass(model)
+    massless_joints = set()
     for j in range(1, model.njoints):
         if subtree[j] <= 0.0:
+            massless_joints.add(model.names[j])
             findings.append(
                 Finding(
                     "warning",
@@ -91,16 +101,17 @@ def check_model(
                     "mass), so the mass matrix M is singular and forward dynamics is undefined",
                 )
             )
-    names = list(model.names)[1:]
-    for j, name in enumerate(names, start=1):
-        idx, nv = model.joints[j].idx_v, model.joints[j].nv
-        effort = model.effortLimit[idx : idx + nv]
-        if nv and (np.any(effort <= 0) or not np.all(np.isfinite(effort))):
-            findings.append(
-                Finding("warning", f"joint {name!r} has no effort limit: torques will not saturate")
-            )
-    for uri in unresolved_meshes(urdf_xml, urdf_dir, package_dirs):
-        findings.append(Finding("error", f"mesh {uri!r} resolves to no file"))
+    model_joints = set(list(model.names)[1:])
+    for item in inspect_items(urdf_xml, urdf_dir, package_dirs):
+        if item.finding.level == "info":
+            continue
+        if item.rule in ("mimic", "effort") and item.joint not in model_joints:
+            continue  # locked out of the model
+        if item.rule == "inertial" and (
+            item.joint not in model_joints or item.joint in massless_joints
+        ):
+            continue  # locked out, or already reported as moving no mass
+        findings.append(item.finding)
     axes = revolute_axes_world(model, pin.neutral(model))
     gravity = model.gravity.linear
     if len(axes) >= 2 and np.linalg.norm(gravity) > 0:

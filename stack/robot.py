@@ -114,7 +114,10 @@ class Robot:
         """Index of frame ``name``; raises FrameNotFound listing the valid frames."""
         if not self.model.existFrame(name):
             raise FrameNotFound(name, self.frame_names)
-        return self.model.getFrameId(name)
+        try:
+            return self.model.getFrameId(name)
+        except ValueError:  # both a joint frame and a body frame share the name (Pinocchio ≥ 4)
+            return self.model.getFrameId(name, pin.FrameType.BODY)
 
     def __repr__(self) -> str:
         return (
