@@ -99,18 +99,20 @@ def saturate(tau: np.ndarray, limit: np.ndarray | None) -> np.ndarray:
 
 
 class NullSpacePosture:
-    """A joint-space posture torque τ0 = Kp (q_home − q) − Kd v projected by Nᵀ = I − Jᵀ J̄ᵀ.
+    """Posture torque τ0 = M (Kp (q_home − q) − Kd v), projected by Nᵀ = I − Jᵀ J̄ᵀ.
 
     J̄ = M⁻¹ Jᵀ Λ is the dynamically consistent generalised inverse, so the projected torque
     produces no task-space acceleration: it shapes only the self-motion of a redundant arm.
+    τ0 is an acceleration scaled by M, so Kp [1/s²] and Kd [1/s] mean the same on every arm
+    (a light wrist and a heavy shoulder settle alike, and explicit integrators stay stable).
     """
 
     def __init__(self, q_home: np.ndarray, kp: np.ndarray, kd: np.ndarray, model: pin.Model):
         self.q_home, self.kp, self.kd, self.model = q_home, kp, kd, model
 
-    def torque(self, q, v, J, Jbar_T) -> np.ndarray:
+    def torque(self, q, v, J, Jbar_T, M) -> np.ndarray:
         e = pin.difference(self.model, q, self.q_home)
-        tau0 = self.kp @ e - self.kd @ v
+        tau0 = M @ (self.kp @ e - self.kd @ v)
         return tau0 - J.T @ (Jbar_T @ tau0)
 
 

@@ -13,9 +13,9 @@ With e = x_d − x, ė = ẋ_d − J v, Λ = (J M⁻¹ Jᵀ)⁻¹ (damped near s
 
 Redundant arms (m < nv) add a posture torque projected by Nᵀ = I − Jᵀ J̄ᵀ (dynamically
 consistent: no task-space acceleration), pulling towards ``q_home`` with gains
-``kp_posture``, ``kd_posture`` [N·m/rad, N·m·s/rad]. Near a singular configuration Λ and J⁺
-are damped, so torques stay bounded; the task error then grows along the lost direction
-instead of the torque.
+``kp_posture``, ``kd_posture`` [1/s², 1/s] (an acceleration, scaled by M). Near a singular
+configuration Λ and J⁺ are damped, so torques stay bounded; the task error then grows along
+the lost direction instead of the torque.
 """
 
 from __future__ import annotations
@@ -49,20 +49,20 @@ class TaskController(Controller):
             self.posture = NullSpacePosture(robot.home.copy(), kp_n, kd_n, robot.model)
 
     def _dynamics(self, q, v, J):
-        """M⁻¹Jᵀ, Λ, J̄ᵀ and n at (q, v) (needs the kinematics already on self.data)."""
+        """M, Λ, J̄ᵀ and n at (q, v)."""
         M = pin.crba(self.model, self.data, q)
         M = np.triu(M) + np.triu(M, 1).T
         n = pin.nonLinearEffects(self.model, self.data, q, v)
         Minv_Jt = np.linalg.solve(M, J.T)
         Lambda = damped_inverse_spd(J @ Minv_Jt)
-        return Lambda, (Minv_Jt @ Lambda).T, n
+        return M, Lambda, (Minv_Jt @ Lambda).T, n
 
-    def _posture(self, q, v, J, Jbar_T=None):
+    def _posture(self, q, v, J, M=None, Jbar_T=None):
         if self.posture is None:
             return 0.0
         if Jbar_T is None:
-            _, Jbar_T, _ = self._dynamics(q, v, J)
-        return self.posture.torque(q, v, J, Jbar_T)
+            M, _, Jbar_T, _ = self._dynamics(q, v, J)
+        return self.posture.torque(q, v, J, Jbar_T, M)
 
 
 class TaskFeedForward(TaskController):
@@ -73,7 +73,7 @@ class TaskFeedForward(TaskController):
 
     def compute(self, t, q, v, ref: Reference) -> np.ndarray:
         st = self.task.evaluate(self.model, self.data, ref.q, ref.v)
-        Lambda, Jbar_T, n = self._dynamics(ref.q, ref.v, st.J)
+        _, Lambda, Jbar_T, n = self._dynamics(ref.q, ref.v, st.J)
         return st.J.T @ (Lambda @ (ref.ddx - st.dJ_v) + Jbar_T @ n)
 
 
@@ -90,10 +90,10 @@ class OperationalSpace(TaskController):
 
     def compute(self, t, q, v, ref: Reference) -> np.ndarray:
         st = self.task.evaluate(self.model, self.data, q, v)
-        Lambda, Jbar_T, n = self._dynamics(q, v, st.J)
+        M, Lambda, Jbar_T, n = self._dynamics(q, v, st.J)
         a_x = ref.ddx + self.kd @ (ref.dx - st.dx) + self.kp @ (ref.x - st.x) - st.dJ_v
         tau = st.J.T @ (Lambda @ a_x + Jbar_T @ n)
-        return tau + self._posture(q, v, st.J, Jbar_T)
+        return tau + self._posture(q, v, st.J, M, Jbar_T)
 
 
 class TaskPDGravity(TaskController):

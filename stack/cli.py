@@ -1,0 +1,378 @@
+"""Argument parsing and the main job of ``scripts/track.py``.
+
+Exit status: 0 on success, 2 for a user's mistake (one line on stderr naming the problem and
+the valid choices, no traceback), 1 when the run diverges (time and cause printed, the partial
+log saved).
+"""
+
+from __future__ import annotations
+
+import argparse
+import datetime as _dt
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+
+from stack import catalogue
+from stack.controllers import CONTROLLERS, DESCRIPTIONS, gain_flags
+from stack.errors import InvalidArgument, StackError
+from stack.presets import PRESET_HELP, PRESETS, preset
+from stack.scenario import TRAJECTORIES, TRAJECTORY_HELP, Scenario, run
+from stack.sim.integrators import INTEGRATORS
+
+EXIT_OK, EXIT_DIVERGED, EXIT_USAGE = 0, 1, 2
+
+
+class OneLineParser(argparse.ArgumentParser):
+    """argparse that reports a usage mistake as one line and exits 2."""
+
+    def error(self, message: str):
+        self.exit(EXIT_USAGE, f"{self.prog}: error: {message} (see --help)\n")
+
+
+def parse_numbers(text: str) -> float | list[float]:
+    """'4' → 4.0; '4,8' or '4 8' → [4.0, 8.0]; raises InvalidArgument naming the text."""
+    parts = [p for p in text.replace(",", " ").split() if p]
+    try:
+        values = [float(p) for p in parts]
+    except ValueError:
+        raise InvalidArgument(
+            f"malformed number(s) {text!r}: give a value or a comma list"
+        ) from None
+    if not values:
+        raise InvalidArgument("empty number list")
+    return values[0] if len(values) == 1 else values
+
+
+def parse_param(text: str) -> tuple[str, object]:
+    key, sep, value = text.partition("=")
+    if not sep or not key:
+        raise InvalidArgument(f"--param takes KEY=VALUE, got {text!r}")
+    return key.strip(), parse_numbers(value)
+
+
+def build_parser(prog: str = "track.py") -> argparse.ArgumentParser:
+    p = OneLineParser(
+        prog=prog,
+        description="Track a joint-space or task-space trajectory with one controller of the "
+        "ladder, print a summary and write log.csv, summary.json and plots.",
+        formatter_class=argparse.ArgumentDefaultsHelpFormatter,
+        argument_default=None,
+    )
+    arm = p.add_argument_group("arm")
+    which = arm.add_mutually_exclusive_group()
+    which.add_argument(
+        "--robot", metavar="NAME", help="catalogued arm (default two_link; see --list-robots)"
+    )
+    which.add_argument("--urdf", metavar="PATH", help="any URDF file instead of a catalogued arm")
+    arm.add_argument(
+        "--package-dir",
+        metavar="DIR",
+        action="append",
+        help="folder holding the packages of package:// mesh URIs (repeatable)",
+    )
+    arm.add_argument("--ee", metavar="FRAME", help="end-effector frame (default: the arm's)")
+    arm.add_argument(
+        "--lock",
+        metavar="JOINT",
+        action="append",
+        help="joint to lock out of the model (repeatable)",
+    )
+    arm.add_argument("--list-robots", action="store_true", help="list the catalogued arms and exit")
+
+    ctrl = p.add_argument_group("control")
+    ctrl.add_argument(
+        "--space", choices=("joint", "task"), help="track in joint or task space (default task)"
+    )
+    ctrl.add_argument(
+        "--controller",
+        metavar="NAME",
+        help="control law (default: operational-space for task, computed-torque for joint; see --list-controllers)",
+    )
+    ctrl.add_argument(
+        "--list-controllers", action="store_true", help="list the controllers and exit"
+    )
+    ctrl.add_argument(
+        "--kp",
+        metavar="K",
+        help="proportional gain: a scalar or one value per axis, e.g. 4 or 4,8 [1/s² for computed torque, N/m or N·m/rad for PD laws, 1/s for kinematic]",
+    )
+    ctrl.add_argument(
+        "--kd", metavar="K", help="derivative gain, scalar or per axis [1/s, N·s/m or N·m·s/rad]"
+    )
+    ctrl.add_argument(
+        "--ki", metavar="K", help="integral gain, scalar or per axis [1/s³, N/(m·s), N·m/(rad·s)]"
+    )
+    ctrl.add_argument(
+        "--anti-windup",
+        choices=("none", "clamp", "back-calculation"),
+        help="integral anti-windup for the PID laws (default none, as in the report)",
+    )
+
+    ref = p.add_argument_group("reference")
+    ref.add_argument(
+        "--trajectory",
+        metavar="NAME",
+        help="reference trajectory (default: the report's circle for task, its sine for joint; see --list-trajectories)",
+    )
+    ref.add_argument(
+        "--param",
+        metavar="KEY=VALUE",
+        action="append",
+        help="a trajectory parameter, e.g. radius=0.2 or goal=0.5,1.0 (repeatable)",
+    )
+    ref.add_argument(
+        "--list-trajectories",
+        action="store_true",
+        help="list the trajectories with their parameters and exit",
+    )
+    ref.add_argument(
+        "--elbow",
+        type=int,
+        choices=(1, -1),
+        help="IK elbow for the 2-link arms: +1 (sin θ2 ≥ 0, the report's) or -1",
+    )
+
+    sim = p.add_argument_group("simulation")
+    sim.add_argument(
+        "--q0",
+        metavar="Q",
+        help="initial joint positions [rad], comma list, or 'ref' (the reference at t = 0)",
+    )
+    sim.add_argument(
+        "--v0", metavar="V", help="initial joint velocities [rad/s], comma list, or 'ref'"
+    )
+    sim.add_argument("--duration", type=float, metavar="S", help="run length [s] (default 30)")
+    sim.add_argument(
+        "--dt", type=float, metavar="S", help="control and integration step [s] (default 0.01)"
+    )
+    sim.add_argument(
+        "--integrator",
+        choices=INTEGRATORS,
+        help="integration scheme (default rk4; 'report' is the report's own)",
+    )
+    sim.add_argument(
+        "--gravity",
+        action=argparse.BooleanOptionalAction,
+        help="gravity 9.81 m/s² along −z (default on)",
+    )
+    sim.add_argument(
+        "--friction",
+        nargs=2,
+        metavar=("B", "C"),
+        help="plant friction unknown to the controller: viscous B [N·m·s/rad] and Coulomb C [N·m], scalars or comma lists",
+    )
+    sim.add_argument(
+        "--torque-limit",
+        metavar="TAU",
+        help="'urdf' (the effort limits, default), 'none', or limits [N·m], scalar or comma list",
+    )
+    sim.add_argument(
+        "--mismatch",
+        nargs=2,
+        metavar=("MASS_SCALE", "PAYLOAD"),
+        help="plant model error: scale of every link's mass (or comma list per link) and a payload [kg] at the end effector",
+    )
+    sim.add_argument(
+        "--position-limits",
+        action=argparse.BooleanOptionalAction,
+        help="stop joints at their URDF position limits (default off)",
+    )
+    sim.add_argument(
+        "--seed",
+        type=int,
+        metavar="N",
+        help="seed of any randomness (IK restarts); recorded in summary.json (default 0)",
+    )
+
+    out = p.add_argument_group("output")
+    out.add_argument(
+        "--preset",
+        metavar="NAME",
+        help="one of the report's experiments, report-e1 … report-e12 (flags given beside it override it)",
+    )
+    out.add_argument("--list-presets", action="store_true", help="list the presets and exit")
+    out.add_argument(
+        "--out", metavar="DIR", help="output folder (default: a new folder under runs/)"
+    )
+    out.add_argument("--no-plot", action="store_true", help="write no PNG plots")
+    out.add_argument("--quiet", action="store_true", help="print nothing but errors")
+    return p
+
+
+def _listing(args) -> str | None:
+    if args.list_controllers:
+        return "\n".join(
+            f"{name:18s} {DESCRIPTIONS[name]}; gains: {', '.join(gain_flags(name)) or 'none'}"
+            for name in CONTROLLERS
+        )
+    if args.list_presets:
+        return "\n".join(f"{name:11s} {PRESET_HELP[name]}" for name in PRESETS)
+    if args.list_trajectories:
+        lines = []
+        for name, (space, params) in TRAJECTORIES.items():
+            keys = ", ".join(params) or "no parameters"
+            lines.append(f"{name:14s} [{space}] {TRAJECTORY_HELP[name]} ({keys})")
+        return "\n".join(lines)
+    if args.list_robots:
+        return "\n".join(
+            f"{name:14s} {nv} DOF, end effector {ee!r}: {description}"
+            for name, nv, ee, description in catalogue.list_arms()
+        )
+    return None
+
+
+def scenario_from_args(args) -> Scenario:
+    """A preset (or the defaults) with every flag the user gave applied on top."""
+    base = preset(args.preset) if args.preset else Scenario()
+    changes: dict = {}
+    if args.robot or args.urdf:
+        changes["robot"] = args.robot or args.urdf
+    if args.package_dir:
+        changes["package_dirs"] = tuple(args.package_dir)
+    if args.lock:
+        changes["lock"] = tuple(args.lock)
+    for name in (
+        "ee",
+        "space",
+        "controller",
+        "trajectory",
+        "anti_windup",
+        "duration",
+        "dt",
+        "integrator",
+        "gravity",
+        "seed",
+        "elbow",
+        "position_limits",
+    ):
+        value = getattr(args, name)
+        if value is not None:
+            changes[name] = value
+    for name in ("kp", "kd", "ki"):
+        if getattr(args, name) is not None:
+            changes[name] = parse_numbers(getattr(args, name))
+    if args.param:
+        changes["params"] = {**base.params, **dict(parse_param(p) for p in args.param)}
+    for name in ("q0", "v0"):
+        text = getattr(args, name)
+        if text is not None:
+            changes[name] = (
+                "ref" if text.strip() == "ref" else np.atleast_1d(parse_numbers(text)).tolist()
+            )
+            if name == "q0":
+                changes["q0_offset"] = 0.0
+    if args.friction:
+        changes["friction"] = tuple(parse_numbers(x) for x in args.friction)
+    if args.torque_limit is not None:
+        text = args.torque_limit.strip()
+        changes["torque_limit"] = text if text in ("urdf", "none") else parse_numbers(text)
+    if args.mismatch:
+        changes["mass_scale"] = parse_numbers(args.mismatch[0])
+        changes["payload"] = parse_numbers(args.mismatch[1])
+        if isinstance(changes["payload"], list):
+            raise InvalidArgument("the payload is one mass [kg]")
+    if "robot" in changes and not args.preset:
+        pass
+    return base.replace(**changes)
+
+
+def default_out_dir(scenario: Scenario, root: Path = Path("runs")) -> Path:
+    """A new folder per run under ``runs/``: never an earlier run's."""
+    stamp = _dt.datetime.now().strftime("%Y%m%d-%H%M%S")
+    label = (
+        scenario.preset
+        or f"{Path(str(scenario.robot)).stem}-{scenario.controller or scenario.space}"
+    )
+    candidate = root / f"{stamp}-{label}"
+    n = 1
+    while candidate.exists():
+        n += 1
+        candidate = root / f"{stamp}-{label}-{n}"
+    return candidate
+
+
+class Progress:
+    """A one-line progress bar on stderr, only when it is a terminal and the run is long."""
+
+    def __init__(self, enabled: bool):
+        self.enabled = enabled and sys.stderr.isatty()
+
+    def __call__(self, k: int, n: int) -> None:
+        if self.enabled and n > 20000:
+            width = 30
+            done = int(width * k / n)
+            sys.stderr.write(f"\r[{'#' * done}{'.' * (width - done)}] {100 * k / n:5.1f} %")
+            sys.stderr.flush()
+
+    def close(self) -> None:
+        if self.enabled:
+            sys.stderr.write("\r" + " " * 45 + "\r")
+
+
+def format_summary(log, setup, out_dir: Path) -> str:
+    m = log.metrics()
+    s = setup.scenario
+    lines = [
+        f"{setup.robot.name} · {setup.settings['controller_repr']} · {setup.settings['trajectory']} · "
+        f"{s.integrator}, dt = {s.dt:g} s, {log.t[-1] if len(log.t) else 0:g} s, "
+        f"g {'on' if s.gravity else 'off'}"
+    ]
+    if "task" in m:
+        e = m["task"]
+        lines.append(
+            f"task error  [mm]:  rms {e['rms'] * 1e3:.4g}  max {e['max'] * 1e3:.4g}  "
+            f"final {e['final'] * 1e3:.4g}"
+        )
+    e = m["joint"]
+    lines.append(
+        f"joint error [rad]: rms {e['rms']:.4g}  max {e['max']:.4g}  final {e['final']:.4g}"
+    )
+    sim_time = float(log.t[-1]) if len(log.t) else 0.0
+    rtf = sim_time / log.wall_time if log.wall_time > 0 else float("inf")
+    lines.append(
+        f"steps {len(log.t)} · wall {log.wall_time:.3g} s · real-time factor {rtf:.3g}× · "
+        f"saturated {m['saturated_time']:g} s"
+    )
+    lines.append(f"outputs: {out_dir}")
+    return "\n".join(lines)
+
+
+def main(argv: list[str] | None = None, prog: str = "track.py") -> int:
+    parser = build_parser(prog)
+    args = parser.parse_args(argv)
+    try:
+        listing = _listing(args)
+        if listing is not None:
+            print(listing)
+            return EXIT_OK
+        scenario = scenario_from_args(args)
+        progress = Progress(not args.quiet)
+        started = time.perf_counter()
+        log, setup = run(scenario, progress=progress)
+        progress.close()
+    except StackError as exc:
+        print(f"{prog}: error: {exc}", file=sys.stderr)
+        return EXIT_USAGE
+    out_dir = Path(args.out) if args.out else default_out_dir(scenario)
+    log.save(out_dir)
+    if not args.no_plot and len(log.t) > 1:
+        from stack.plots import plot_run
+
+        plot_run(log, out_dir)
+    if not args.quiet:
+        for finding in setup.robot.findings:
+            print(f"model check: {finding}")
+        print(format_summary(log, setup, out_dir))
+        del started
+    if log.diverged:
+        d = log.divergence
+        print(
+            f"{prog}: run diverged at t = {d['time']:.6g} s: {d['cause']}; partial log in "
+            f"{out_dir}",
+            file=sys.stderr,
+        )
+        return EXIT_DIVERGED
+    return EXIT_OK
