@@ -1,0 +1,188 @@
+"""scripts/track.py: outputs, presets, overrides, exit statuses and one-line errors."""
+
+import json
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from stack.cli import main
+from stack.log import load_csv
+from stack.presets import PRESETS
+
+ROOT = Path(__file__).resolve().parents[1]
+SCRIPT = ROOT / "scripts" / "track.py"
+
+
+def track(*args, cwd=None):
+    return subprocess.run(
+        [sys.executable, str(SCRIPT), *args], capture_output=True, text=True, cwd=cwd, timeout=120
+    )
+
+
+@pytest.fixture(scope="module")
+def task_run(tmp_path_factory):
+    out = tmp_path_factory.mktemp("task")
+    result = track("--space", "task", "--out", str(out))
+    return result, out
+
+
+def test_main_job_prints_summary_and_writes_outputs(task_run):
+    result, out = task_run
+    assert result.returncode == 0, result.stderr
+    assert "task error  [mm]" in result.stdout and "real-time factor" in result.stdout
+    for name in ("log.csv", "log.npz", "summary.json", "joints.png", "joint_errors.png",
+                 "torques.png", "task_path.png", "task_errors.png"):
+        path = out / name
+        assert path.is_file() and path.stat().st_size > 1000, name
+    assert (out / "task_path.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+
+
+def test_main_job_tracks_the_circle(task_run):
+    # operational space, Kp = Kd = 4 (critically damped, time constant 0.5 s) from 0.49 m off
+    # the circle: after 30 s (60 time constants) only the zero-order-hold error of dt = 10 ms
+    # remains, a few mm; the RMS over the run is dominated by the 2-3 s transient.
+    summary = json.loads((task_run[1] / "summary.json").read_text())
+    task = summary["metrics"]["task"]
+    assert task["max"] == pytest.approx(0.4879, abs=1e-3)  # the initial offset
+    assert task["final"] < 5e-3
+    assert 0.03 < task["rms"] < 0.1
+    s = summary["settings"]
+    assert (s["robot"], s["controller"], s["integrator"], s["dt"]) == (
+        "two_link", "operational-space", "rk4", 0.01)
+    assert s["gains"] == {"kp": [4.0, 4.0], "kd": [4.0, 4.0]}
+    assert s["initial_state"]["q0"] == pytest.approx([-np.pi / 4, np.pi / 3])
+
+
+def test_log_csv_contract(task_run):
+    out = task_run[1]
+    header = (out / "log.csv").read_text().splitlines()[0]
+    assert header == ("t,q1,q2,v1,v2,tau1,tau2,tau_cmd1,tau_cmd2,q_ref1,q_ref2,"
+                      "x1,x2,x_ref1,x_ref2")
+    columns = load_csv(out / "log.csv")
+    npz = np.load(out / "log.npz")
+    assert len(columns["t"]) == 3001
+    np.testing.assert_array_equal(columns["q1"], npz["q"][:, 0])  # full precision round trip
+    np.testing.assert_array_equal(columns["x_ref2"], npz["x_ref"][:, 1])
+    np.testing.assert_allclose(columns["t"], np.arange(3001) * 0.01, atol=1e-12)
+
+
+def test_joint_space_run(tmp_path):
+    assert main(["--space", "joint", "--out", str(tmp_path), "--no-plot", "--quiet"]) == 0
+    summary = json.loads((tmp_path / "summary.json").read_text())
+    assert summary["settings"]["controller"] == "computed-torque"
+    assert summary["settings"]["trajectory"] == "report-sine"
+    assert "task" not in summary["metrics"]
+    assert summary["metrics"]["joint"]["final"] < 0.03  # ZOH error of Kp = 4 at dt = 10 ms
+    assert not list(tmp_path.glob("*.png"))  # --no-plot
+
+
+@pytest.mark.parametrize("name", sorted(PRESETS))
+def test_every_preset_runs_end_to_end(tmp_path, name):
+    assert main(["--preset", name, "--out", str(tmp_path), "--no-plot", "--quiet"]) == 0
+    summary = json.loads((tmp_path / "summary.json").read_text())
+    s = summary["settings"]
+    assert s["preset"] == name and s["integrator"] == "report" and s["torque_limit"] is None
+    m = summary["metrics"]
+    tracked = m["task"] if "task" in m else m["joint"]
+    assert np.isfinite(tracked["rms"]) and not m["diverged"]
+    # every preset except the open-loop ones (E1: constant offset, E5/E9: drift) converges
+    # below 2 cm (or 0.02 rad); the bounds per experiment are in tests/test_presets.py
+    if name not in ("report-e1", "report-e5", "report-e9", "report-e11"):
+        assert tracked["final"] < 0.02
+
+
+def test_flags_override_presets(tmp_path):
+    code = main(["--preset", "report-e6", "--kp", "9", "--kd", "6", "--duration", "2",
+                 "--integrator", "rk4", "--out", str(tmp_path), "--no-plot", "--quiet"])
+    assert code == 0
+    s = json.loads((tmp_path / "summary.json").read_text())["settings"]
+    assert s["gains"] == {"kp": [9.0, 9.0], "kd": [6.0, 6.0]}
+    assert (s["duration"], s["integrator"], s["preset"]) == (2.0, "rk4", "report-e6")
+    assert s["initial_state"]["q0"] == pytest.approx([0, np.pi / 12])  # the preset's, kept
+
+
+def test_per_axis_gains_and_friction_and_mismatch(tmp_path):
+    code = main(["--space", "joint", "--kp", "4,9", "--kd", "4,6", "--friction", "0.5", "0",
+                 "--mismatch", "1.2", "0.5", "--duration", "1", "--out", str(tmp_path),
+                 "--no-plot", "--quiet"])
+    assert code == 0
+    s = json.loads((tmp_path / "summary.json").read_text())["settings"]
+    assert s["gains"] == {"kp": [4.0, 9.0], "kd": [4.0, 6.0]}
+    assert s["friction"] == {"b": [0.5, 0.5], "c": [0.0, 0.0]}
+    assert s["mismatch"] == {"mass_scale": 1.2, "payload": 0.5}
+
+
+def test_default_out_dir_never_overwrites(tmp_path):
+    for _ in range(2):
+        result = track("--space", "joint", "--duration", "0.5", "--no-plot", "--quiet", cwd=tmp_path)
+        assert result.returncode == 0, result.stderr
+    runs = sorted((tmp_path / "runs").iterdir())
+    assert len(runs) == 2 and all((r / "summary.json").is_file() for r in runs)
+
+
+@pytest.mark.parametrize(
+    "args, words",
+    [
+        (["--robot", "ur55"], ["unknown robot 'ur55'", "two_link"]),
+        (["--ee", "hand"], ["unknown frame 'hand'", "tip"]),
+        (["--controller", "pidd"], ["unknown controller 'pidd'", "pid-gravity"]),
+        (["--preset", "report-e13"], ["unknown preset 'report-e13'", "report-e12"]),
+        (["--trajectory", "spiral"], ["unknown trajectory 'spiral'", "circle"]),
+        (["--kp", "four"], ["malformed number"]),
+        (["--kp", "-4"], ["gain kp must be positive"]),
+        (["--kp", "1,2,3"], ["gain kp has 3 values, expected 1 or 2"]),
+        (["--q0", "0.1,0.2,0.3"], ["q0 has shape (3,), expected (2,)"]),
+        (["--trajectory", "circle", "--param", "radius=2"], ["unreachable", "reachable radii"]),
+        (["--urdf", "/nonexistent/arm.urdf"], ["does not exist"]),
+        (["--space", "joint", "--ki", "1"], ["takes kp, kd; ki given"]),
+        (["--integrator", "euler"], ["invalid choice", "rk4"]),
+        (["--dt", "-0.01"], ["dt must be a positive"]),
+        (["--trajectory", "circle", "--param", "size=2"], ["no parameter size", "radius"]),
+    ],
+)
+def test_user_mistakes_exit_2_with_one_line(args, words, tmp_path):
+    result = track(*args, "--out", str(tmp_path / "o"), "--no-plot")
+    assert result.returncode == 2, (result.stdout, result.stderr)
+    lines = result.stderr.strip().splitlines()
+    assert len(lines) == 1, result.stderr
+    assert "Traceback" not in result.stderr
+    for word in words:
+        assert word in lines[0], lines[0]
+
+
+def test_malformed_urdf_exits_2(tmp_path):
+    bad = tmp_path / "bad.urdf"
+    bad.write_text("<robot name='x'><link name='a'>")
+    result = track("--urdf", str(bad), "--no-plot")
+    assert result.returncode == 2 and "not well-formed XML" in result.stderr
+
+
+def test_diverging_run_exits_1_and_keeps_partial_log(tmp_path):
+    # computed torque with kd·dt = 100 > 2: explicit integration of the error dynamics blows up
+    result = track("--space", "joint", "--kd", "10000", "--torque-limit", "none",
+                   "--out", str(tmp_path), "--no-plot")
+    assert result.returncode == 1
+    assert "diverged at t = " in result.stderr and "Traceback" not in result.stderr
+    summary = json.loads((tmp_path / "summary.json").read_text())
+    assert summary["metrics"]["diverged"] is True
+    t_div = summary["divergence"]["time"]
+    rows = load_csv(tmp_path / "log.csv")
+    assert 0 < len(rows["t"]) < 3001
+    assert rows["t"][-1] <= t_div + 1e-12
+    assert np.all(np.isfinite(rows["q1"]))
+
+
+def test_listings():
+    for flag, word in (("--list-controllers", "backstepping"), ("--list-presets", "report-e12"),
+                       ("--list-trajectories", "report-circle"), ("--list-robots", "panda")):
+        result = track(flag)
+        assert result.returncode == 0 and word in result.stdout
+
+
+def test_help_documents_units_and_defaults():
+    text = track("--help").stdout
+    for phrase in ("--torque-limit", "[N·m]", "--dt", "[s]", "--mismatch", "--preset"):
+        assert phrase in text
