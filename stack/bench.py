@@ -1,0 +1,284 @@
+"""Benchmarks: the project's cost against the bare Pinocchio floor, measured in one run.
+
+Every figure is quoted with its floor and their ratio, measured in the same process, because
+the machines are shared and noisy; each timing is the best of ``repeats`` batches (the least
+disturbed). Nothing here is a test: ``scripts/bench.py`` prints the table (and writes JSON).
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import platform
+import time
+import tracemalloc
+from collections.abc import Callable
+
+import numpy as np
+import pinocchio as pin
+
+from stack.batch import BatchPlant, make_batch_controller, simulate_batch
+from stack.controllers import CONTROLLERS, Reference, make_controller
+from stack.presets import preset
+from stack.robot import load_robot
+from stack.scenario import Scenario, build
+from stack.sim import simulate
+from stack.task_space import LWA, TaskSpace
+
+
+def best_time(f: Callable[[], object], number: int, repeats: int = 5) -> float:
+    """Best per-call time [µs] of ``f`` over ``repeats`` batches of ``number`` calls."""
+    f()
+    best = np.inf
+    for _ in range(repeats):
+        start = time.perf_counter()
+        for _ in range(number):
+            f()
+        best = min(best, (time.perf_counter() - start) / number)
+    return best * 1e6
+
+
+def _floor_calls(name: str, robot, task: TaskSpace, q, v, ref: Reference):
+    """The Pinocchio calls controller ``name`` needs, bare (no Python arithmetic)."""
+    m, d = robot.model, robot.model.createData()
+    zero = np.zeros(robot.nv)
+    fid = task.frame_id
+
+    def kinematics(qq, vv):
+        pin.forwardKinematics(m, d, qq, vv, zero)
+        pin.computeFrameJacobian(m, d, qq, fid, LWA)
+        pin.updateFramePlacement(m, d, fid)
+        pin.getFrameClassicalAcceleration(m, d, fid, LWA)
+
+    redundant = task.m < robot.nv
+    calls = {
+        "kinematic-open": lambda: ref.v.copy(),
+        "kinematic-p": lambda: pin.difference(m, q, ref.q),
+        "kinematic-pi": lambda: pin.difference(m, q, ref.q),
+        "feed-forward": lambda: pin.rnea(m, d, ref.q, ref.v, ref.a),
+        "computed-torque": lambda: pin.rnea(m, d, q, v, ref.a),
+        "pd-gravity": lambda: pin.computeGeneralizedGravity(m, d, q),
+        "pid-gravity": lambda: pin.computeGeneralizedGravity(m, d, q),
+        "resolved-rate": lambda: kinematics(q, zero),
+        "task-feed-forward": lambda: (kinematics(ref.q, ref.v), pin.crba(m, d, ref.q),
+                                      pin.nonLinearEffects(m, d, ref.q, ref.v)),
+        "operational-space": lambda: (kinematics(q, v), pin.crba(m, d, q),
+                                      pin.nonLinearEffects(m, d, q, v)),
+        "task-pd-gravity": lambda: (kinematics(q, v), pin.computeGeneralizedGravity(m, d, q),
+                                    redundant and (pin.crba(m, d, q),
+                                                   pin.nonLinearEffects(m, d, q, v))),
+        "backstepping": lambda: (kinematics(q, v),
+                                 pin.computeJointJacobiansTimeVariation(m, d, q, v),
+                                 pin.getFrameJacobianTimeVariation(m, d, fid, LWA),
+                                 pin.crba(m, d, q), pin.nonLinearEffects(m, d, q, v)),
+    }
+    calls["task-pid-gravity"] = calls["task-pd-gravity"]
+    return calls[name]
+
+
+def control_latency(arms=("two_link", "ur5", "panda"), number=3000) -> list[dict]:
+    rows = []
+    for arm in arms:
+        robot = load_robot(arm)
+        task = TaskSpace(robot)
+        q = robot.home + 0.05
+        v = np.full(robot.nv, 0.1)
+        x = task.x(robot.home)
+        ref = Reference(robot.home, np.zeros(robot.nv), np.zeros(robot.nv), x,
+                        np.zeros(task.m), np.zeros(task.m))
+        for name in CONTROLLERS:
+            controller = make_controller(name, robot, task)
+            controller.reset(1e-3)
+            ours = best_time(lambda c=controller: c.compute(0.0, q, v, ref), number)
+            floor = best_time(_floor_calls(name, robot, task, q, v, ref), number)
+            rows.append({"arm": arm, "nv": robot.nv, "controller": name,
+                         "floor_us": floor, "ours_us": ours, "ratio": ours / floor})
+    return rows
+
+
+def _hand_loop_e6(robot, t, q0, ref, kp, kd):
+    """The floor for E6: rnea + aba and the report's update, fixed gains, no abstraction."""
+    m = robot.model
+    d1, d2 = m.createData(), m.createData()
+    q, v = q0.copy(), np.zeros(m.nv)
+    dt = t[1] - t[0]
+    Q = np.empty((len(t), m.nq))
+    qr, vr, ar = ref.q, ref.v, ref.a
+    for k in range(len(t)):
+        tau = pin.rnea(m, d1, q, v, ar[k] + kd * (vr[k] - v) + kp * (qr[k] - q))
+        Q[k] = q
+        a = pin.aba(m, d2, q, v, tau)
+        q, v = q + (v * dt + (0.5 * dt * dt) * a), v + a * dt
+    return Q
+
+
+def _hand_loop_osc(robot, task, t, q0, ref, kp, kd, kp_n, kd_n):
+    """The floor for task-space control: OSC with posture, RK4 on ABA, written out by hand."""
+    m = robot.model
+    d, dp = m.createData(), m.createData()
+    q, v = q0.copy(), np.zeros(m.nv)
+    dt, h = t[1] - t[0], 0.5 * (t[1] - t[0])
+    fid, S, zero, home = task.frame_id, task.S, np.zeros(m.nv), robot.home
+    eye = np.eye(m.nv)
+    Q = np.empty((len(t), m.nq))
+    for k in range(len(t)):
+        pin.forwardKinematics(m, d, q, v, zero)
+        J = S @ pin.computeFrameJacobian(m, d, q, fid, LWA)[:3]
+        x = S @ pin.updateFramePlacement(m, d, fid).translation
+        dJv = S @ pin.getFrameClassicalAcceleration(m, d, fid, LWA).linear
+        M = pin.crba(m, d, q)
+        M = np.triu(M) + np.triu(M, 1).T
+        n = pin.nonLinearEffects(m, d, q, v)
+        MiJt = np.linalg.solve(M, J.T)
+        L = np.linalg.inv(J @ MiJt)
+        JbT = (MiJt @ L).T
+        ax = ref.ddx[k] + kd * (ref.dx[k] - J @ v) + kp * (ref.x[k] - x) - dJv
+        tau0 = M @ (kp_n * (home - q) - kd_n * v)
+        tau = J.T @ (L @ ax + JbT @ n) + (eye - J.T @ JbT) @ tau0
+        Q[k] = q
+        a1 = pin.aba(m, dp, q, v, tau)
+        v2 = v + h * a1
+        a2 = pin.aba(m, dp, q + h * v, v2, tau)
+        v3 = v + h * a2
+        a3 = pin.aba(m, dp, q + h * v2, v3, tau)
+        v4 = v + dt * a3
+        a4 = pin.aba(m, dp, q + dt * v3, v4, tau)
+        q = q + (dt / 6) * (v + 2 * v2 + 2 * v3 + v4)
+        v = v + (dt / 6) * (a1 + 2 * a2 + 2 * a3 + a4)
+    return Q
+
+
+def _run_time(f, repeats=3) -> float:
+    best = np.inf
+    for _ in range(repeats):
+        start = time.perf_counter()
+        f()
+        best = min(best, time.perf_counter() - start)
+    return best
+
+
+def closed_loop(duration_e6=10.0, duration_panda=2.0) -> list[dict]:
+    rows = []
+    setup = build(preset("report-e6").replace(dt=1e-3, duration=duration_e6))
+    n = len(setup.t)
+
+    def ours_e6():
+        simulate(setup.controller, setup.plant, setup.reference, setup.t, setup.q0,
+                 integrator="report")
+
+    floor = _run_time(lambda: _hand_loop_e6(setup.robot, setup.t, setup.q0, setup.reference,
+                                            4.0, 4.0))
+    ours = _run_time(ours_e6)
+    rows.append({"loop": "E6 computed torque, 2-DOF, dt = 1 ms", "steps": n,
+                 "floor_us": floor / n * 1e6, "ours_us": ours / n * 1e6, "ratio": ours / floor,
+                 "real_time_factor": duration_e6 / ours})
+    setup = build(Scenario(robot="panda", space="task", dt=1e-3, duration=duration_panda,
+                           torque_limit="none"))
+    n = len(setup.t)
+    c = setup.controller
+    floor = _run_time(lambda: _hand_loop_osc(
+        setup.robot, setup.task, setup.t, setup.q0, setup.reference, c.kp[0, 0], c.kd[0, 0],
+        c.posture.kp[0, 0], c.posture.kd[0, 0]))
+    ours = _run_time(lambda: simulate(c, setup.plant, setup.reference, setup.t, setup.q0,
+                                      integrator="rk4", task=setup.task))
+    rows.append({"loop": "Panda operational space, 7-DOF, RK4, dt = 1 ms", "steps": n,
+                 "floor_us": floor / n * 1e6, "ours_us": ours / n * 1e6, "ratio": ours / floor,
+                 "real_time_factor": duration_panda / ours})
+    return rows
+
+
+def memory_growth() -> dict:
+    """Peak traced memory of E6 runs of 5 s and 20 s, less their preallocated log arrays."""
+    out = {}
+    for duration in (5.0, 20.0):
+        setup = build(preset("report-e6").replace(dt=1e-3, duration=duration))
+        tracemalloc.start()
+        log = simulate(setup.controller, setup.plant, setup.reference, setup.t, setup.q0,
+                       integrator="report")
+        peak = tracemalloc.get_traced_memory()[1]
+        tracemalloc.stop()
+        arrays = sum(a.nbytes for a in (log.q, log.v, log.tau, log.tau_cmd))
+        out[f"{duration:g} s"] = {"steps": len(log.t), "peak_bytes": peak,
+                                  "log_bytes": arrays, "other_bytes": peak - arrays}
+    return out
+
+
+def batched(batches=(1, 16, 64, 256, 1024), threads=(1, 2), duration=2.0) -> list[dict]:
+    rows = []
+    setup = build(preset("report-e6").replace(duration=duration))
+    robot, t, ref = setup.robot, setup.t, setup.reference
+    single = _run_time(lambda: simulate(setup.controller, setup.plant, ref, t, setup.q0,
+                                        integrator="report"))
+    single_rate = len(t) / single  # rollout-steps per second of the single-rollout loop
+    for th in threads:
+        for B in batches:
+            ctrl = make_batch_controller("computed-torque", robot, B,
+                                         kp=np.linspace(2, 8, B), kd=4.0, threads=th)
+            plant = BatchPlant(robot.model, B, threads=th)
+            q0 = np.repeat(setup.q0[:, None], B, axis=1)
+            elapsed = _run_time(lambda c=ctrl, p=plant, q=q0: simulate_batch(
+                c, p, ref, t, q, integrator="report"), repeats=2)
+            rate = B * len(t) / elapsed
+            rows.append({"B": B, "threads": th, "us_per_step": elapsed / len(t) * 1e6,
+                         "rollout_steps_per_s": rate, "speedup_vs_single": rate / single_rate})
+    return rows
+
+
+def growth_nv(arms=("two_link", "ur5", "panda"), duration=1.0) -> list[dict]:
+    rows = []
+    for arm in arms:
+        setup = build(Scenario(robot=arm, space="joint", dt=1e-3, duration=duration,
+                               integrator="report", torque_limit="none"))
+        n = len(setup.t)
+        ours = _run_time(lambda s=setup: simulate(s.controller, s.plant, s.reference, s.t,
+                                                  s.q0, integrator="report"))
+        kp, kd = setup.controller.kp[0, 0], setup.controller.kd[0, 0]
+        floor = _run_time(lambda s=setup: _hand_loop_e6(s.robot, s.t, s.q0, s.reference, kp, kd))
+        rows.append({"arm": arm, "nv": setup.robot.nv, "floor_us": floor / n * 1e6,
+                     "ours_us": ours / n * 1e6, "ratio": ours / floor})
+    return rows
+
+
+def machine() -> dict:
+    return {"python": platform.python_version(), "pinocchio": pin.__version__,
+            "numpy": np.__version__, "cpu": platform.processor() or platform.machine(),
+            "cores": os.cpu_count()}
+
+
+def run_all(quick: bool = False) -> dict:
+    return {
+        "machine": machine(),
+        "control_latency": control_latency(number=1000 if quick else 3000),
+        "closed_loop": closed_loop(*(2.0, 0.5) if quick else (10.0, 2.0)),
+        "memory": memory_growth(),
+        "batched": batched(batches=(1, 16, 256) if quick else (1, 16, 64, 256, 1024),
+                           duration=0.5 if quick else 2.0),
+        "growth_nv": growth_nv(duration=0.5 if quick else 1.0),
+    }
+
+
+def format_tables(results: dict) -> str:
+    lines = [f"machine: {json.dumps(results['machine'])}", "",
+             "control latency [µs per step]",
+             f"{'arm':9s} {'controller':18s} {'floor':>8s} {'ours':>8s} {'ratio':>6s}"]
+    for r in results["control_latency"]:
+        lines.append(f"{r['arm']:9s} {r['controller']:18s} {r['floor_us']:8.2f} "
+                     f"{r['ours_us']:8.2f} {r['ratio']:6.2f}")
+    lines += ["", "closed loop [µs per simulated step]"]
+    for r in results["closed_loop"]:
+        lines.append(f"{r['loop']:48s} floor {r['floor_us']:8.2f} ours {r['ours_us']:8.2f} "
+                     f"ratio {r['ratio']:5.2f} real-time factor {r['real_time_factor']:.0f}×")
+    lines += ["", "memory (E6, dt = 1 ms): peak beyond the preallocated log"]
+    for k, r in results["memory"].items():
+        lines.append(f"{k:6s} steps {r['steps']:6d} log {r['log_bytes'] / 1e6:7.2f} MB "
+                     f"other {r['other_bytes'] / 1e6:7.3f} MB")
+    lines += ["", "batched computed torque, 2-DOF (E6)",
+              f"{'B':>5s} {'threads':>7s} {'µs/step':>9s} {'rollout-steps/s':>16s} {'× single':>9s}"]
+    for r in results["batched"]:
+        lines.append(f"{r['B']:5d} {r['threads']:7d} {r['us_per_step']:9.1f} "
+                     f"{r['rollout_steps_per_s']:16.3g} {r['speedup_vs_single']:9.1f}")
+    lines += ["", "growth with nv: joint computed torque closed loop [µs per step]"]
+    for r in results["growth_nv"]:
+        lines.append(f"{r['arm']:9s} nv {r['nv']}  floor {r['floor_us']:7.2f} ours "
+                     f"{r['ours_us']:7.2f} ratio {r['ratio']:5.2f}")
+    return "\n".join(lines)
