@@ -143,8 +143,8 @@ PRESET_HELP = {
     "report-e8": "backstepping, k1 = k2 = 4 [1/s] (not in the report), g = 0: V decreases",
     "report-e9": "task feed-forward inverse dynamics on the circle, g = 0, started on it",
     "report-e10": "task-space computed torque, Kp = Kd = 4, g = 0: converges to the circle",
-    "report-e11": "task PD + gravity compensation, Kp = Kd = 4: a steady offset remains",
-    "report-e12": "task PID + gravity, Kp = 16, Kd = 8, Ki = 0.5: the integral removes it",
+    "report-e11": "task PD + gravity compensation, Kp = Kd = 4: a tracking lag remains",
+    "report-e12": "task PID + gravity, Kp = 16, Kd = 8, Ki = 0.5: smaller lag, integral winds up",
 }
 
 
