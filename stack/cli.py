@@ -10,7 +10,6 @@ from __future__ import annotations
 import argparse
 import datetime as _dt
 import sys
-import time
 from pathlib import Path
 
 import numpy as np
@@ -61,6 +60,28 @@ def build_parser(prog: str = "track.py") -> argparse.ArgumentParser:
         formatter_class=argparse.ArgumentDefaultsHelpFormatter,
         argument_default=None,
     )
+    out = add_run_arguments(p)["output"]
+    out.add_argument(
+        "--out", metavar="DIR", help="output folder (default: a new folder under runs/)"
+    )
+    out.add_argument("--no-plot", action="store_true", help="write no PNG plots")
+    out.add_argument("--quiet", action="store_true", help="print nothing but errors")
+
+    viz = p.add_argument_group("browser view (Meshcat)")
+    viz.add_argument("--viz", action="store_true", help="show the run live in a browser: prints the URL to open; at a terminal keeps serving the replay until Ctrl-C")
+    viz.add_argument("--html", metavar="FILE", help="write the run as one self-contained HTML replay (no server, no network)")
+    viz.add_argument("--speed", type=float, metavar="X", help="playback speed for --viz, × real time (default 1)")
+    viz.add_argument("--zmq-url", metavar="URL", help="use a running Meshcat server at this ZMQ URL instead of starting one")
+    viz.add_argument("--viz-host", metavar="ADDR", help="address the started server listens on (default 127.0.0.1: this machine only)")
+    viz.add_argument("--viz-port", type=int, metavar="PORT", help="first web port to try (default 7000; a busy port moves to the next)")
+    return p
+
+
+def add_run_arguments(p: argparse.ArgumentParser) -> dict:
+    """Add the flags that describe one run (arm, control, reference, simulation, --preset and
+    the listings) to ``p``; returns its argument groups by name so a caller can add to them
+    (``track.py`` adds --out, --no-plot and --quiet to "output"; ``sweep.py`` reuses the rest).
+    """
     arm = p.add_argument_group("arm")
     which = arm.add_mutually_exclusive_group()
     which.add_argument(
@@ -194,12 +215,7 @@ def build_parser(prog: str = "track.py") -> argparse.ArgumentParser:
         help="one of the report's experiments, report-e1 … report-e12 (flags given beside it override it)",
     )
     out.add_argument("--list-presets", action="store_true", help="list the presets and exit")
-    out.add_argument(
-        "--out", metavar="DIR", help="output folder (default: a new folder under runs/)"
-    )
-    out.add_argument("--no-plot", action="store_true", help="write no PNG plots")
-    out.add_argument("--quiet", action="store_true", help="print nothing but errors")
-    return p
+    return {"arm": arm, "control": ctrl, "reference": ref, "simulation": sim, "output": out}
 
 
 def _listing(args) -> str | None:
@@ -340,6 +356,21 @@ def format_summary(log, setup, out_dir: Path) -> str:
     return "\n".join(lines)
 
 
+def _browser(args, log, setup) -> None:
+    if not (args.viz or args.html) or len(log.t) == 0:
+        return
+    from stack.viz.replay import html_replay, live_view
+
+    if args.html:
+        html_replay(setup.robot, setup.task, log, args.html)
+        if not args.quiet:
+            print(f"html replay: {args.html}")
+    if args.viz:
+        live_view(setup.robot, setup.task, log, speed=args.speed or 1.0, zmq_url=args.zmq_url,
+                  host=args.viz_host or "127.0.0.1", port=args.viz_port,
+                  out=(lambda *a: None) if args.quiet else print)
+
+
 def main(argv: list[str] | None = None, prog: str = "track.py") -> int:
     parser = build_parser(prog)
     args = parser.parse_args(argv)
@@ -349,8 +380,9 @@ def main(argv: list[str] | None = None, prog: str = "track.py") -> int:
             print(listing)
             return EXIT_OK
         scenario = scenario_from_args(args)
+        if args.speed is not None and not args.speed > 0:
+            raise InvalidArgument(f"--speed must be positive, got {args.speed}")
         progress = Progress(not args.quiet)
-        started = time.perf_counter()
         log, setup = run(scenario, progress=progress)
         progress.close()
     except StackError as exc:
@@ -366,7 +398,11 @@ def main(argv: list[str] | None = None, prog: str = "track.py") -> int:
         for finding in setup.robot.findings:
             print(f"model check: {finding}")
         print(format_summary(log, setup, out_dir))
-        del started
+    try:
+        _browser(args, log, setup)
+    except StackError as exc:
+        print(f"{prog}: error: {exc}", file=sys.stderr)
+        return EXIT_USAGE
     if log.diverged:
         d = log.divergence
         print(

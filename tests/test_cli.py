@@ -186,3 +186,37 @@ def test_help_documents_units_and_defaults():
     text = track("--help").stdout
     for phrase in ("--torque-limit", "[N·m]", "--dt", "[s]", "--mismatch", "--preset"):
         assert phrase in text
+
+
+def _meshcat_children() -> list[str]:
+    out = subprocess.run(["pgrep", "-f", "meshcat_server.py"], capture_output=True, text=True)
+    return out.stdout.split()
+
+
+def test_html_replay_is_self_contained(tmp_path):
+    html = tmp_path / "run.html"
+    result = track("--space", "task", "--duration", "2", "--html", str(html), "--out",
+                   str(tmp_path / "o"), "--no-plot", "--quiet")
+    assert result.returncode == 0, result.stderr
+    text = html.read_text()
+    assert len(text) > 100_000 and "<script" in text
+    from stack.viz.meshcat_view import remote_urls
+
+    assert remote_urls(text) == []
+
+
+def test_viz_without_a_terminal_plays_and_stops_its_server(tmp_path):
+    before = set(_meshcat_children())
+    result = subprocess.run(
+        [sys.executable, str(SCRIPT), "--space", "joint", "--duration", "1", "--viz",
+         "--speed", "20", "--out", str(tmp_path), "--no-plot"],
+        stdin=subprocess.DEVNULL, capture_output=True, text=True, timeout=120,
+    )
+    assert result.returncode == 0, result.stderr
+    assert "meshcat: open http://127.0.0.1:" in result.stdout
+    assert set(_meshcat_children()) - before == set()  # the server it started is gone
+
+
+def test_bad_speed_exits_2():
+    result = track("--viz", "--speed", "0", "--no-plot")
+    assert result.returncode == 2 and "--speed must be positive" in result.stderr

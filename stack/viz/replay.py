@@ -1,0 +1,69 @@
+"""A run shown in the browser: the live Meshcat view and the offline HTML replay of a RunLog.
+
+Task coordinates are mapped to world points with the task space's rows: x_world = Sᵀx (for
+the planar arms the report's (X, Y) is world (X, 0, Y); for 3-D position S = I).
+"""
+
+from __future__ import annotations
+
+import sys
+import time
+from contextlib import nullcontext
+
+import numpy as np
+
+from stack.log import RunLog
+
+
+def world_points(task, x: np.ndarray | None) -> np.ndarray | None:
+    """(K, m) task positions → (K, 3) world points [m]."""
+    if x is None or task is None:
+        return None
+    return x @ task.S
+
+
+def live_view(robot, task, log: RunLog, *, speed: float = 1.0, zmq_url: str | None = None,
+              host: str = "127.0.0.1", port: int | None = None, interactive: bool | None = None,
+              out=print) -> None:
+    """Show the run in a Meshcat page: the arm, the desired path and the end effector's trace.
+
+    Starts a server listening on ``host`` (loopback by default; or connects to ``zmq_url``),
+    prints the URL to open, plays the motion at ``speed`` × real time, then records the replay
+    as a Meshcat animation. ``interactive`` (default: standard input is a terminal) keeps
+    serving the replay until Ctrl-C; otherwise it returns after playing. A server it started
+    is stopped in every case (also at exit and when this process is killed).
+    """
+    from stack.viz.meshcat_view import ArmView, connect, start_server
+
+    if interactive is None:
+        interactive = sys.stdin is not None and sys.stdin.isatty()
+    server_cm = nullcontext(None) if zmq_url else start_server(host=host, port=port)
+    with server_cm as server:
+        viewer = connect(zmq_url) if zmq_url else server
+        if server is not None:
+            out(f"meshcat: open {server.web_url} in a browser")
+        view = ArmView(robot, viewer)
+        ref = world_points(task, log.x_ref)
+        if ref is not None:
+            view.set_desired_path(ref)
+        view.display(log.q[0])
+        if interactive:
+            view.wait_for_browser(timeout=60.0)
+        view.play(log.t, log.q, speed=speed)
+        view.record_animation(log.t, log.q)
+        if interactive:
+            out("meshcat: the replay is in the page's Animations controls; Ctrl-C to stop")
+            try:
+                while True:
+                    time.sleep(0.5)
+            except KeyboardInterrupt:
+                pass
+        view.close()
+
+
+def html_replay(robot, task, log: RunLog, path) -> None:
+    """Write the run as one self-contained HTML file (no server, no network)."""
+    from stack.viz.meshcat_view import write_html
+
+    write_html(robot, log.t, log.q, path, x_ref_world=world_points(task, log.x_ref),
+               trace_world=world_points(task, log.x))
