@@ -124,7 +124,9 @@ class BatchPlant:
                  torque_limit=None, threads: int = 1):
         nv = model.nv
         if model.nq != nv:
-            raise InvalidArgument("batched rollouts need a configuration that is a vector (nq = nv)")
+            raise InvalidArgument(
+                "batched rollouts need a configuration that is a vector (nq = nv)"
+            )
         self.model, self.batch = model, batch
         self.pool = Pool(model, threads)
         self.b = _per_rollout("friction_b", friction_b, nv, batch)

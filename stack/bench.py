@@ -89,7 +89,9 @@ def control_latency(arms=("two_link", "ur5", "panda"), number=3000) -> list[dict
         for name in CONTROLLERS:
             controller = make_controller(name, robot, task)
             controller.reset(1e-3)
-            ours = best_time(lambda c=controller: c.compute(0.0, q, v, ref), number)
+            ours = best_time(
+                lambda c=controller, q=q, v=v, ref=ref: c.compute(0.0, q, v, ref), number
+            )
             floor = best_time(_floor_calls(name, robot, task, q, v, ref), number)
             rows.append({"arm": arm, "nv": robot.nv, "controller": name,
                          "floor_us": floor, "ours_us": ours, "ratio": ours / floor})
@@ -233,7 +235,9 @@ def growth_nv(arms=("two_link", "ur5", "panda"), duration=1.0) -> list[dict]:
         ours = _run_time(lambda s=setup: simulate(s.controller, s.plant, s.reference, s.t,
                                                   s.q0, integrator="report"))
         kp, kd = setup.controller.kp[0, 0], setup.controller.kd[0, 0]
-        floor = _run_time(lambda s=setup: _hand_loop_e6(s.robot, s.t, s.q0, s.reference, kp, kd))
+        floor = _run_time(
+            lambda s=setup, kp=kp, kd=kd: _hand_loop_e6(s.robot, s.t, s.q0, s.reference, kp, kd)
+        )
         rows.append({"arm": arm, "nv": setup.robot.nv, "floor_us": floor / n * 1e6,
                      "ours_us": ours / n * 1e6, "ratio": ours / floor})
     return rows
@@ -273,7 +277,8 @@ def format_tables(results: dict) -> str:
         lines.append(f"{k:6s} steps {r['steps']:6d} log {r['log_bytes'] / 1e6:7.2f} MB "
                      f"other {r['other_bytes'] / 1e6:7.3f} MB")
     lines += ["", "batched computed torque, 2-DOF (E6)",
-              f"{'B':>5s} {'threads':>7s} {'µs/step':>9s} {'rollout-steps/s':>16s} {'× single':>9s}"]
+              f"{'B':>5s} {'threads':>7s} {'µs/step':>9s} {'rollout-steps/s':>16s} "
+              f"{'× single':>9s}"]
     for r in results["batched"]:
         lines.append(f"{r['B']:5d} {r['threads']:7d} {r['us_per_step']:9.1f} "
                      f"{r['rollout_steps_per_s']:16.3g} {r['speedup_vs_single']:9.1f}")

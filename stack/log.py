@@ -93,7 +93,9 @@ class RunLog:
             out["task"] = error_metrics(self.t, tracked)
         out["settling_time"] = settling_time(self.t, tracked)
         if self.tau is not None and len(self.t):
-            out["effort"] = float(np.sum(self.tau * self.tau) * self.dt)
+            # a divergence row's non-finite command was never applied: leave it out
+            applied = self.tau[np.all(np.isfinite(self.tau), axis=1)]
+            out["effort"] = float(np.sum(applied * applied) * self.dt)
             if self.torque_limit is not None:
                 over = np.any(np.abs(self.tau_cmd) > self.torque_limit, axis=1)
                 out["saturated_time"] = float(np.count_nonzero(over) * self.dt)

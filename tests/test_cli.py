@@ -117,7 +117,8 @@ def test_per_axis_gains_and_friction_and_mismatch(tmp_path):
 
 def test_default_out_dir_never_overwrites(tmp_path):
     for _ in range(2):
-        result = track("--space", "joint", "--duration", "0.5", "--no-plot", "--quiet", cwd=tmp_path)
+        result = track("--space", "joint", "--duration", "0.5", "--no-plot", "--quiet",
+                       cwd=tmp_path)
         assert result.returncode == 0, result.stderr
     runs = sorted((tmp_path / "runs").iterdir())
     assert len(runs) == 2 and all((r / "summary.json").is_file() for r in runs)

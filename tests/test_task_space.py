@@ -1,4 +1,5 @@
-"""Task position, Jacobian, drift and task-space inertia against closed forms and finite differences."""
+"""Task position, Jacobian, drift and task-space inertia against closed forms and finite
+differences."""
 
 import numpy as np
 import pinocchio as pin

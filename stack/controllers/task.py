@@ -4,8 +4,10 @@ With e = x_d − x, ė = ẋ_d − J v, Λ = (J M⁻¹ Jᵀ)⁻¹ (damped near s
 :mod:`stack.task_space`) and J̄ᵀ = Λ J M⁻¹:
 
 - ``task-feed-forward``  at the desired joint state (q_d, v_d) of the IK-mapped reference:
-                         F = Λ_d (ẍ_d − J̇_d v_d) + J̄_dᵀ n(q_d, v_d), τ = J_dᵀ F        (E9)
-- ``operational-space``  F = Λ (ẍ_d + Kd ė + Kp e − J̇ v) + J̄ᵀ n, τ = Jᵀ F            (E10)
+                         τ = J_dᵀ Λ_d (ẍ_d − J̇_d v_d) + n(q_d, v_d)                  (E9)
+- ``operational-space``  τ = Jᵀ Λ (ẍ_d + Kd ė + Kp e − J̇ v) + n                       (E10)
+                         (n in full: Jᵀ J̄ᵀ n is only its task-space share, the rest
+                         Nᵀ n would drive a redundant arm's self-motion)
                          (for a square J: τ = M J⁻¹(ẍ_d + Kd ė + Kp e − J̇ v) + n, the
                          report's eqs. 16–17; with a perfect model ë + Kd ė + Kp e = 0)
 - ``task-pd-gravity``    τ = Jᵀ (Kp e + Kd ė) + g(q)                                    (E11)
@@ -73,8 +75,10 @@ class TaskFeedForward(TaskController):
 
     def compute(self, t, q, v, ref: Reference) -> np.ndarray:
         st = self.task.evaluate(self.model, self.data, ref.q, ref.v)
-        _, Lambda, Jbar_T, n = self._dynamics(ref.q, ref.v, st.J)
-        return st.J.T @ (Lambda @ (ref.ddx - st.dJ_v) + Jbar_T @ n)
+        _, Lambda, _, n = self._dynamics(ref.q, ref.v, st.J)
+        # n in full (= Jᵀ J̄ᵀ n + Nᵀ n): on a redundant arm Jᵀ J̄ᵀ n alone leaves the
+        # null-space share of gravity and Coriolis uncompensated
+        return st.J.T @ (Lambda @ (ref.ddx - st.dJ_v)) + n
 
 
 class OperationalSpace(TaskController):
@@ -92,7 +96,8 @@ class OperationalSpace(TaskController):
         st = self.task.evaluate(self.model, self.data, q, v)
         M, Lambda, Jbar_T, n = self._dynamics(q, v, st.J)
         a_x = ref.ddx + self.kd @ (ref.dx - st.dx) + self.kp @ (ref.x - st.x) - st.dJ_v
-        tau = st.J.T @ (Lambda @ a_x + Jbar_T @ n)
+        # n in full (see TaskFeedForward), so the posture alone acts in the null space
+        tau = st.J.T @ (Lambda @ a_x) + n
         return tau + self._posture(q, v, st.J, M, Jbar_T)
 
 

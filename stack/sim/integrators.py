@@ -4,7 +4,8 @@
 ``semi-implicit``  symplectic Euler: v⁺ = v + a dt; q⁺ = q ⊕ v⁺ dt
 ``rk4``            classical fourth-order Runge–Kutta on (q, v)
 For a kinematic plant (the command is the joint velocity q̇) every scheme is q⁺ = q ⊕ q̇ dt,
-the report's kinematic update. ⊕ is pin.integrate, plain addition for revolute arms.
+the report's kinematic update. ⊕ is pin.integrate, plain addition when nq = nv (every joint
+is a vector space: revolute with limits, prismatic).
 """
 
 from __future__ import annotations
@@ -17,26 +18,26 @@ INTEGRATORS = ("report", "semi-implicit", "rk4")
 
 def step_report(plant, q, v, tau, dt):
     a = plant.acceleration(q, v, tau)
-    return pin.integrate(plant.model, q, v * dt + (0.5 * dt * dt) * a), v + a * dt
+    return plant.integrate(q, v * dt + (0.5 * dt * dt) * a), v + a * dt
 
 
 def step_semi_implicit(plant, q, v, tau, dt):
     v_next = v + plant.acceleration(q, v, tau) * dt
-    return pin.integrate(plant.model, q, v_next * dt), v_next
+    return plant.integrate(q, v_next * dt), v_next
 
 
 def step_rk4(plant, q, v, tau, dt):
-    model, f = plant.model, plant.acceleration
+    integrate, f = plant.integrate, plant.acceleration
     h = 0.5 * dt
     a1 = f(q, v, tau)
     v2 = v + h * a1
-    a2 = f(pin.integrate(model, q, h * v), v2, tau)
+    a2 = f(integrate(q, h * v), v2, tau)
     v3 = v + h * a2
-    a3 = f(pin.integrate(model, q, h * v2), v3, tau)
+    a3 = f(integrate(q, h * v2), v3, tau)
     v4 = v + dt * a3
-    a4 = f(pin.integrate(model, q, dt * v3), v4, tau)
+    a4 = f(integrate(q, dt * v3), v4, tau)
     dq = (dt / 6.0) * (v + 2.0 * v2 + 2.0 * v3 + v4)
-    return pin.integrate(model, q, dq), v + (dt / 6.0) * (a1 + 2.0 * a2 + 2.0 * a3 + a4)
+    return integrate(q, dq), v + (dt / 6.0) * (a1 + 2.0 * a2 + 2.0 * a3 + a4)
 
 
 STEPS = {"report": step_report, "semi-implicit": step_semi_implicit, "rk4": step_rk4}

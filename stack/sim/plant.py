@@ -127,6 +127,7 @@ class Plant:
         self._friction_on = self.friction.active
         self.torque_limit = resolve_torque_limit(robot, torque_limit)
         self.position_limits = position_limits
+        self._vector_space = robot.nq == robot.nv
         lo, hi = self.model.lowerPositionLimit, self.model.upperPositionLimit
         self._limited = (
             position_limits
@@ -141,14 +142,18 @@ class Plant:
             f"mismatch={self.mismatch})"
         )
 
+    def integrate(self, q: np.ndarray, dq: np.ndarray) -> np.ndarray:
+        """q ⊕ dq on the configuration manifold (plain addition when nq = nv)."""
+        return q + dq if self._vector_space else pin.integrate(self.model, q, dq)
+
     def saturate(self, tau: np.ndarray) -> np.ndarray:
         limit = self.torque_limit
-        return tau if limit is None else np.clip(tau, -limit, limit)
+        return tau if limit is None else np.minimum(np.maximum(tau, -limit), limit)
 
     def acceleration(self, q: np.ndarray, v: np.ndarray, tau: np.ndarray) -> np.ndarray:
         """Joint acceleration [rad/s²] under the applied torque τ (friction subtracted)."""
         if self._friction_on:
-            tau = tau - self.friction.torque(v)
+            tau = tau - (self.friction.b * v + self.friction.c * np.sign(v))
         return pin.aba(self.model, self.data, q, v, tau)
 
     def enforce_limits(self, q: np.ndarray, v: np.ndarray) -> None:

@@ -4,7 +4,8 @@ At step k (t_k = k·dt, k = 0..N, N = round(duration/dt), as the report's ``t = 
 controller sees the state at t_k and the reference at t_k; its command is saturated, logged
 and held over [t_k, t_k+1) while the integrator advances the plant. A kinematic controller's
 velocity command drives the joints directly (the log's ``v`` holds it). The run stops at the
-first NaN/inf or state beyond ``state_bound`` (|q| or |v|), keeping every row up to there.
+first NaN/inf or state beyond ``state_bound`` (the norm of (q, v) [rad, rad/s]), keeping every
+row up to there.
 """
 
 from __future__ import annotations
@@ -13,7 +14,7 @@ import time
 
 import numpy as np
 
-from stack.controllers.base import Controller
+from stack.controllers.base import Controller, Reference
 from stack.errors import InvalidArgument
 from stack.log import RunLog
 from stack.reference import ReferenceArrays
@@ -76,15 +77,26 @@ def simulate(
     model = plant.model
     Q, V, TAU, TAU_CMD = log.q, log.v, log.tau, log.tau_cmd
     n = len(t)
+    compute = controller.compute
+    saturate = plant.saturate if plant.torque_limit is not None else None
+    limits = plant.enforce_limits if plant.position_limits else None
+    q_ref, v_ref, a_ref = reference.q, reference.v, reference.a
+    x_ref, dx_ref, ddx_ref = reference.x, reference.dx, reference.ddx
+    has_task = x_ref is not None
+    bound2 = state_bound * state_bound  # |(q, v)|² bound; NaN fails every comparison
     start = time.perf_counter()
     rows = n
     for k in range(n):
         tk = t[k]
-        u = controller.compute(tk, q, v, reference.at(k))
+        if has_task:
+            ref = Reference(q_ref[k], v_ref[k], a_ref[k], x_ref[k], dx_ref[k], ddx_ref[k])
+        else:
+            ref = Reference(q_ref[k], v_ref[k], a_ref[k])
+        u = compute(tk, q, v, ref)
         Q[k] = q
         if kinematic:
             V[k] = u
-            if not np.all(np.abs(u) < state_bound):
+            if not u @ u < bound2:
                 rows = _diverged(log, k + 1, tk, u, "joint velocity command")
                 break
             if k + 1 < n:
@@ -92,15 +104,16 @@ def simulate(
         else:
             V[k] = v
             TAU_CMD[k] = u
-            tau = plant.saturate(u)
+            tau = u if saturate is None else saturate(u)
             TAU[k] = tau
-            if not np.all(np.abs(u) < np.inf):
+            if not u @ u < np.inf:
                 rows = _diverged(log, k + 1, tk, u, "torque command")
                 break
             if k + 1 < n:
                 q, v = step(plant, q, v, tau, dt)
-                plant.enforce_limits(q, v)
-        if not (np.all(np.abs(q) < state_bound) and np.all(np.abs(v) < state_bound)):
+                if limits is not None:
+                    limits(q, v)
+        if not q @ q + v @ v < bound2:
             rows = _diverged(log, k + 1, t[min(k + 1, n - 1)], np.r_[q, v], "state")
             break
         if progress is not None and k % 256 == 0:
@@ -121,6 +134,6 @@ def _diverged(log: RunLog, rows: int, time_s: float, values: np.ndarray, what: s
     elif np.any(np.isinf(values)):
         cause = f"{what} is infinite"
     else:
-        cause = f"{what} left the bound |·| < {STATE_BOUND:g} (max {np.max(np.abs(values)):.3g})"
+        cause = f"{what} left the bound |·| < {STATE_BOUND:g} (norm {np.linalg.norm(values):.3g})"
     log.divergence = {"time": float(time_s), "cause": cause}
     return rows
