@@ -15,6 +15,7 @@ import pinocchio as pin
 
 from stack import catalogue
 from stack._checks import as_vector
+from stack._pin import mass_matrix
 from stack.errors import FrameNotFound, MeshNotFound, RobotLoadError
 from stack.model_check import Finding, check_model, unresolved_meshes
 
@@ -147,9 +148,7 @@ class Robot:
     # ----------------------------------------------------------------- dynamics
     def mass_matrix(self, q) -> np.ndarray:
         """Joint-space inertia M(q) (CRBA), full and symmetric [kg·m²]."""
-        q = self.check_q(q)
-        M = pin.crba(self.model, self.data, q)
-        return np.triu(M) + np.triu(M, 1).T
+        return mass_matrix(self.model, self.data, self.check_q(q))
 
     def nonlinear_effects(self, q, v) -> np.ndarray:
         """n(q, v) = C(q, v)·v + g(q) [N·m]."""

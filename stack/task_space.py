@@ -95,6 +95,9 @@ class TaskSpace:
         self.S = plane_axes(robot) if kind == "planar" else np.eye(3)  # rows: world directions
         self.m = self.S.shape[0]
         self._zero_v = np.zeros(robot.nv)
+        # rows of world axes (every shipped plane, and 3-D position) are picked by indexing
+        axis_rows = np.all(np.isin(self.S, (0.0, 1.0)), axis=1) & (self.S.sum(axis=1) == 1)
+        self._rows = np.argmax(self.S, axis=1) if axis_rows.all() else None
 
     def __repr__(self) -> str:
         return f"TaskSpace({self.kind!r}, frame={self.frame!r}, m={self.m})"
@@ -106,13 +109,18 @@ class TaskSpace:
         J6 = pin.computeFrameJacobian(model, data, q, self.frame_id, LWA)
         oMf = pin.updateFramePlacement(model, data, self.frame_id)
         acc = pin.getFrameClassicalAcceleration(model, data, self.frame_id, LWA).linear
+        rows = self._rows
+        if rows is not None:
+            J = J6[rows]
+            return TaskState(oMf.translation[rows], J @ v, J, acc[rows])
         S = self.S
         J = S @ J6[:3]
         return TaskState(S @ oMf.translation, J @ v, J, S @ acc)
 
     def position_of(self, model: pin.Model, data: pin.Data, q: np.ndarray) -> np.ndarray:
         pin.forwardKinematics(model, data, q)
-        return self.S @ pin.updateFramePlacement(model, data, self.frame_id).translation
+        translation = pin.updateFramePlacement(model, data, self.frame_id).translation
+        return translation[self._rows] if self._rows is not None else self.S @ translation
 
     # --------------------------------------------------------------- user-facing
     def x(self, q) -> np.ndarray:

@@ -35,6 +35,7 @@ import numpy as np
 import pinocchio as pin
 
 from stack._checks import as_gain
+from stack._pin import mass_matrix
 from stack.controllers.base import Controller, Reference
 from stack.robot import Robot
 from stack.task_space import LWA, TaskSpace, damped_inverse_spd
@@ -76,8 +77,7 @@ class Backstepping(Controller):
         N = np.eye(self.robot.nv) - J_pinv @ J
         dJ_pinv = -J_pinv @ dJ @ J_pinv + N @ dJ.T @ JJt_inv
         alpha_dot = J_pinv @ w_dot + dJ_pinv @ w
-        M = pin.crba(self.model, self.data, q)
-        M = np.triu(M) + np.triu(M, 1).T
+        M = mass_matrix(self.model, self.data, q)
         n = pin.nonLinearEffects(self.model, self.data, q, v)
         self.last_lyapunov = 0.5 * (e1 @ e1 + e2 @ e2)
         return n + M @ (alpha_dot - J.T @ e1 - self.k2 @ e2)

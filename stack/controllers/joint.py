@@ -14,7 +14,7 @@ import numpy as np
 import pinocchio as pin
 
 from stack._checks import as_gain
-from stack.controllers.base import Controller, ErrorIntegral, Reference
+from stack.controllers.base import Controller, ErrorIntegral, Reference, apply
 from stack.robot import Robot
 
 
@@ -24,7 +24,7 @@ class FeedForward(Controller):
     name = "feed-forward"
 
     def compute(self, t, q, v, ref: Reference) -> np.ndarray:
-        return pin.rnea(self.model, self.data, ref.q, ref.v, ref.a).copy()
+        return pin.rnea(self.model, self.data, ref.q, ref.v, ref.a)
 
 
 class ComputedTorque(Controller):
@@ -39,8 +39,9 @@ class ComputedTorque(Controller):
         self.kd = as_gain("kd", kd, robot.nv)
 
     def compute(self, t, q, v, ref: Reference) -> np.ndarray:
-        a = ref.a + self.kd @ (ref.v - v) + self.kp @ pin.difference(self.model, q, ref.q)
-        return pin.rnea(self.model, self.data, q, v, a).copy()
+        model = self.model
+        a = ref.a + apply(self._kd, ref.v - v) + apply(self._kp, pin.difference(model, q, ref.q))
+        return pin.rnea(model, self.data, q, v, a)
 
 
 class PDGravity(Controller):
@@ -57,7 +58,7 @@ class PDGravity(Controller):
     def compute(self, t, q, v, ref: Reference) -> np.ndarray:
         e = pin.difference(self.model, q, ref.q)
         g = pin.computeGeneralizedGravity(self.model, self.data, q)
-        return self.kp @ e + self.kd @ (ref.v - v) + g
+        return apply(self._kp, e) + apply(self._kd, ref.v - v) + g
 
 
 class PIDGravity(Controller):
@@ -103,7 +104,7 @@ class PIDGravity(Controller):
         integral = self.integral
         integral.add(e, self.dt)
         g = pin.computeGeneralizedGravity(self.model, self.data, q)
-        tau = self.kp @ e + self.kd @ (ref.v - v) + self.ki @ integral.value + g
+        tau = apply(self._kp, e) + apply(self._kd, ref.v - v) + apply(self._ki, integral.value) + g
         if integral.wound_up(tau):
             limit = integral.limit
             if integral.mode == "clamp":

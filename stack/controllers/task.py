@@ -26,7 +26,14 @@ import numpy as np
 import pinocchio as pin
 
 from stack._checks import as_gain
-from stack.controllers.base import Controller, ErrorIntegral, NullSpacePosture, Reference
+from stack._pin import mass_matrix
+from stack.controllers.base import (
+    Controller,
+    ErrorIntegral,
+    NullSpacePosture,
+    Reference,
+    apply,
+)
 from stack.robot import Robot
 from stack.task_space import TaskSpace, damped_inverse_spd
 
@@ -50,21 +57,19 @@ class TaskController(Controller):
             )
             self.posture = NullSpacePosture(robot.home.copy(), kp_n, kd_n, robot.model)
 
-    def _dynamics(self, q, v, J):
-        """M, Λ, J̄ᵀ and n at (q, v)."""
-        M = pin.crba(self.model, self.data, q)
-        M = np.triu(M) + np.triu(M, 1).T
-        n = pin.nonLinearEffects(self.model, self.data, q, v)
-        Minv_Jt = np.linalg.solve(M, J.T)
-        Lambda = damped_inverse_spd(J @ Minv_Jt)
-        return M, Lambda, (Minv_Jt @ Lambda).T, n
+    def _inertia(self, q, J):
+        """Λ and M⁻¹Jᵀ at q (M⁻¹ from Pinocchio's ABA-based computeMinverse)."""
+        Minv_Jt = pin.computeMinverse(self.model, self.data, q) @ J.T
+        return damped_inverse_spd(J @ Minv_Jt), Minv_Jt
 
-    def _posture(self, q, v, J, M=None, Jbar_T=None):
+    def _posture(self, q, v, J, Lambda=None, Minv_Jt=None):
+        """The projected posture torque (0 on a non-redundant arm)."""
         if self.posture is None:
             return 0.0
-        if Jbar_T is None:
-            M, _, Jbar_T, _ = self._dynamics(q, v, J)
-        return self.posture.torque(q, v, J, Jbar_T, M)
+        if Lambda is None:
+            Lambda, Minv_Jt = self._inertia(q, J)
+        M = mass_matrix(self.model, self.data, q)
+        return self.posture.torque(q, v, J, (Minv_Jt @ Lambda).T, M)
 
 
 class TaskFeedForward(TaskController):
@@ -75,7 +80,8 @@ class TaskFeedForward(TaskController):
 
     def compute(self, t, q, v, ref: Reference) -> np.ndarray:
         st = self.task.evaluate(self.model, self.data, ref.q, ref.v)
-        _, Lambda, _, n = self._dynamics(ref.q, ref.v, st.J)
+        Lambda, _ = self._inertia(ref.q, st.J)
+        n = pin.nonLinearEffects(self.model, self.data, ref.q, ref.v)
         # n in full (= Jᵀ J̄ᵀ n + Nᵀ n): on a redundant arm Jᵀ J̄ᵀ n alone leaves the
         # null-space share of gravity and Coriolis uncompensated
         return st.J.T @ (Lambda @ (ref.ddx - st.dJ_v)) + n
@@ -94,11 +100,14 @@ class OperationalSpace(TaskController):
 
     def compute(self, t, q, v, ref: Reference) -> np.ndarray:
         st = self.task.evaluate(self.model, self.data, q, v)
-        M, Lambda, Jbar_T, n = self._dynamics(q, v, st.J)
-        a_x = ref.ddx + self.kd @ (ref.dx - st.dx) + self.kp @ (ref.x - st.x) - st.dJ_v
+        Lambda, Minv_Jt = self._inertia(q, st.J)
+        n = pin.nonLinearEffects(self.model, self.data, q, v)
+        a_x = ref.ddx + apply(self._kd, ref.dx - st.dx) + apply(self._kp, ref.x - st.x) - st.dJ_v
         # n in full (see TaskFeedForward), so the posture alone acts in the null space
         tau = st.J.T @ (Lambda @ a_x) + n
-        return tau + self._posture(q, v, st.J, M, Jbar_T)
+        if self.posture is None:
+            return tau
+        return tau + self._posture(q, v, st.J, Lambda, Minv_Jt)
 
 
 class TaskPDGravity(TaskController):
@@ -115,7 +124,7 @@ class TaskPDGravity(TaskController):
 
     def compute(self, t, q, v, ref: Reference) -> np.ndarray:
         st = self.task.evaluate(self.model, self.data, q, v)
-        F = self.kp @ (ref.x - st.x) + self.kd @ (ref.dx - st.dx)
+        F = apply(self._kp, ref.x - st.x) + apply(self._kd, ref.dx - st.dx)
         g = pin.computeGeneralizedGravity(self.model, self.data, q)
         return st.J.T @ F + g + self._posture(q, v, st.J)
 
@@ -163,7 +172,7 @@ class TaskPIDGravity(TaskController):
         integral.add(e, self.dt)
         g = pin.computeGeneralizedGravity(self.model, self.data, q)
         J = st.J
-        F = self.kp @ e + self.kd @ (ref.dx - st.dx) + self.ki @ integral.value
+        F = apply(self._kp, e) + apply(self._kd, ref.dx - st.dx) + apply(self._ki, integral.value)
         tau = J.T @ F + g
         if integral.wound_up(tau):
             if integral.mode == "clamp":
