@@ -1,0 +1,9 @@
+#!/usr/bin/env python3
+"""Sweep gains, model mismatch, initial offsets or dt: see `python scripts/sweep.py --help`."""
+
+import sys
+
+from stack.sweep.cli import main
+
+if __name__ == "__main__":
+    sys.exit(main(sys.argv[1:], prog="sweep.py"))
