@@ -125,9 +125,11 @@ class Plant:
         self.data = self.model.createData()
         self.friction = friction or Friction.make(robot.nv)
         self._friction_on = self.friction.active
+        self._b, self._c = self.friction.b, self.friction.c
         self.torque_limit = resolve_torque_limit(robot, torque_limit)
         self.position_limits = position_limits
-        self._vector_space = robot.nq == robot.nv
+        # q ⊕ dq on the configuration manifold: plain addition when nq = nv
+        self.integrate = np.add if robot.nq == robot.nv else self._integrate_manifold
         lo, hi = self.model.lowerPositionLimit, self.model.upperPositionLimit
         self._limited = (
             position_limits
@@ -142,9 +144,8 @@ class Plant:
             f"mismatch={self.mismatch})"
         )
 
-    def integrate(self, q: np.ndarray, dq: np.ndarray) -> np.ndarray:
-        """q ⊕ dq on the configuration manifold (plain addition when nq = nv)."""
-        return q + dq if self._vector_space else pin.integrate(self.model, q, dq)
+    def _integrate_manifold(self, q: np.ndarray, dq: np.ndarray) -> np.ndarray:
+        return pin.integrate(self.model, q, dq)
 
     def saturate(self, tau: np.ndarray) -> np.ndarray:
         limit = self.torque_limit
@@ -153,7 +154,7 @@ class Plant:
     def acceleration(self, q: np.ndarray, v: np.ndarray, tau: np.ndarray) -> np.ndarray:
         """Joint acceleration [rad/s²] under the applied torque τ (friction subtracted)."""
         if self._friction_on:
-            tau = tau - (self.friction.b * v + self.friction.c * np.sign(v))
+            tau = tau - (self._b * v + self._c * np.sign(v))
         return pin.aba(self.model, self.data, q, v, tau)
 
     def enforce_limits(self, q: np.ndarray, v: np.ndarray) -> None:

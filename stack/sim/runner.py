@@ -84,40 +84,50 @@ def simulate(
     x_ref, dx_ref, ddx_ref = reference.x, reference.dx, reference.ddx
     has_task = x_ref is not None
     bound2 = state_bound * state_bound  # |(q, v)|² bound; NaN fails every comparison
-    start = time.perf_counter()
+    if has_task:
+        rows_ref = zip(q_ref, v_ref, a_ref, x_ref, dx_ref, ddx_ref)
+    else:
+        rows_ref = zip(q_ref, v_ref, a_ref)
+    last = n - 1
     rows = n
-    for k in range(n):
-        tk = t[k]
-        if has_task:
-            ref = Reference(q_ref[k], v_ref[k], a_ref[k], x_ref[k], dx_ref[k], ddx_ref[k])
-        else:
-            ref = Reference(q_ref[k], v_ref[k], a_ref[k])
-        u = compute(tk, q, v, ref)
-        Q[k] = q
-        if kinematic:
+    start = time.perf_counter()
+    if kinematic:
+        for k, row in enumerate(rows_ref):
+            u = compute(t[k], q, v, Reference(*row))
+            Q[k] = q
             V[k] = u
             if not u @ u < bound2:
-                rows = _diverged(log, k + 1, tk, u, "joint velocity command")
+                rows = _diverged(log, k + 1, t[k], u, "joint velocity command")
                 break
-            if k + 1 < n:
-                q = step_kinematic(model, q, u, dt)
-        else:
+            if k == last:
+                break
+            q = step_kinematic(model, q, u, dt)
+            if progress is not None and k % 256 == 0:
+                progress(k, n)
+    else:
+        for k, row in enumerate(rows_ref):
+            u = compute(t[k], q, v, Reference(*row))
+            Q[k] = q
             V[k] = v
             TAU_CMD[k] = u
             tau = u if saturate is None else saturate(u)
             TAU[k] = tau
-            if not u @ u < np.inf:
-                rows = _diverged(log, k + 1, tk, u, "torque command")
+            if k == last:
+                if not u @ u < np.inf:
+                    rows = _diverged(log, k + 1, t[k], u, "torque command")
                 break
-            if k + 1 < n:
-                q, v = step(plant, q, v, tau, dt)
-                if limits is not None:
-                    limits(q, v)
-        if not q @ q + v @ v < bound2:
-            rows = _diverged(log, k + 1, t[min(k + 1, n - 1)], np.r_[q, v], "state")
-            break
-        if progress is not None and k % 256 == 0:
-            progress(k, n)
+            q, v = step(plant, q, v, tau, dt)
+            if limits is not None:
+                limits(q, v)
+            # one check per step: a NaN/inf command shows up in the next state
+            if not q @ q + v @ v < bound2:
+                if not np.all(np.isfinite(u)):
+                    rows = _diverged(log, k + 1, t[k], u, "torque command")
+                else:
+                    rows = _diverged(log, k + 1, t[k + 1], np.r_[q, v], "state")
+                break
+            if progress is not None and k % 256 == 0:
+                progress(k, n)
     log.wall_time = time.perf_counter() - start
     if rows < n:
         log.truncate(rows)
