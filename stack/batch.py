@@ -211,8 +211,8 @@ def simulate_batch(
         if k + 1 == n:
             break
         q_next, v_next = _step(plant, integrator, q, v, tau, dt)
-        bad = alive & ~(np.all(np.abs(q_next) < state_bound, axis=0)
-                        & np.all(np.abs(v_next) < state_bound, axis=0))
+        # the single path's rule: |v| per rollout beyond the bound (NaN fails the comparison)
+        bad = alive & ~(np.einsum("ij,ij->j", v_next, v_next) < state_bound * state_bound)
         if bad.any():
             diverged_at[bad] = t[k + 1]
             alive &= ~bad

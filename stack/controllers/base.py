@@ -60,10 +60,10 @@ class Controller(ABC):
         self.dt = 0.0
 
     def __setattr__(self, name: str, value) -> None:
-        # a gain K keeps its cheapest operand in _K (see `operand`), however it is set
+        # a gain K keeps its map x ↦ K·x in _K (see `linear_map`), however it is set
         object.__setattr__(self, name, value)
         if name in type(self).gain_names:
-            object.__setattr__(self, "_" + name, operand(np.asarray(value, dtype=float)))
+            object.__setattr__(self, "_" + name, linear_map(np.asarray(value, dtype=float)))
 
     def reset(self, dt: float) -> None:
         """Start a run with control period ``dt`` [s]: clears internal state."""
@@ -99,14 +99,11 @@ class Controller(ABC):
         return f"{type(self).__name__}({self.robot.name!r}{''.join(', ' + p for p in parts)})"
 
 
-def operand(K: np.ndarray) -> np.ndarray:
-    """The cheapest operand for a gain matrix: its diagonal when it is diagonal, else itself."""
-    return np.diag(K).copy() if np.count_nonzero(K - np.diag(np.diag(K))) == 0 else K
-
-
-def apply(K: np.ndarray, x: np.ndarray) -> np.ndarray:
-    """K·x for an :func:`operand` (elementwise for a diagonal, a product for a matrix)."""
-    return K * x if K.ndim == 1 else K @ x
+def linear_map(K: np.ndarray):
+    """x ↦ K·x at the least cost: elementwise by the diagonal when K is diagonal."""
+    if np.count_nonzero(K - np.diag(np.diag(K))) == 0:
+        return np.diag(K).copy().__mul__
+    return K.copy().__matmul__
 
 
 def saturate(tau: np.ndarray, limit: np.ndarray | None) -> np.ndarray:
@@ -125,11 +122,11 @@ class NullSpacePosture:
 
     def __init__(self, q_home: np.ndarray, kp: np.ndarray, kd: np.ndarray, model: pin.Model):
         self.q_home, self.kp, self.kd, self.model = q_home, kp, kd, model
-        self._kp, self._kd = operand(kp), operand(kd)
+        self._kp, self._kd = linear_map(kp), linear_map(kd)
 
     def torque(self, q, v, J, Jbar_T, M) -> np.ndarray:
         e = pin.difference(self.model, q, self.q_home)
-        tau0 = M @ (apply(self._kp, e) - apply(self._kd, v))
+        tau0 = M @ (self._kp(e) - self._kd(v))
         return tau0 - J.T @ (Jbar_T @ tau0)
 
 

@@ -14,7 +14,7 @@ import numpy as np
 import pinocchio as pin
 
 from stack._checks import as_gain
-from stack.controllers.base import Controller, ErrorIntegral, Reference, apply
+from stack.controllers.base import Controller, ErrorIntegral, Reference
 from stack.robot import Robot
 
 
@@ -40,7 +40,7 @@ class ComputedTorque(Controller):
 
     def compute(self, t, q, v, ref: Reference) -> np.ndarray:
         model = self.model
-        a = ref.a + apply(self._kd, ref.v - v) + apply(self._kp, pin.difference(model, q, ref.q))
+        a = ref.a + self._kd(ref.v - v) + self._kp(pin.difference(model, q, ref.q))
         return pin.rnea(model, self.data, q, v, a)
 
 
@@ -58,7 +58,7 @@ class PDGravity(Controller):
     def compute(self, t, q, v, ref: Reference) -> np.ndarray:
         e = pin.difference(self.model, q, ref.q)
         g = pin.computeGeneralizedGravity(self.model, self.data, q)
-        return apply(self._kp, e) + apply(self._kd, ref.v - v) + g
+        return self._kp(e) + self._kd(ref.v - v) + g
 
 
 class PIDGravity(Controller):
@@ -104,7 +104,7 @@ class PIDGravity(Controller):
         integral = self.integral
         integral.add(e, self.dt)
         g = pin.computeGeneralizedGravity(self.model, self.data, q)
-        tau = apply(self._kp, e) + apply(self._kd, ref.v - v) + apply(self._ki, integral.value) + g
+        tau = self._kp(e) + self._kd(ref.v - v) + self._ki(integral.value) + g
         if integral.wound_up(tau):
             limit = integral.limit
             if integral.mode == "clamp":

@@ -17,7 +17,7 @@ import numpy as np
 import pinocchio as pin
 
 from stack._checks import as_gain
-from stack.controllers.base import Controller, Reference, apply
+from stack.controllers.base import Controller, Reference
 from stack.robot import Robot
 from stack.task_space import TaskSpace, damped_inverse_spd
 
@@ -42,7 +42,7 @@ class KinematicP(Controller):
         self.kp = as_gain("kp", kp, robot.nv)
 
     def compute(self, t, q, v, ref: Reference) -> np.ndarray:
-        return ref.v + apply(self._kp, pin.difference(self.model, q, ref.q))
+        return ref.v + self._kp(pin.difference(self.model, q, ref.q))
 
 
 class KinematicPI(Controller):
@@ -68,7 +68,7 @@ class KinematicPI(Controller):
     def compute(self, t, q, v, ref: Reference) -> np.ndarray:
         e = pin.difference(self.model, q, ref.q)
         self.integral += e * self.dt
-        return ref.v + apply(self._kp, e) + apply(self._ki, self.integral)
+        return ref.v + self._kp(e) + self._ki(self.integral)
 
 
 class ResolvedRate(Controller):
@@ -87,4 +87,4 @@ class ResolvedRate(Controller):
     def compute(self, t, q, v, ref: Reference) -> np.ndarray:
         st = self.task.evaluate(self.model, self.data, q, self._zero)
         J = st.J
-        return J.T @ (damped_inverse_spd(J @ J.T) @ (ref.dx + apply(self._kp, ref.x - st.x)))
+        return J.T @ (damped_inverse_spd(J @ J.T) @ (ref.dx + self._kp(ref.x - st.x)))

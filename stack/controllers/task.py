@@ -32,7 +32,6 @@ from stack.controllers.base import (
     ErrorIntegral,
     NullSpacePosture,
     Reference,
-    apply,
 )
 from stack.robot import Robot
 from stack.task_space import TaskSpace, damped_inverse_spd
@@ -102,7 +101,7 @@ class OperationalSpace(TaskController):
         st = self.task.evaluate(self.model, self.data, q, v)
         Lambda, Minv_Jt = self._inertia(q, st.J)
         n = pin.nonLinearEffects(self.model, self.data, q, v)
-        a_x = ref.ddx + apply(self._kd, ref.dx - st.dx) + apply(self._kp, ref.x - st.x) - st.dJ_v
+        a_x = ref.ddx + self._kd(ref.dx - st.dx) + self._kp(ref.x - st.x) - st.dJ_v
         # n in full (see TaskFeedForward), so the posture alone acts in the null space
         tau = st.J.T @ (Lambda @ a_x) + n
         if self.posture is None:
@@ -124,7 +123,7 @@ class TaskPDGravity(TaskController):
 
     def compute(self, t, q, v, ref: Reference) -> np.ndarray:
         st = self.task.evaluate(self.model, self.data, q, v)
-        F = apply(self._kp, ref.x - st.x) + apply(self._kd, ref.dx - st.dx)
+        F = self._kp(ref.x - st.x) + self._kd(ref.dx - st.dx)
         g = pin.computeGeneralizedGravity(self.model, self.data, q)
         return st.J.T @ F + g + self._posture(q, v, st.J)
 
@@ -172,7 +171,7 @@ class TaskPIDGravity(TaskController):
         integral.add(e, self.dt)
         g = pin.computeGeneralizedGravity(self.model, self.data, q)
         J = st.J
-        F = apply(self._kp, e) + apply(self._kd, ref.dx - st.dx) + apply(self._ki, integral.value)
+        F = self._kp(e) + self._kd(ref.dx - st.dx) + self._ki(integral.value)
         tau = J.T @ F + g
         if integral.wound_up(tau):
             if integral.mode == "clamp":

@@ -23,6 +23,7 @@ Model mismatch
 from __future__ import annotations
 
 from dataclasses import dataclass
+from functools import partial
 
 import numpy as np
 import pinocchio as pin
@@ -126,6 +127,12 @@ class Plant:
         self.friction = friction or Friction.make(robot.nv)
         self._friction_on = self.friction.active
         self._b, self._c = self.friction.b, self.friction.c
+        # acceleration(q, v, τ) [rad/s²] under the applied torque τ, friction subtracted
+        self.acceleration = (
+            self._acceleration_with_friction
+            if self._friction_on
+            else partial(pin.aba, self.model, self.data)
+        )
         self.torque_limit = resolve_torque_limit(robot, torque_limit)
         self.position_limits = position_limits
         # q ⊕ dq on the configuration manifold: plain addition when nq = nv
@@ -151,10 +158,8 @@ class Plant:
         limit = self.torque_limit
         return tau if limit is None else np.minimum(np.maximum(tau, -limit), limit)
 
-    def acceleration(self, q: np.ndarray, v: np.ndarray, tau: np.ndarray) -> np.ndarray:
-        """Joint acceleration [rad/s²] under the applied torque τ (friction subtracted)."""
-        if self._friction_on:
-            tau = tau - (self._b * v + self._c * np.sign(v))
+    def _acceleration_with_friction(self, q, v, tau) -> np.ndarray:
+        tau = tau - (self._b * v + self._c * np.sign(v))
         return pin.aba(self.model, self.data, q, v, tau)
 
     def enforce_limits(self, q: np.ndarray, v: np.ndarray) -> None:

@@ -4,13 +4,17 @@ At step k (t_k = k·dt, k = 0..N, N = round(duration/dt), as the report's ``t = 
 controller sees the state at t_k and the reference at t_k; its command is saturated, logged
 and held over [t_k, t_k+1) while the integrator advances the plant. A kinematic controller's
 velocity command drives the joints directly (the log's ``v`` holds it). The run stops at the
-first NaN/inf or state beyond ``state_bound`` (the norm of (q, v) [rad, rad/s]), keeping every
-row up to there.
+first NaN/inf or state beyond ``state_bound``, keeping every row up to there. The bound is on
+the norm of the joint velocity [rad/s] (a kinematic run: of the commanded velocity): a NaN or
+infinite torque or position reaches the velocity within one step, and a position only grows
+through the velocity.
 """
 
 from __future__ import annotations
 
 import time
+from functools import partial
+from itertools import repeat
 
 import numpy as np
 
@@ -22,7 +26,7 @@ from stack.sim.integrators import INTEGRATORS, STEPS, step_kinematic
 from stack.sim.plant import Plant
 from stack.task_space import TaskSpace
 
-STATE_BOUND = 1e3  # [rad] and [rad/s]: beyond this the run has diverged
+STATE_BOUND = 1e3  # [rad/s]: a joint velocity norm beyond this means the run diverged
 
 
 def time_grid(duration: float, dt: float) -> np.ndarray:
@@ -83,17 +87,18 @@ def simulate(
     q_ref, v_ref, a_ref = reference.q, reference.v, reference.a
     x_ref, dx_ref, ddx_ref = reference.x, reference.dx, reference.ddx
     has_task = x_ref is not None
-    bound2 = state_bound * state_bound  # |(q, v)|² bound; NaN fails every comparison
+    bound2 = state_bound * state_bound  # |v|² bound; NaN fails every comparison
     if has_task:
         rows_ref = zip(q_ref, v_ref, a_ref, x_ref, dx_ref, ddx_ref)
     else:
-        rows_ref = zip(q_ref, v_ref, a_ref)
+        rows_ref = zip(q_ref, v_ref, a_ref, repeat(None), repeat(None), repeat(None))
+    make_ref = partial(tuple.__new__, Reference)  # Reference(*row) without a Python frame
     last = n - 1
     rows = n
     start = time.perf_counter()
     if kinematic:
         for k, row in enumerate(rows_ref):
-            u = compute(t[k], q, v, Reference(*row))
+            u = compute(t[k], q, v, make_ref(row))
             Q[k] = q
             V[k] = u
             if not u @ u < bound2:
@@ -105,13 +110,18 @@ def simulate(
             if progress is not None and k % 256 == 0:
                 progress(k, n)
     else:
+        if saturate is None:  # applied = commanded: one array serves both columns
+            log.tau = TAU = TAU_CMD
         for k, row in enumerate(rows_ref):
-            u = compute(t[k], q, v, Reference(*row))
+            u = compute(t[k], q, v, make_ref(row))
             Q[k] = q
             V[k] = v
             TAU_CMD[k] = u
-            tau = u if saturate is None else saturate(u)
-            TAU[k] = tau
+            if saturate is None:
+                tau = u
+            else:
+                tau = saturate(u)
+                TAU[k] = tau
             if k == last:
                 if not u @ u < np.inf:
                     rows = _diverged(log, k + 1, t[k], u, "torque command")
@@ -119,12 +129,12 @@ def simulate(
             q, v = step(plant, q, v, tau, dt)
             if limits is not None:
                 limits(q, v)
-            # one check per step: a NaN/inf command shows up in the next state
-            if not q @ q + v @ v < bound2:
+            # one check per step: a NaN/inf command or position shows up in the next velocity
+            if not v @ v < bound2:
                 if not np.all(np.isfinite(u)):
                     rows = _diverged(log, k + 1, t[k], u, "torque command")
                 else:
-                    rows = _diverged(log, k + 1, t[k + 1], np.r_[q, v], "state")
+                    rows = _diverged(log, k + 1, t[k + 1], v, "state (joint velocity)")
                 break
             if progress is not None and k % 256 == 0:
                 progress(k, n)
