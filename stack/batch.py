@@ -177,7 +177,7 @@ class BatchLog:
     diverged_at: np.ndarray
 
     def joint_rms(self) -> np.ndarray:
-        """RMS of |q_ref − q| per rollout [rad] (as RunLog.metrics()['joint']['rms'])."""
+        """RMS of |q_ref − q| per rollout [rad], over the rows a rollout ran (as RunLog's)."""
         e = np.linalg.norm(self.q_ref[:, :, None] - self.q, axis=1)
         return np.sqrt(np.nanmean(e**2, axis=0))
 
@@ -219,4 +219,8 @@ def simulate_batch(
         # rollouts that diverged keep their last finite state (and are marked)
         q = np.where(alive, q_next, q)
         v = np.where(alive, v_next, v)
+    for i in np.nonzero(~alive)[0]:  # like the single path's log, a rollout ends where it diverged
+        first = int(np.searchsorted(t, diverged_at[i] - 0.5 * dt))
+        for array in (Q, V, TAU, TAU_CMD):
+            array[first:, :, i] = np.nan
     return BatchLog(t, Q, V, TAU, TAU_CMD, q_ref, diverged_at)

@@ -68,12 +68,35 @@ def build_parser(prog: str = "track.py") -> argparse.ArgumentParser:
     out.add_argument("--quiet", action="store_true", help="print nothing but errors")
 
     viz = p.add_argument_group("browser view (Meshcat)")
-    viz.add_argument("--viz", action="store_true", help="show the run live in a browser: prints the URL to open; at a terminal keeps serving the replay until Ctrl-C")
-    viz.add_argument("--html", metavar="FILE", help="write the run as one self-contained HTML replay (no server, no network)")
-    viz.add_argument("--speed", type=float, metavar="X", help="playback speed for --viz, × real time (default 1)")
-    viz.add_argument("--zmq-url", metavar="URL", help="use a running Meshcat server at this ZMQ URL instead of starting one")
-    viz.add_argument("--viz-host", metavar="ADDR", help="address the started server listens on (default 127.0.0.1: this machine only)")
-    viz.add_argument("--viz-port", type=int, metavar="PORT", help="first web port to try (default 7000; a busy port moves to the next)")
+    viz.add_argument(
+        "--viz",
+        action="store_true",
+        help="show the run live in a browser: prints the URL to open; at a terminal keeps serving the replay until Ctrl-C",
+    )
+    viz.add_argument(
+        "--html",
+        metavar="FILE",
+        help="write the run as one self-contained HTML replay (no server, no network)",
+    )
+    viz.add_argument(
+        "--speed", type=float, metavar="X", help="playback speed for --viz, × real time (default 1)"
+    )
+    viz.add_argument(
+        "--zmq-url",
+        metavar="URL",
+        help="use a running Meshcat server at this ZMQ URL instead of starting one",
+    )
+    viz.add_argument(
+        "--viz-host",
+        metavar="ADDR",
+        help="address the started server listens on (default 127.0.0.1: this machine only)",
+    )
+    viz.add_argument(
+        "--viz-port",
+        type=int,
+        metavar="PORT",
+        help="first web port to try (default 7000; a busy port moves to the next)",
+    )
     return p
 
 
@@ -102,6 +125,12 @@ def add_run_arguments(p: argparse.ArgumentParser) -> dict:
         help="joint to lock out of the model (repeatable)",
     )
     arm.add_argument("--list-robots", action="store_true", help="list the catalogued arms and exit")
+    arm.add_argument(
+        "--task",
+        choices=("planar", "position", "pose"),
+        help="tracked coordinates: planar X-Y (the 2-link arms' default), 3-D position (the "
+        "other arms' default) or 6-D pose, position and orientation [m, rad]",
+    )
 
     ctrl = p.add_argument_group("control")
     ctrl.add_argument(
@@ -124,7 +153,10 @@ def add_run_arguments(p: argparse.ArgumentParser) -> dict:
         "--kd", metavar="K", help="derivative gain, scalar or per axis [1/s, N·s/m or N·m·s/rad]"
     )
     ctrl.add_argument(
-        "--ki", metavar="K", help="integral gain, scalar or per axis [1/s³, N/(m·s), N·m/(rad·s)]"
+        "--ki",
+        metavar="K",
+        help="integral gain, scalar or per axis [N/(m·s) or N·m/(rad·s) for the PID laws, 1/s² "
+        "for kinematic PI]",
     )
     ctrl.add_argument(
         "--anti-windup",
@@ -252,6 +284,7 @@ def scenario_from_args(args) -> Scenario:
         changes["lock"] = tuple(args.lock)
     for name in (
         "ee",
+        "task",
         "space",
         "controller",
         "trajectory",
@@ -290,9 +323,26 @@ def scenario_from_args(args) -> Scenario:
         changes["payload"] = parse_numbers(args.mismatch[1])
         if isinstance(changes["payload"], list):
             raise InvalidArgument("the payload is one mass [kg]")
-    if "robot" in changes and not args.preset:
-        pass
+    if args.preset:  # what a preset set for its own trajectory or law does not carry over
+        if args.trajectory and args.trajectory != base.trajectory:
+            user_params = dict(parse_param(p) for p in args.param or ())
+            changes["params"] = user_params
+        if args.controller and args.controller != base.controller:
+            accepted = gain_flags(args.controller)
+            for gain in ("kp", "kd", "ki"):
+                if gain not in changes and gain not in accepted:
+                    changes[gain] = None
     return base.replace(**changes)
+
+
+def check_output_paths(args) -> None:
+    """Refuse, before running, outputs that could not be written."""
+    if args.out and Path(args.out).exists() and not Path(args.out).is_dir():
+        raise InvalidArgument(f"--out {args.out!r} is a file; give a folder")
+    if args.html:
+        parent = Path(args.html).expanduser().resolve().parent
+        if not parent.is_dir():
+            raise InvalidArgument(f"--html {args.html!r}: folder {str(parent)!r} does not exist")
 
 
 def default_out_dir(scenario: Scenario, root: Path = Path("runs")) -> Path:
@@ -366,9 +416,16 @@ def _browser(args, log, setup) -> None:
         if not args.quiet:
             print(f"html replay: {args.html}")
     if args.viz:
-        live_view(setup.robot, setup.task, log, speed=args.speed or 1.0, zmq_url=args.zmq_url,
-                  host=args.viz_host or "127.0.0.1", port=args.viz_port,
-                  out=(lambda *a: None) if args.quiet else print)
+        live_view(
+            setup.robot,
+            setup.task,
+            log,
+            speed=args.speed or 1.0,
+            zmq_url=args.zmq_url,
+            host=args.viz_host or "127.0.0.1",
+            port=args.viz_port,
+            out=(lambda *a: None) if args.quiet else print,
+        )
 
 
 def main(argv: list[str] | None = None, prog: str = "track.py") -> int:
@@ -382,6 +439,7 @@ def main(argv: list[str] | None = None, prog: str = "track.py") -> int:
         scenario = scenario_from_args(args)
         if args.speed is not None and not args.speed > 0:
             raise InvalidArgument(f"--speed must be positive, got {args.speed}")
+        check_output_paths(args)
         progress = Progress(not args.quiet)
         log, setup = run(scenario, progress=progress)
         progress.close()
@@ -389,11 +447,17 @@ def main(argv: list[str] | None = None, prog: str = "track.py") -> int:
         print(f"{prog}: error: {exc}", file=sys.stderr)
         return EXIT_USAGE
     out_dir = Path(args.out) if args.out else default_out_dir(scenario)
-    log.save(out_dir)
-    if not args.no_plot and len(log.t) > 1:
-        from stack.plots import plot_run
+    try:
+        log.save(out_dir)
+        if not args.no_plot and len(log.t) > 1:
+            from stack.plots import plot_run
 
-        plot_run(log, out_dir)
+            plot_run(log, out_dir)
+    except OSError as exc:
+        print(
+            f"{prog}: error: cannot write the outputs to {out_dir}: {exc.strerror}", file=sys.stderr
+        )
+        return EXIT_USAGE
     if not args.quiet:
         for finding in setup.robot.findings:
             print(f"model check: {finding}")

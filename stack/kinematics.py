@@ -106,7 +106,7 @@ def ik_dls(
 
     def residual(q):
         st = task.evaluate(model, data, q, zero)
-        return x_target - st.x, st.J
+        return task.error(x_target, st.x), st.J
 
     for attempt in range(restarts + 1):
         if attempt:
@@ -129,6 +129,8 @@ def ik_dls(
                 lam2 *= 10.0
                 if lam2 > 1e6:
                     break
+        if err < tol:
+            return q
         best = min(best, err)
     raise NotConverged(
         f"numerical IK did not reach {x_target.tolist()} m from {restarts + 1} starts "

@@ -19,8 +19,9 @@ error e_k = reference − actual; |·| the Euclidean norm at each step.
 rms = sqrt(mean |e_k|²); max = max |e_k|; final = |e_N|; steady_state = mean |e_k| over the
 last 10 % of the run (``STEADY_FRACTION``); settling_time = the first time after which |e|
 stays within 2 % of its maximum (``SETTLING_BAND``) in the tracked space (task if used, else
-joint), NaN if it never does; effort = Σ τ_kᵀτ_k dt (applied torque); saturated_time = dt ×
-number of steps whose commanded torque exceeded a limit.
+joint), NaN if it never does; effort = Σ τ_kᵀτ_k dt over the applied (held) torques, i.e. every
+row but a complete run's last, whose command is computed at t_N and never applied;
+saturated_time = dt × number of those steps whose commanded torque exceeded a limit.
 """
 
 from __future__ import annotations
@@ -51,6 +52,7 @@ class RunLog:
     dt: float = 0.0
     torque_limit: np.ndarray | None = None
     settings: dict = field(default_factory=dict)
+    task_error: object = None  # (x_ref, x) → error, for a pose; None: x_ref − x
     divergence: dict | None = None
     wall_time: float = float("nan")
 
@@ -84,20 +86,29 @@ class RunLog:
     def kinematic(self) -> bool:
         return self.tau is None
 
+    def task_errors(self) -> np.ndarray:
+        """Task error rows x_ref ⊖ x (orientations on SO(3) for a pose task)."""
+        if self.task_error is None:
+            return self.x_ref - self.x
+        return np.array([self.task_error(a, b) for a, b in zip(self.x_ref, self.x)])
+
     # ------------------------------------------------------------------ metrics
     def metrics(self) -> dict:
         out: dict = {"joint": error_metrics(self.t, self.q_ref - self.q)}
         tracked = self.q_ref - self.q
         if self.x is not None:
-            tracked = self.x_ref - self.x
+            tracked = self.task_errors()
             out["task"] = error_metrics(self.t, tracked)
         out["settling_time"] = settling_time(self.t, tracked)
         if self.tau is not None and len(self.t):
-            # a divergence row's non-finite command was never applied: leave it out
-            applied = self.tau[np.all(np.isfinite(self.tau), axis=1)]
-            out["effort"] = float(np.sum(applied * applied) * self.dt)
+            # the torques held over a step: every row but a complete run's last (computed at
+            # t_N, never applied), and never a non-finite command
+            held = slice(None) if self.diverged else slice(0, len(self.t) - 1)
+            tau, tau_cmd = self.tau[held], self.tau_cmd[held]
+            finite = np.all(np.isfinite(tau), axis=1)
+            out["effort"] = float(np.sum(tau[finite] ** 2) * self.dt)
             if self.torque_limit is not None:
-                over = np.any(np.abs(self.tau_cmd) > self.torque_limit, axis=1)
+                over = np.any(np.abs(tau_cmd) > self.torque_limit, axis=1)
                 out["saturated_time"] = float(np.count_nonzero(over) * self.dt)
             else:
                 out["saturated_time"] = 0.0

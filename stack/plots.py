@@ -100,7 +100,7 @@ def plot_task_path(log: RunLog, path: Path) -> Path:
 
 def plot_task_errors(log: RunLog, path: Path) -> Path:
     fig, ax = plt.subplots(figsize=(8, 4.5))
-    e = log.x_ref - log.x
+    e = log.task_errors()
     for i in range(e.shape[1]):
         ax.plot(log.t, e[:, i], label=f"e{i + 1} = x{i + 1},ref − x{i + 1}")
     ax.plot(log.t, np.linalg.norm(e, axis=1), "k", lw=1, label="|e|")

@@ -16,7 +16,7 @@ import numpy as np
 from stack.controllers.base import Reference
 from stack.errors import InvalidArgument, NotConverged, Unreachable
 from stack.kinematics import TwoLinkGeometry, ik_dls
-from stack.task_space import TaskSpace, damped_inverse_spd
+from stack.task_space import TaskSpace, damped_pinv
 from stack.trajectories import Trajectory
 
 
@@ -36,12 +36,8 @@ class ReferenceArrays(NamedTuple):
         return Reference(self.q[k], self.v[k], self.a[k], self.x[k], self.dx[k], self.ddx[k])
 
 
-def _pinv(J: np.ndarray) -> np.ndarray:
-    return J.T @ damped_inverse_spd(J @ J.T)
-
-
 def joint_from_task(
-    task: TaskSpace, t: np.ndarray, x, dx, ddx, *, elbow: int = 1, q_seed=None
+    task: TaskSpace, t: np.ndarray, x, dx, ddx, *, elbow: int = 1, q_seed=None, seed: int = 0
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Joint reference (q, v, a) for a sampled task reference; see the module docstring."""
     robot = task.robot
@@ -60,11 +56,13 @@ def joint_from_task(
             if geometry is not None:
                 q_k = geometry.ik(x[k], elbow)
             else:
-                q_k = ik_dls(task, x[k], q_prev, tol=1e-11, restarts=2 if k == 0 else 0)
+                q_k = ik_dls(
+                    task, x[k], q_prev, tol=1e-11, restarts=2 if k == 0 else 0, seed=seed
+                )
         except (Unreachable, NotConverged) as exc:
             raise Unreachable(f"task reference unreachable at t = {t[k]:.6g} s: {exc}") from None
         st = task.evaluate(model, data, q_k, np.zeros(robot.nv))
-        J_pinv = _pinv(st.J)
+        J_pinv = damped_pinv(st.J)
         v_k = J_pinv @ dx[k]
         drift = task.evaluate(model, data, q_k, v_k).dJ_v
         q[k], v[k], a[k] = q_k, v_k, J_pinv @ (ddx[k] - drift)
@@ -94,6 +92,7 @@ def sample_reference(
     *,
     elbow: int = 1,
     q_seed=None,
+    seed: int = 0,
 ) -> ReferenceArrays:
     """Sample ``trajectory`` (in ``space`` = "joint" or "task") at the times ``t``."""
     s = trajectory.sample_many(t)
@@ -121,6 +120,6 @@ def sample_reference(
             f"has {task.m}"
         )
     q, v, a = joint_from_task(
-        task, t, s.value, s.derivative, s.second_derivative, elbow=elbow, q_seed=q_seed
+        task, t, s.value, s.derivative, s.second_derivative, elbow=elbow, q_seed=q_seed, seed=seed
     )
     return ReferenceArrays(q, v, a, s.value, s.derivative, s.second_derivative)

@@ -6,7 +6,9 @@ placements); nothing is re-derived here. World convention: z up, gravity −z, 9
 
 from __future__ import annotations
 
+import contextlib
 import copy
+import os
 import xml.etree.ElementTree as ET
 from pathlib import Path
 
@@ -101,6 +103,12 @@ class Robot:
     def effort_limit(self) -> np.ndarray:
         """Joint effort limits [N·m or N]; 0 where the URDF gives none."""
         return self.model.effortLimit.copy()
+
+    @property
+    def torque_limit(self) -> np.ndarray:
+        """The torques a plant saturates at [N·m or N]: the effort limits, inf where absent."""
+        limit = self.model.effortLimit
+        return np.where(limit > 0, limit, np.inf)
 
     @property
     def velocity_limit(self) -> np.ndarray:
@@ -201,6 +209,8 @@ class Robot:
 
 
 def _read_urdf(path: Path) -> str:
+    if path.is_dir():
+        raise RobotLoadError(f"{str(path)!r} is a folder; give the path of a .urdf file")
     if not path.is_file():
         raise RobotLoadError(f"URDF file {str(path)!r} does not exist")
     text = path.read_text(encoding="utf-8", errors="replace")
@@ -211,6 +221,23 @@ def _read_urdf(path: Path) -> str:
     if root.tag != "robot":
         raise RobotLoadError(f"URDF file {str(path)!r} has root <{root.tag}>, expected <robot>")
     return text
+
+
+@contextlib.contextmanager
+def _quiet_stderr():
+    """Silence the C-level standard error (file descriptor 2) for the duration."""
+    try:
+        saved = os.dup(2)
+    except OSError:  # no usable stderr: nothing to silence
+        yield
+        return
+    try:
+        with open(os.devnull, "w") as devnull:
+            os.dup2(devnull.fileno(), 2)
+            yield
+    finally:
+        os.dup2(saved, 2)
+        os.close(saved)
 
 
 def _default_ee_frame(model: pin.Model) -> str:
@@ -285,7 +312,8 @@ def load_robot(
     if missing and require_meshes:
         raise MeshNotFound(missing, [str(d) for d in dirs])
     try:
-        full_model = pin.buildModelFromXML(xml)
+        with _quiet_stderr():  # urdfdom prints its own "Error:" lines; ours says it in one
+            full_model = pin.buildModelFromXML(xml)
     except (RuntimeError, ValueError) as exc:
         raise RobotLoadError(f"Pinocchio cannot build a model from {str(path)!r}: {exc}") from None
     full_model.gravity = pin.Motion(GRAVITY if gravity else np.zeros(3), np.zeros(3))

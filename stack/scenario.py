@@ -17,6 +17,7 @@ import dataclasses
 from dataclasses import dataclass, field
 
 import numpy as np
+import pinocchio as pin
 
 from stack import catalogue
 from stack._checks import as_vector
@@ -31,6 +32,7 @@ from stack.task_space import TaskSpace
 from stack.trajectories import (
     Circle,
     Cubic,
+    FixedOrientation,
     Line,
     MinimumJerk,
     Sine,
@@ -74,6 +76,7 @@ class Scenario:
     package_dirs: tuple = ()
     ee: str | None = None
     lock: tuple = ()
+    task: str | None = None  # task kind: "planar", "position" or "pose"; None: the arm's
     space: str = "task"
     controller: str | None = None
     trajectory: str | None = None
@@ -94,7 +97,7 @@ class Scenario:
     mass_scale: object = 1.0
     payload: float = 0.0
     position_limits: bool = False
-    elbow: int = 1
+    elbow: int | None = None  # 2-link IK elbow for task references: +1 (default) or −1
     seed: int = 0
     preset: str | None = None
 
@@ -138,6 +141,9 @@ def default_trajectory(name: str, robot: Robot, task: TaskSpace | None, params: 
             f"trajectory {name!r} has no parameter {', '.join(unknown)}; its parameters: {valid}"
         )
     p = {**defaults, **params}
+    for key in ("omega", "tf", "radius"):
+        if key in p and p[key] is not None:
+            p[key] = _param_scalar(name, key, p[key])
     extra = _arm_extra(robot.name)
     home = robot.home
     if name == "report-sine":
@@ -154,9 +160,9 @@ def default_trajectory(name: str, robot: Robot, task: TaskSpace | None, params: 
         amplitude = (
             p["amplitude"] if p["amplitude"] is not None else extra.get("sine_amplitude", 0.3)
         )
-        amplitude = np.broadcast_to(np.asarray(amplitude, dtype=float), (nv,)).copy()
+        amplitude = _param_per_joint(name, "amplitude", amplitude, nv)
         offset = home if p["offset"] is None else as_vector("offset", p["offset"], robot.nq)
-        omega = np.full(nv, float(p["omega"]))
+        omega = np.full(nv, p["omega"])
         return Sine(offset, amplitude, omega, np.zeros(nv))
     if name in ("cubic", "min-jerk"):
         start = home if p["start"] is None else as_vector("start", p["start"], robot.nq)
@@ -164,39 +170,68 @@ def default_trajectory(name: str, robot: Robot, task: TaskSpace | None, params: 
             raise InvalidArgument(f"trajectory {name!r} needs a goal (--param goal=...) [rad]")
         goal = as_vector("goal", p["goal"], robot.nq)
         if name == "cubic":
-            return Cubic(start, np.zeros(robot.nv), goal, np.zeros(robot.nv), float(p["tf"]))
-        return MinimumJerk(start, goal, float(p["tf"]))
+            return Cubic(start, np.zeros(robot.nv), goal, np.zeros(robot.nv), p["tf"])
+        return MinimumJerk(start, goal, p["tf"])
     task = task or TaskSpace(robot)
     x_home = task.x(home)
+    if task.kind == "pose":  # the position moves, the orientation stays the home pose's
+        position_task = TaskSpace(robot, "position", task.frame)
+        path = default_trajectory(name, robot, position_task, params)
+        return FixedOrientation(path, pin.exp3(x_home[3:]))
     if name == "line":
         start = x_home if p["start"] is None else task.check_x(p["start"], "start")
         if p["goal"] is None:
             raise InvalidArgument("trajectory 'line' needs a goal (--param goal=...) [m]")
-        return Line(start, task.check_x(p["goal"], "goal"), float(p["tf"]))
+        return Line(start, task.check_x(p["goal"], "goal"), p["tf"])
     # circle: through x(home) at t = 0 unless a centre is given
-    radius = float(p["radius"] if p["radius"] is not None else extra.get("circle_radius", 0.1))
+    radius = p["radius"] if p["radius"] is not None else extra.get("circle_radius", 0.1)
     if task.m == 2:
+        if p["normal"] is not None:
+            raise InvalidArgument("a planar arm's circle lies in its plane: drop --param normal")
         u, w = np.array([1.0, 0.0]), np.array([0.0, 1.0])
     else:
-        normal = np.asarray(
+        normal = as_vector(
+            "circle normal",
             p["normal"] if p["normal"] is not None else extra.get("circle_normal", (1.0, 0.0, 0.0)),
-            dtype=float,
+            3,
         )
+        if np.linalg.norm(normal) < 1e-9:
+            raise InvalidArgument("circle normal must be a non-zero 3-vector")
         normal = normal / np.linalg.norm(normal)
         u = np.cross(normal, [0.0, 0.0, 1.0])
         u = u if np.linalg.norm(u) > 1e-6 else np.cross(normal, [0.0, 1.0, 0.0])
         u /= np.linalg.norm(u)
         w = np.cross(normal, u)
     centre = x_home - radius * u if p["centre"] is None else task.check_x(p["centre"], "centre")
-    return Circle(centre, radius, float(p["omega"]), u, w)
+    return Circle(centre, radius, p["omega"], u, w)
 
 
-def _default_gains(scenario: Scenario, robot: Robot) -> dict:
-    extra = _arm_extra(robot.name)
+def _param_scalar(trajectory: str, key: str, value) -> float:
+    if isinstance(value, (list, tuple, np.ndarray)) or isinstance(value, str):
+        raise InvalidArgument(f"trajectory {trajectory!r}: {key} takes one number, got {value!r}")
+    return float(value)
+
+
+def _param_per_joint(trajectory: str, key: str, value, nv: int) -> np.ndarray:
+    values = np.atleast_1d(np.asarray(value, dtype=float))
+    if values.shape == (1,):
+        return np.full(nv, values[0])
+    return as_vector(f"trajectory {trajectory!r}: {key}", values, nv)
+
+
+# the catalogue's per-arm gains are tuned for these laws (acceleration-level, so unit-free)
+ARM_GAINS = {"computed-torque": "joint", "operational-space": "task"}
+
+
+def _default_gains(scenario: Scenario, robot: Robot, controller: str) -> dict:
+    """The scenario's gains; where it gives none, the arm's tuned ones for the default laws."""
     gains = {k: getattr(scenario, k) for k in ("kp", "kd", "ki")}
-    for key in ("kp", "kd"):
-        if gains[key] is None and f"{scenario.space}_{key}" in extra:
-            gains[key] = extra[f"{scenario.space}_{key}"]
+    space = ARM_GAINS.get(controller)
+    if space is not None:
+        extra = _arm_extra(robot.name)
+        for key in ("kp", "kd"):
+            if gains[key] is None and f"{space}_{key}" in extra:
+                gains[key] = extra[f"{space}_{key}"]
     return gains
 
 
@@ -217,12 +252,19 @@ def build(scenario: Scenario) -> Setup:
     trajectory_name = s.trajectory or _default_trajectory_name(robot, s.space)
     traj_space = TRAJECTORIES.get(trajectory_name, (s.space,))[0]
     uses_task = cls.space == "task" or traj_space == "task" or s.space == "task"
-    task = TaskSpace(robot) if uses_task else None
-    if cls.space == "task" and traj_space == "joint":
-        pass  # a joint reference mapped to task space exactly (task_from_joint)
+    task = TaskSpace(robot, s.task) if uses_task or s.task else None
     trajectory = default_trajectory(trajectory_name, robot, task, dict(s.params))
     t = time_grid(s.duration, s.dt)
-    reference = sample_reference(t, trajectory, traj_space, robot, task, elbow=s.elbow)
+    if s.elbow is not None and traj_space != "task":
+        raise InvalidArgument(
+            f"--elbow chooses the IK branch of a task trajectory; {trajectory_name!r} is a "
+            "joint one"
+        )
+    if cls.command == "velocity":
+        _refuse_plant_options(s, controller_name)
+    reference = sample_reference(
+        t, trajectory, traj_space, robot, task, elbow=s.elbow or 1, seed=s.seed
+    )
     options = {}
     if s.anti_windup not in (None, "none"):
         if "anti_windup" not in cls.__init__.__code__.co_varnames:
@@ -239,9 +281,14 @@ def build(scenario: Scenario) -> Setup:
         position_limits=s.position_limits,
     )
     if options.get("anti_windup"):
+        if plant.torque_limit is None or not np.any(np.isfinite(plant.torque_limit)):
+            raise InvalidArgument(
+                f"anti-windup {s.anti_windup!r} works against the torque limits, and this run "
+                "has none: give --torque-limit urdf or numbers [N·m]"
+            )
         options["torque_limit"] = plant.torque_limit
     controller = make_controller(
-        controller_name, robot, task, **_default_gains(s, robot), **options
+        controller_name, robot, task, **_default_gains(s, robot, controller_name), **options
     )
     q0 = _initial(
         s.q0, reference.q[0], _default_q0(robot, s.space, trajectory_name), robot.nq, "q0"
@@ -253,6 +300,7 @@ def build(scenario: Scenario) -> Setup:
         "ee_frame": robot.ee_frame,
         "space": s.space,
         "task_kind": task.kind if task else None,
+        "task_frame": task.frame if task else None,
         "controller": controller_name,
         "controller_repr": repr(controller),
         "gains": controller.gains,
@@ -287,6 +335,26 @@ def run(scenario: Scenario, progress=None) -> tuple[RunLog, Setup]:
         progress=progress,
     )
     return log, setup
+
+
+def _refuse_plant_options(s: Scenario, controller: str) -> None:
+    """A kinematic law drives the joint velocities directly: plant options would be ignored."""
+    given = []
+    if any(np.any(np.asarray(f, dtype=float) != 0) for f in s.friction):
+        given.append("friction")
+    if np.any(np.asarray(s.mass_scale, dtype=float) != 1.0) or s.payload != 0.0:
+        given.append("mismatch")
+    if not (isinstance(s.torque_limit, str) and s.torque_limit in ("urdf", "none")):
+        given.append("torque limit")
+    if s.v0 is not None:
+        given.append("v0")
+    if s.position_limits:
+        given.append("position limits")
+    if given:
+        raise InvalidArgument(
+            f"controller {controller!r} commands joint velocities (a kinematic plant, no "
+            f"dynamics): {', '.join(given)} would have no effect; drop them or pick a torque law"
+        )
 
 
 def _default_trajectory_name(robot: Robot, space: str) -> str:

@@ -7,6 +7,10 @@ Kinds
              (world x for the shipped arms) and Y = a × X, so a positive joint angle turns X
              towards Y (θ = 0 horizontal, positive θ1 raises the arm).
 ``position`` m = 3: the frame's world position.
+``pose``     m = 6: world position and orientation, x = [p, r] with r = log₃(R) the rotation
+             vector [rad]; velocities are [ṗ, ω] (ω the world angular velocity) and the error
+             is [p_d − p, log₃(R_d Rᵀ)] (:meth:`TaskSpace.error`), so orientation errors are
+             measured on SO(3), not by subtracting rotation vectors.
 
 Everything comes from Pinocchio frame quantities in the LOCAL_WORLD_ALIGNED convention: the
 linear rows of the frame Jacobian and the frame's classical acceleration at a = 0, which is
@@ -32,7 +36,7 @@ from stack.errors import InvalidArgument
 from stack.model_check import revolute_axes_world
 from stack.robot import Robot
 
-KINDS = ("planar", "position")
+KINDS = ("planar", "position", "pose")
 LWA = pin.ReferenceFrame.LOCAL_WORLD_ALIGNED
 RCOND = 1e-3  # damping threshold relative to the largest eigenvalue
 
@@ -54,6 +58,11 @@ def damped_inverse_spd(A: np.ndarray, rcond: float = RCOND) -> np.ndarray:
     if low.any():
         w = w + np.where(low, (1.0 - (np.maximum(w, 0.0) / threshold) ** 2) * threshold, 0.0)
     return (V / w) @ V.T
+
+
+def damped_pinv(J: np.ndarray, rcond: float = RCOND) -> np.ndarray:
+    """Right pseudo-inverse Jᵀ(JJᵀ)⁻¹ of a task Jacobian, damped like :func:`damped_inverse_spd`."""
+    return J.T @ damped_inverse_spd(J @ J.T, rcond)
 
 
 def plane_axes(robot: Robot) -> np.ndarray:
@@ -93,7 +102,9 @@ class TaskSpace:
         self.frame = frame or robot.ee_frame
         self.frame_id = robot.frame_id(self.frame)
         self.S = plane_axes(robot) if kind == "planar" else np.eye(3)  # rows: world directions
-        self.m = self.S.shape[0]
+        self.m = 6 if kind == "pose" else self.S.shape[0]
+        # e = x_d ⊖ x: a plain difference but for orientations
+        self.error = self._pose_error if kind == "pose" else np.subtract
         self._zero_v = np.zeros(robot.nv)
         # rows of world axes (every shipped plane, and 3-D position) are picked by indexing
         axis_rows = np.all(np.isin(self.S, (0.0, 1.0)), axis=1) & (self.S.sum(axis=1) == 1)
@@ -108,6 +119,10 @@ class TaskSpace:
         pin.forwardKinematics(model, data, q, v, self._zero_v)
         J6 = pin.computeFrameJacobian(model, data, q, self.frame_id, LWA)
         oMf = pin.updateFramePlacement(model, data, self.frame_id)
+        if self.kind == "pose":
+            acc6 = pin.getFrameClassicalAcceleration(model, data, self.frame_id, LWA).vector
+            x = np.concatenate((oMf.translation, pin.log3(oMf.rotation)))
+            return TaskState(x, J6 @ v, J6, acc6)
         acc = pin.getFrameClassicalAcceleration(model, data, self.frame_id, LWA).linear
         rows = self._rows
         if rows is not None:
@@ -119,8 +134,28 @@ class TaskSpace:
 
     def position_of(self, model: pin.Model, data: pin.Data, q: np.ndarray) -> np.ndarray:
         pin.forwardKinematics(model, data, q)
-        translation = pin.updateFramePlacement(model, data, self.frame_id).translation
+        oMf = pin.updateFramePlacement(model, data, self.frame_id)
+        if self.kind == "pose":
+            return np.concatenate((oMf.translation, pin.log3(oMf.rotation)))
+        translation = oMf.translation
         return translation[self._rows] if self._rows is not None else self.S @ translation
+
+    def jacobian_time_variation(self, model: pin.Model, data: pin.Data) -> np.ndarray:
+        """J̇ (m × nv) of the task, after ``pin.computeJointJacobiansTimeVariation`` on ``data``."""
+        dJ6 = pin.getFrameJacobianTimeVariation(model, data, self.frame_id, LWA)
+        if self.kind == "pose":
+            return dJ6
+        return dJ6[self._rows] if self._rows is not None else self.S @ dJ6[:3]
+
+    @staticmethod
+    def _pose_error(x_ref: np.ndarray, x: np.ndarray) -> np.ndarray:
+        """[p_d − p, log₃(R_d Rᵀ)] for poses x = [p, r] [m, rad]."""
+        R_err = pin.exp3(x_ref[3:]) @ pin.exp3(x[3:]).T
+        return np.concatenate((x_ref[:3] - x[:3], pin.log3(R_err)))
+
+    def world_points(self, x: np.ndarray) -> np.ndarray:
+        """(K, m) task positions → (K, 3) world points [m] (the position part of a pose)."""
+        return x[:, : self.S.shape[0]] @ self.S
 
     # --------------------------------------------------------------- user-facing
     def x(self, q) -> np.ndarray:

@@ -104,6 +104,23 @@ def test_flags_override_presets(tmp_path):
     assert s["initial_state"]["q0"] == pytest.approx([0, np.pi / 12])  # the preset's, kept
 
 
+def test_preset_settings_for_another_trajectory_or_law_do_not_carry_over(tmp_path):
+    # report-e4 sets line parameters and report-e2 sets kp; neither applies once replaced
+    for args in (["--preset", "report-e4", "--trajectory", "line", "--param", "goal=-0.5,1.5"],
+                 ["--preset", "report-e2", "--controller", "kinematic-open"]):
+        assert main([*args, "--out", str(tmp_path), "--no-plot", "--quiet"]) == 0
+    s = json.loads((tmp_path / "summary.json").read_text())["settings"]
+    assert s["controller"] == "kinematic-open" and s["gains"] == {}
+
+
+def test_out_that_is_a_file_exits_2_before_running(tmp_path):
+    target = tmp_path / "afile"
+    target.write_text("")
+    result = track("--out", str(target), "--no-plot")
+    assert result.returncode == 2 and "is a file" in result.stderr
+    assert target.read_text() == ""
+
+
 def test_per_axis_gains_and_friction_and_mismatch(tmp_path):
     code = main(["--space", "joint", "--kp", "4,9", "--kd", "4,6", "--friction", "0.5", "0",
                  "--mismatch", "1.2", "0.5", "--duration", "1", "--out", str(tmp_path),
@@ -142,6 +159,19 @@ def test_default_out_dir_never_overwrites(tmp_path):
         (["--integrator", "euler"], ["invalid choice", "rk4"]),
         (["--dt", "-0.01"], ["dt must be a positive"]),
         (["--trajectory", "circle", "--param", "size=2"], ["no parameter size", "radius"]),
+        (["--trajectory", "circle", "--param", "omega=1,2"], ["omega takes one number"]),
+        (["--trajectory", "circle", "--param", "normal=1,0"], ["drop --param normal"]),
+        (["--robot", "ur5", "--trajectory", "circle", "--param", "normal=0,0,0"],
+         ["non-zero 3-vector"]),
+        (["--space", "joint", "--trajectory", "sine", "--param", "amplitude=1,2,3"],
+         ["amplitude has shape (3,), expected (2,)"]),
+        (["--controller", "kinematic-p", "--friction", "1", "0"], ["would have no effect"]),
+        (["--space", "joint", "--elbow", "-1"], ["--elbow chooses the IK branch"]),
+        (["--space", "joint", "--controller", "pid-gravity", "--anti-windup", "clamp",
+          "--torque-limit", "none"], ["has none"]),
+        (["--urdf", "/tmp"], ["is a folder"]),
+        (["--html", "/nonexistent/d/x.html"], ["does not exist"]),
+        (["--task", "pose"], ["has 2 coordinates", "'pose' has 6"]),
     ],
 )
 def test_user_mistakes_exit_2_with_one_line(args, words, tmp_path):

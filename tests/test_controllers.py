@@ -471,3 +471,20 @@ def test_repr_state_and_unused_gains(two_link, two_link_task):
         make_controller("backstepping", two_link, two_link_task, ki=1.0)
     bs = make_controller("backstepping", two_link, two_link_task, kp=2.0, kd=3.0)
     assert bs.gains == {"k1": [2.0, 2.0], "k2": [3.0, 3.0]}
+
+
+def test_operational_space_tracks_a_6d_pose_on_ur5():
+    # UR5, 6-D pose (m = nv = 6), perfect model, Kp = 100, Kd = 20 (critically damped, time
+    # constant 0.1 s): the circle with a fixed orientation is tracked to the zero-order-hold
+    # error of dt = 2 ms, well under 0.1 mm and 0.1 mrad, and the orientation error is measured
+    # on SO(3) (log₃(R_d Rᵀ)).
+    from stack.scenario import Scenario, run
+
+    log, setup = run(Scenario(robot="ur5", task="pose", duration=3.0, dt=0.002,
+                              torque_limit="none", q0_offset=0.02))
+    assert setup.task.kind == "pose" and log.x.shape[1] == 6
+    e = log.task_errors()
+    assert np.linalg.norm(e[0]) > 0.02  # it starts off the reference
+    assert np.max(np.linalg.norm(e[-250:, :3], axis=1)) < 1e-4
+    assert np.max(np.linalg.norm(e[-250:, 3:], axis=1)) < 1e-4
+    assert log.metrics()["task"]["final"] < 1e-4

@@ -68,7 +68,8 @@ def test_summary_json(task_run):
     assert metrics["task"]["max"] == pytest.approx(e.max(), rel=1e-12)
     assert metrics["task"]["final"] == pytest.approx(e[-1], rel=1e-12)
     assert metrics["task"]["steady_state"] == pytest.approx(e[log.t >= 27.0 - 1e-9].mean())
-    assert metrics["effort"] == pytest.approx(np.sum(log.tau**2) * 0.01, rel=1e-12)
+    # the last row's command (at t_N) is never applied
+    assert metrics["effort"] == pytest.approx(np.sum(log.tau[:-1] ** 2) * 0.01, rel=1e-12)
     assert metrics["saturated_time"] == 0.0  # the preset runs without a torque limit
     settings = summary["settings"]
     for key in (
@@ -120,7 +121,7 @@ def synthetic_log():
     q_ref = np.tile([0.2, -0.1], (11, 1))
     q = q_ref - s[:, None] * [3.0, 4.0]
     tau = np.zeros((11, 2))
-    tau[:, 0] = np.arange(11)  # Σ τᵀτ = Σ k² = 385
+    tau[:, 0] = np.arange(11)  # Σ τᵀτ over the 10 held rows (not the last) = Σ_{k<10} k² = 285
     tau[3, 1] = 2.0  # + 4
     tau_cmd = tau.copy()
     tau_cmd[[2, 3, 7], 1] = 12.0  # three rows over a 10 N·m limit
@@ -149,7 +150,7 @@ def test_metrics_against_hand_computation():
     # 2 % band of the max 5 → 0.1. Outside it: rows 0, 2, 3, 4, 5 (row 1 dips in and leaves
     # again); settled from row 6 on → 3.0 s
     assert m["settling_time"] == pytest.approx(3.0)
-    assert m["effort"] == pytest.approx((385 + 4) * 0.5, rel=1e-14)
+    assert m["effort"] == pytest.approx((285 + 4) * 0.5, rel=1e-14)
     assert m["saturated_time"] == pytest.approx(3 * 0.5)
     assert m["diverged"] is False
 

@@ -196,7 +196,8 @@ def test_torque_saturation(two_link):
     np.testing.assert_array_equal(log.tau[over], np.clip(log.tau_cmd[over], -5, 5))
     m = log.metrics()
     assert m["saturated_time"] > 0
-    assert m["saturated_time"] == pytest.approx(0.01 * np.count_nonzero(over), abs=1e-12)
+    held = over[:-1]  # the last row's command is computed at t_N and never applied
+    assert m["saturated_time"] == pytest.approx(0.01 * np.count_nonzero(held), abs=1e-12)
 
 
 def test_mismatch_changes_the_plant_not_the_controller(two_link, rng):

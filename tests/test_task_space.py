@@ -87,3 +87,53 @@ def test_unknown_task_kind(two_link):
 
     with pytest.raises(InvalidArgument, match="valid kinds: planar, position"):
         TaskSpace(two_link, "orientation")
+
+
+# ----------------------------------------------------------------------------- 6-D pose
+@pytest.fixture(scope="module")
+def ur5_pose():
+    import stack
+
+    return TaskSpace(stack.load_robot("ur5"), "pose")
+
+
+def test_pose_jacobian_against_finite_differences(ur5_pose, rng):
+    # linear rows: d p / dq; angular rows: ω with exp(ω h) = R(q + h e_i) R(q)ᵀ
+    task, model = ur5_pose, ur5_pose.robot.model
+    for _ in range(10):
+        q = rng.uniform(-np.pi, np.pi, model.nq)
+        J = task.jacobian(q)
+        h = 1e-6
+        for i in range(model.nv):
+            dq = np.zeros(model.nv)
+            dq[i] = h
+            plus, minus = task.x(q + dq), task.x(q - dq)
+            np.testing.assert_allclose(J[:3, i], (plus[:3] - minus[:3]) / (2 * h), atol=1e-7)
+            omega = pin.log3(pin.exp3(plus[3:]) @ pin.exp3(minus[3:]).T) / (2 * h)
+            np.testing.assert_allclose(J[3:, i], omega, atol=1e-7)
+
+
+def test_pose_drift_against_finite_differences(ur5_pose, rng):
+    task = ur5_pose
+    for _ in range(10):
+        q = rng.uniform(-np.pi, np.pi, 6)
+        v = rng.uniform(-2, 2, 6)
+        h = 1e-6
+        dJ_fd = (task.jacobian(q + h * v) - task.jacobian(q - h * v)) @ v / (2 * h)
+        np.testing.assert_allclose(task.dJ_v(q, v), dJ_fd, atol=1e-6)
+
+
+def test_pose_error_is_measured_on_so3(ur5_pose):
+    x = ur5_pose.x(ur5_pose.robot.home)
+    np.testing.assert_allclose(ur5_pose.error(x, x), np.zeros(6), atol=1e-14)
+    axis = np.array([0.0, 0.6, 0.8])
+    R_d = pin.exp3(0.3 * axis) @ pin.exp3(x[3:])  # the reference turned 0.3 rad about axis
+    x_d = np.concatenate((x[:3] + [0.01, 0, 0], pin.log3(R_d)))
+    np.testing.assert_allclose(ur5_pose.error(x_d, x), [0.01, 0, 0, *(0.3 * axis)], atol=1e-12)
+    # near a half turn the rotation vectors jump, the error does not
+    R_a = pin.exp3(np.array([0, 0, np.pi - 1e-3]))
+    R_b = pin.exp3(np.array([0, 0, -(np.pi - 1e-3)]))
+    x_a = np.concatenate((np.zeros(3), pin.log3(R_a)))
+    x_b = np.concatenate((np.zeros(3), pin.log3(R_b)))
+    # R_a R_bᵀ = Rz(π − ε − (π + ε)) = Rz(−2ε)
+    np.testing.assert_allclose(ur5_pose.error(x_a, x_b), [0, 0, 0, 0, 0, -2e-3], atol=1e-9)

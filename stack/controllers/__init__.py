@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-from stack.controllers.base import Controller, Reference, saturate
+from stack.controllers.base import Controller, Reference
 from stack.controllers.cascade import Backstepping
 from stack.controllers.joint import ComputedTorque, FeedForward, PDGravity, PIDGravity
 from stack.controllers.kinematic import KinematicOpenLoop, KinematicP, KinematicPI, ResolvedRate
@@ -113,5 +113,4 @@ __all__ = [
     "controller_class",
     "gain_flags",
     "make_controller",
-    "saturate",
 ]

@@ -84,8 +84,7 @@ class Controller(ABC):
         out = {}
         for name in self.gain_names:
             K = getattr(self, name)
-            diagonal = np.count_nonzero(K - np.diag(np.diag(K))) == 0
-            out[name] = np.diag(K).tolist() if diagonal else K.tolist()
+            out[name] = np.diag(K).tolist() if is_diagonal(K) else K.tolist()
         return out
 
     def __repr__(self) -> str:
@@ -99,16 +98,15 @@ class Controller(ABC):
         return f"{type(self).__name__}({self.robot.name!r}{''.join(', ' + p for p in parts)})"
 
 
+def is_diagonal(K: np.ndarray) -> bool:
+    return np.count_nonzero(K - np.diag(np.diag(K))) == 0
+
+
 def linear_map(K: np.ndarray):
     """x ↦ K·x at the least cost: elementwise by the diagonal when K is diagonal."""
-    if np.count_nonzero(K - np.diag(np.diag(K))) == 0:
+    if is_diagonal(K):
         return np.diag(K).copy().__mul__
     return K.copy().__matmul__
-
-
-def saturate(tau: np.ndarray, limit: np.ndarray | None) -> np.ndarray:
-    """Clip torques to ±limit (no-op where limit is None)."""
-    return tau if limit is None else np.clip(tau, -limit, limit)
 
 
 class NullSpacePosture:
@@ -141,9 +139,10 @@ class ErrorIntegral:
 
     Anti-windup (off by default, so the report's runs are reproduced):
 
-    ``clamp``  conditional integration: a step's increment is taken back on every axis whose
-               command saturates while the error pushes further into the saturation (for a
-               task-space integral, on all axes when any joint saturates).
+    ``clamp``  conditional integration: a joint-space integral takes a step's increment back
+               on every axis whose command saturates while the error pushes further into the
+               saturation; a task-space integral takes it back on every axis whenever any joint
+               torque saturates (joint saturation has no one task axis to blame).
     ``back-calculation``  the integral is bled by Ki⁻¹ (τ_sat − τ_cmd)·dt / T_t (mapped to task
                space by (Jᵀ)⁺ for a task-space integral), T_t = ``tracking_time`` [s].
 

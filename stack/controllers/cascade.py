@@ -38,7 +38,7 @@ from stack._checks import as_gain
 from stack._pin import mass_matrix
 from stack.controllers.base import Controller, Reference
 from stack.robot import Robot
-from stack.task_space import LWA, TaskSpace, damped_inverse_spd
+from stack.task_space import TaskSpace, damped_inverse_spd
 
 
 class Backstepping(Controller):
@@ -57,15 +57,18 @@ class Backstepping(Controller):
         self.last_lyapunov = np.nan
 
     def errors(self, q, v, ref: Reference):
-        """(e1, e2, α, J, J̇) at (q, v): the cascade's two errors and what they are made of."""
+        """The cascade's errors e1, e2 at (q, v) and what they are made of.
+
+        Returns (e1, e2, w, task state, J⁺, (JJᵀ)⁻¹, J̇), with α = J⁺w.
+        """
         model, data, task = self.model, self.data, self.task
         st = task.evaluate(model, data, q, v)
         pin.computeJointJacobiansTimeVariation(model, data, q, v)
-        dJ = task.S @ pin.getFrameJacobianTimeVariation(model, data, task.frame_id, LWA)[:3]
+        dJ = task.jacobian_time_variation(model, data)
         J = st.J
         JJt_inv = damped_inverse_spd(J @ J.T)
         J_pinv = J.T @ JJt_inv
-        e1 = st.x - ref.x
+        e1 = -task.error(ref.x, st.x)
         w = ref.dx - self.k1 @ e1
         alpha = J_pinv @ w
         return e1, v - alpha, w, st, J_pinv, JJt_inv, dJ

@@ -65,7 +65,7 @@ class PIDGravity(Controller):
     """τ = Kp e + Ki ∫e dt + Kd ė + g(q), the integral updated as in the report.
 
     ``anti_windup`` is ``None`` (default), ``"clamp"`` or ``"back-calculation"`` against
-    ``torque_limit`` [N·m] (default: the URDF's effort limits); see
+    ``torque_limit`` [N·m] (default: the URDF's effort limits, none where absent); see
     :class:`~stack.controllers.base.ErrorIntegral`.
     """
 
@@ -88,7 +88,7 @@ class PIDGravity(Controller):
         self.ki = as_gain("ki", ki, nv)
         self.kd = as_gain("kd", kd, nv)
         if anti_windup not in (None, "none") and torque_limit is None:
-            torque_limit = robot.effort_limit
+            torque_limit = robot.torque_limit
         self.integral = ErrorIntegral(nv, anti_windup, torque_limit, nv, tracking_time)
 
     def reset(self, dt: float) -> None:

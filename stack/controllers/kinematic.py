@@ -19,7 +19,7 @@ import pinocchio as pin
 from stack._checks import as_gain
 from stack.controllers.base import Controller, Reference
 from stack.robot import Robot
-from stack.task_space import TaskSpace, damped_inverse_spd
+from stack.task_space import TaskSpace, damped_pinv
 
 
 class KinematicOpenLoop(Controller):
@@ -86,5 +86,4 @@ class ResolvedRate(Controller):
 
     def compute(self, t, q, v, ref: Reference) -> np.ndarray:
         st = self.task.evaluate(self.model, self.data, q, self._zero)
-        J = st.J
-        return J.T @ (damped_inverse_spd(J @ J.T) @ (ref.dx + self._kp(ref.x - st.x)))
+        return damped_pinv(st.J) @ (ref.dx + self._kp(self.task.error(ref.x, st.x)))

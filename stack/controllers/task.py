@@ -101,7 +101,7 @@ class OperationalSpace(TaskController):
         st = self.task.evaluate(self.model, self.data, q, v)
         Lambda, Minv_Jt = self._inertia(q, st.J)
         n = pin.nonLinearEffects(self.model, self.data, q, v)
-        a_x = ref.ddx + self._kd(ref.dx - st.dx) + self._kp(ref.x - st.x) - st.dJ_v
+        a_x = ref.ddx + self._kd(ref.dx - st.dx) + self._kp(self.task.error(ref.x, st.x)) - st.dJ_v
         # n in full (see TaskFeedForward), so the posture alone acts in the null space
         tau = st.J.T @ (Lambda @ a_x) + n
         if self.posture is None:
@@ -123,7 +123,7 @@ class TaskPDGravity(TaskController):
 
     def compute(self, t, q, v, ref: Reference) -> np.ndarray:
         st = self.task.evaluate(self.model, self.data, q, v)
-        F = self._kp(ref.x - st.x) + self._kd(ref.dx - st.dx)
+        F = self._kp(self.task.error(ref.x, st.x)) + self._kd(ref.dx - st.dx)
         g = pin.computeGeneralizedGravity(self.model, self.data, q)
         return st.J.T @ F + g + self._posture(q, v, st.J)
 
@@ -153,7 +153,7 @@ class TaskPIDGravity(TaskController):
         self.ki = as_gain("ki", ki, m)
         self.kd = as_gain("kd", kd, m)
         if anti_windup not in (None, "none") and torque_limit is None:
-            torque_limit = robot.effort_limit
+            torque_limit = robot.torque_limit
         self.integral = ErrorIntegral(m, anti_windup, torque_limit, robot.nv, tracking_time)
 
     def reset(self, dt: float) -> None:
@@ -166,7 +166,7 @@ class TaskPIDGravity(TaskController):
 
     def compute(self, t, q, v, ref: Reference) -> np.ndarray:
         st = self.task.evaluate(self.model, self.data, q, v)
-        e = ref.x - st.x
+        e = self.task.error(ref.x, st.x)
         integral = self.integral
         integral.add(e, self.dt)
         g = pin.computeGeneralizedGravity(self.model, self.data, q)

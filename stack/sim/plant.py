@@ -98,8 +98,7 @@ def resolve_torque_limit(robot: Robot, torque_limit) -> np.ndarray | None:
             raise InvalidArgument(
                 f"torque limit {torque_limit!r}: give 'urdf', 'none' or numbers [N·m]"
             )
-        limit = robot.effort_limit
-        return np.where(limit > 0, limit, np.inf)
+        return robot.torque_limit
     limit = np.asarray(torque_limit, dtype=float)
     limit = np.full(robot.nv, float(limit)) if limit.ndim == 0 else limit
     limit = as_vector("torque limit", limit, robot.nv)

@@ -75,6 +75,7 @@ def simulate(
         dt=dt,
         torque_limit=None if kinematic else plant.torque_limit,
         settings=dict(settings or {}, integrator=integrator, dt=dt),
+        task_error=task.error if task is not None and task.kind == "pose" else None,
     )
     controller.reset(dt)
     step = STEPS[integrator]
@@ -102,7 +103,7 @@ def simulate(
             Q[k] = q
             V[k] = u
             if not u @ u < bound2:
-                rows = _diverged(log, k + 1, t[k], u, "joint velocity command")
+                rows = _diverged(log, k + 1, t[k], u, "joint velocity command", state_bound)
                 break
             if k == last:
                 break
@@ -124,7 +125,7 @@ def simulate(
                 TAU[k] = tau
             if k == last:
                 if not u @ u < np.inf:
-                    rows = _diverged(log, k + 1, t[k], u, "torque command")
+                    rows = _diverged(log, k + 1, t[k], u, "torque command", state_bound)
                 break
             q, v = step(plant, q, v, tau, dt)
             if limits is not None:
@@ -132,9 +133,11 @@ def simulate(
             # one check per step: a NaN/inf command or position shows up in the next velocity
             if not v @ v < bound2:
                 if not np.all(np.isfinite(u)):
-                    rows = _diverged(log, k + 1, t[k], u, "torque command")
+                    rows = _diverged(log, k + 1, t[k], u, "torque command", state_bound)
                 else:
-                    rows = _diverged(log, k + 1, t[k + 1], v, "state (joint velocity)")
+                    rows = _diverged(
+                        log, k + 1, t[k + 1], v, "state (joint velocity)", state_bound
+                    )
                 break
             if progress is not None and k % 256 == 0:
                 progress(k, n)
@@ -148,12 +151,14 @@ def simulate(
     return log
 
 
-def _diverged(log: RunLog, rows: int, time_s: float, values: np.ndarray, what: str) -> int:
+def _diverged(
+    log: RunLog, rows: int, time_s: float, values: np.ndarray, what: str, bound: float
+) -> int:
     if np.any(np.isnan(values)):
         cause = f"{what} is NaN"
     elif np.any(np.isinf(values)):
         cause = f"{what} is infinite"
     else:
-        cause = f"{what} left the bound |·| < {STATE_BOUND:g} (norm {np.linalg.norm(values):.3g})"
+        cause = f"{what} left the bound |·| < {bound:g} (norm {np.linalg.norm(values):.3g})"
     log.divergence = {"time": float(time_s), "cause": cause}
     return rows

@@ -6,11 +6,12 @@ ones in :mod:`stack.trajectories.task`; all share the :class:`Trajectory` interf
 
 from stack.trajectories.base import Sample, Trajectory
 from stack.trajectories.joint import Cubic, MinimumJerk, Quintic, Sine, ViaPoints, report_joint_sine
-from stack.trajectories.task import Circle, Line, report_circle
+from stack.trajectories.task import Circle, FixedOrientation, Line, report_circle
 
 __all__ = [
     "Circle",
     "Cubic",
+    "FixedOrientation",
     "Line",
     "MinimumJerk",
     "Quintic",

@@ -6,7 +6,7 @@ from stack.errors import InvalidArgument
 from stack.trajectories.base import Sample, Trajectory, as_scalar, as_times, as_vector
 from stack.trajectories.joint import MinimumJerk, ViaPoints
 
-__all__ = ["Circle", "Line", "ViaPoints", "report_circle"]
+__all__ = ["Circle", "FixedOrientation", "Line", "ViaPoints", "report_circle"]
 
 
 class Circle(Trajectory):
@@ -102,3 +102,44 @@ class Line(Trajectory):
         s = self._scaling.sample_many(as_times(type(self).__name__, t))
         step = self.end - self.start
         return Sample(self.start + s.value * step, s.derivative * step, s.second_derivative * step)
+
+
+class FixedOrientation(Trajectory):
+    """A pose reference: a 3-D position trajectory with a constant orientation.
+
+    The value is [p, r] with r = log₃(R) the rotation vector [m, rad]; the derivatives are
+    [ṗ, ω] and [p̈, ω̇] with ω = ω̇ = 0 (the convention of the ``pose`` task space).
+
+    Parameters
+    ----------
+    position : Trajectory of dim 3
+        The position part [m].
+    rotation : array_like, shape (3, 3)
+        The world orientation to hold (a rotation matrix).
+    """
+
+    def __init__(self, position: Trajectory, rotation):
+        owner = type(self).__name__
+        if position.dim != 3:
+            raise InvalidArgument(f"{owner}: position has dim {position.dim}, expected 3")
+        R = np.asarray(rotation, dtype=float)
+        if R.shape != (3, 3) or not np.allclose(R @ R.T, np.eye(3), atol=1e-9) or not np.isclose(
+            np.linalg.det(R), 1.0, atol=1e-9
+        ):
+            raise InvalidArgument(f"{owner}: rotation must be a 3×3 rotation matrix")
+        import pinocchio as pin
+
+        self.position, self.rotation = position, R
+        self.rotation_vector = np.asarray(pin.log3(R), dtype=float)
+        self.dim, self.duration = 6, position.duration
+
+    def sample_many(self, t: np.ndarray) -> Sample:
+        s = self.position.sample_many(t)
+        n = len(s.value)
+        zero = np.zeros((n, 3))
+        r = np.broadcast_to(self.rotation_vector, (n, 3))
+        return Sample(np.hstack((s.value, r)), np.hstack((s.derivative, zero)),
+                      np.hstack((s.second_derivative, zero)))
+
+    def _describe(self) -> str:
+        return f"position={self.position!r}"

@@ -19,7 +19,7 @@ def world_points(task, x: np.ndarray | None) -> np.ndarray | None:
     """(K, m) task positions → (K, 3) world points [m]."""
     if x is None or task is None:
         return None
-    return x @ task.S
+    return task.world_points(x)
 
 
 def live_view(robot, task, log: RunLog, *, speed: float = 1.0, zmq_url: str | None = None,
