@@ -488,3 +488,15 @@ def test_operational_space_tracks_a_6d_pose_on_ur5():
     assert np.max(np.linalg.norm(e[-250:, :3], axis=1)) < 1e-4
     assert np.max(np.linalg.norm(e[-250:, 3:], axis=1)) < 1e-4
     assert log.metrics()["task"]["final"] < 1e-4
+
+
+def test_backstepping_gains_have_task_and_joint_sizes(three_link):
+    # k1 weighs the task error (m = 2 on the planar 3-link arm), k2 the joint velocity error
+    # (nv = 3): each is validated for its own size
+    from stack.errors import InvalidArgument
+
+    c = make_controller("backstepping", three_link, kp=[1.0, 2.0], kd=[3.0, 4.0, 5.0])
+    np.testing.assert_array_equal(np.diag(c.k1), [1.0, 2.0])
+    np.testing.assert_array_equal(np.diag(c.k2), [3.0, 4.0, 5.0])
+    with pytest.raises(InvalidArgument, match="gain k1 has 3 values, expected 1 or 2"):
+        make_controller("backstepping", three_link, kp=[1.0, 2.0, 3.0])

@@ -16,7 +16,7 @@ from typing import NamedTuple
 import numpy as np
 import pinocchio as pin
 
-from stack._checks import as_vector
+from stack._checks import as_gain, as_vector
 from stack.errors import InvalidArgument
 from stack.robot import Robot
 
@@ -58,6 +58,11 @@ class Controller(ABC):
         self.model = robot.model
         self.data = robot.model.createData()  # the controller's own work buffer
         self.dt = 0.0
+
+    def _set_gains(self, size: int, **gains) -> None:
+        """Validate each gain for ``size`` axes (scalar, per-axis vector or matrix) and keep it."""
+        for name, value in gains.items():
+            setattr(self, name, as_gain(name, value, size))
 
     def __setattr__(self, name: str, value) -> None:
         # a gain K keeps its map x ↦ K·x in _K (see `linear_map`), however it is set
@@ -172,3 +177,44 @@ class ErrorIntegral:
 
     def wound_up(self, tau: np.ndarray) -> bool:
         return self.mode != "none" and bool(np.any(np.abs(tau) > self.limit))
+
+    def unwind(self, tau, e, ki, dt, J=None) -> np.ndarray:
+        """Anti-windup for a command ``tau`` beyond the limits; returns the torque to command.
+
+        ``e`` is this step's error, ``ki`` the integral gain matrix, ``J`` the task Jacobian
+        for a task-space integral (None for a joint-space one).
+        """
+        limit = self.limit
+        if self.mode == "clamp":
+            if J is None:
+                pushing = (np.abs(tau) > limit) & (np.sign(e) == np.sign(tau))
+                undo = np.where(pushing, e * dt, 0.0)
+                self.value -= undo
+                return tau - ki @ undo
+            self.value -= e * dt
+            return tau - J.T @ (ki @ (e * dt))
+        excess = np.clip(tau, -limit, limit) - tau
+        if J is not None:  # the task-space share of the excess torque
+            excess = np.linalg.lstsq(J.T, excess, rcond=None)[0]
+        self.value += np.linalg.solve(ki, excess) * (dt / self.tracking_time)
+        return tau
+
+
+class WithIntegral:
+    """reset and state of a law whose ∫e dt is an :class:`ErrorIntegral` in ``self.integral``.
+
+    ``torque_limit`` None with anti-windup on means the URDF's limits (none where absent).
+    """
+
+    def _make_integral(self, size, anti_windup, torque_limit, tracking_time) -> None:
+        if anti_windup not in (None, "none") and torque_limit is None:
+            torque_limit = self.robot.torque_limit
+        self.integral = ErrorIntegral(size, anti_windup, torque_limit, self.robot.nv, tracking_time)
+
+    def reset(self, dt: float) -> None:
+        super().reset(dt)
+        self.integral.reset()
+
+    @property
+    def state(self):
+        return {"integral": self.integral.value.copy()}

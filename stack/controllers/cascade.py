@@ -34,7 +34,6 @@ from __future__ import annotations
 import numpy as np
 import pinocchio as pin
 
-from stack._checks import as_gain
 from stack._pin import mass_matrix
 from stack.controllers.base import Controller, Reference
 from stack.robot import Robot
@@ -52,8 +51,8 @@ class Backstepping(Controller):
     def __init__(self, robot: Robot, task: TaskSpace, k1=4.0, k2=4.0):
         super().__init__(robot)
         self.task = task
-        self.k1 = as_gain("k1", k1, task.m)
-        self.k2 = as_gain("k2", k2, robot.nv)
+        self._set_gains(task.m, k1=k1)
+        self._set_gains(robot.nv, k2=k2)
         self.last_lyapunov = np.nan
 
     def errors(self, q, v, ref: Reference):

@@ -13,8 +13,7 @@ from __future__ import annotations
 import numpy as np
 import pinocchio as pin
 
-from stack._checks import as_gain
-from stack.controllers.base import Controller, ErrorIntegral, Reference
+from stack.controllers.base import Controller, Reference, WithIntegral
 from stack.robot import Robot
 
 
@@ -35,8 +34,7 @@ class ComputedTorque(Controller):
 
     def __init__(self, robot: Robot, kp=4.0, kd=4.0):
         super().__init__(robot)
-        self.kp = as_gain("kp", kp, robot.nv)
-        self.kd = as_gain("kd", kd, robot.nv)
+        self._set_gains(robot.nv, kp=kp, kd=kd)
 
     def compute(self, t, q, v, ref: Reference) -> np.ndarray:
         model = self.model
@@ -52,8 +50,7 @@ class PDGravity(Controller):
 
     def __init__(self, robot: Robot, kp=4.0, kd=4.0):
         super().__init__(robot)
-        self.kp = as_gain("kp", kp, robot.nv)
-        self.kd = as_gain("kd", kd, robot.nv)
+        self._set_gains(robot.nv, kp=kp, kd=kd)
 
     def compute(self, t, q, v, ref: Reference) -> np.ndarray:
         e = pin.difference(self.model, q, ref.q)
@@ -61,7 +58,7 @@ class PDGravity(Controller):
         return self._kp(e) + self._kd(ref.v - v) + g
 
 
-class PIDGravity(Controller):
+class PIDGravity(WithIntegral, Controller):
     """τ = Kp e + Ki ∫e dt + Kd ė + g(q), the integral updated as in the report.
 
     ``anti_windup`` is ``None`` (default), ``"clamp"`` or ``"back-calculation"`` against
@@ -84,20 +81,8 @@ class PIDGravity(Controller):
     ):
         super().__init__(robot)
         nv = robot.nv
-        self.kp = as_gain("kp", kp, nv)
-        self.ki = as_gain("ki", ki, nv)
-        self.kd = as_gain("kd", kd, nv)
-        if anti_windup not in (None, "none") and torque_limit is None:
-            torque_limit = robot.torque_limit
-        self.integral = ErrorIntegral(nv, anti_windup, torque_limit, nv, tracking_time)
-
-    def reset(self, dt: float) -> None:
-        super().reset(dt)
-        self.integral.reset()
-
-    @property
-    def state(self):
-        return {"integral": self.integral.value.copy()}
+        self._set_gains(nv, kp=kp, ki=ki, kd=kd)
+        self._make_integral(nv, anti_windup, torque_limit, tracking_time)
 
     def compute(self, t, q, v, ref: Reference) -> np.ndarray:
         e = pin.difference(self.model, q, ref.q)
@@ -106,15 +91,5 @@ class PIDGravity(Controller):
         g = pin.computeGeneralizedGravity(self.model, self.data, q)
         tau = self._kp(e) + self._kd(ref.v - v) + self._ki(integral.value) + g
         if integral.wound_up(tau):
-            limit = integral.limit
-            if integral.mode == "clamp":
-                pushing = (np.abs(tau) > limit) & (np.sign(e) == np.sign(tau))
-                undo = np.where(pushing, e * self.dt, 0.0)
-                integral.value -= undo
-                tau = tau - self.ki @ undo
-            else:
-                excess = np.clip(tau, -limit, limit) - tau
-                integral.value += np.linalg.solve(self.ki, excess) * (
-                    self.dt / integral.tracking_time
-                )
+            tau = integral.unwind(tau, e, self.ki, self.dt)
         return tau

@@ -16,7 +16,6 @@ from __future__ import annotations
 import numpy as np
 import pinocchio as pin
 
-from stack._checks import as_gain
 from stack.controllers.base import Controller, Reference
 from stack.robot import Robot
 from stack.task_space import TaskSpace, damped_pinv
@@ -39,7 +38,7 @@ class KinematicP(Controller):
 
     def __init__(self, robot: Robot, kp=4.0):
         super().__init__(robot)
-        self.kp = as_gain("kp", kp, robot.nv)
+        self._set_gains(robot.nv, kp=kp)
 
     def compute(self, t, q, v, ref: Reference) -> np.ndarray:
         return ref.v + self._kp(pin.difference(self.model, q, ref.q))
@@ -53,8 +52,7 @@ class KinematicPI(Controller):
 
     def __init__(self, robot: Robot, kp=4.0, ki=1.0):
         super().__init__(robot)
-        self.kp = as_gain("kp", kp, robot.nv)
-        self.ki = as_gain("ki", ki, robot.nv)
+        self._set_gains(robot.nv, kp=kp, ki=ki)
         self.integral = np.zeros(robot.nv)
 
     def reset(self, dt: float) -> None:
@@ -81,7 +79,7 @@ class ResolvedRate(Controller):
     def __init__(self, robot: Robot, task: TaskSpace, kp=4.0):
         super().__init__(robot)
         self.task = task
-        self.kp = as_gain("kp", kp, task.m)
+        self._set_gains(task.m, kp=kp)
         self._zero = np.zeros(robot.nv)
 
     def compute(self, t, q, v, ref: Reference) -> np.ndarray:

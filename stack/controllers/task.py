@@ -29,9 +29,9 @@ from stack._checks import as_gain
 from stack._pin import mass_matrix
 from stack.controllers.base import (
     Controller,
-    ErrorIntegral,
     NullSpacePosture,
     Reference,
+    WithIntegral,
 )
 from stack.robot import Robot
 from stack.task_space import TaskSpace, damped_inverse_spd
@@ -94,8 +94,7 @@ class OperationalSpace(TaskController):
 
     def __init__(self, robot: Robot, task: TaskSpace, kp=4.0, kd=4.0, **posture):
         super().__init__(robot, task, **posture)
-        self.kp = as_gain("kp", kp, task.m)
-        self.kd = as_gain("kd", kd, task.m)
+        self._set_gains(task.m, kp=kp, kd=kd)
 
     def compute(self, t, q, v, ref: Reference) -> np.ndarray:
         st = self.task.evaluate(self.model, self.data, q, v)
@@ -118,8 +117,7 @@ class TaskPDGravity(TaskController):
 
     def __init__(self, robot: Robot, task: TaskSpace, kp=4.0, kd=4.0, **posture):
         super().__init__(robot, task, **posture)
-        self.kp = as_gain("kp", kp, task.m)
-        self.kd = as_gain("kd", kd, task.m)
+        self._set_gains(task.m, kp=kp, kd=kd)
 
     def compute(self, t, q, v, ref: Reference) -> np.ndarray:
         st = self.task.evaluate(self.model, self.data, q, v)
@@ -128,7 +126,7 @@ class TaskPDGravity(TaskController):
         return st.J.T @ F + g + self._posture(q, v, st.J)
 
 
-class TaskPIDGravity(TaskController):
+class TaskPIDGravity(WithIntegral, TaskController):
     """E12: τ = Jᵀ(Kp e + Ki ∫e dt + Kd ė) + g(q), the integral in task space [m·s]."""
 
     name = "task-pid-gravity"
@@ -149,20 +147,8 @@ class TaskPIDGravity(TaskController):
     ):
         super().__init__(robot, task, **posture)
         m = task.m
-        self.kp = as_gain("kp", kp, m)
-        self.ki = as_gain("ki", ki, m)
-        self.kd = as_gain("kd", kd, m)
-        if anti_windup not in (None, "none") and torque_limit is None:
-            torque_limit = robot.torque_limit
-        self.integral = ErrorIntegral(m, anti_windup, torque_limit, robot.nv, tracking_time)
-
-    def reset(self, dt: float) -> None:
-        super().reset(dt)
-        self.integral.reset()
-
-    @property
-    def state(self):
-        return {"integral": self.integral.value.copy()}
+        self._set_gains(m, kp=kp, ki=ki, kd=kd)
+        self._make_integral(m, anti_windup, torque_limit, tracking_time)
 
     def compute(self, t, q, v, ref: Reference) -> np.ndarray:
         st = self.task.evaluate(self.model, self.data, q, v)
@@ -174,11 +160,5 @@ class TaskPIDGravity(TaskController):
         F = self._kp(e) + self._kd(ref.dx - st.dx) + self._ki(integral.value)
         tau = J.T @ F + g
         if integral.wound_up(tau):
-            if integral.mode == "clamp":
-                integral.value -= e * self.dt
-                tau = tau - J.T @ (self.ki @ (e * self.dt))
-            else:
-                excess = np.clip(tau, -integral.limit, integral.limit) - tau
-                dF = np.linalg.lstsq(J.T, excess, rcond=None)[0]
-                integral.value += np.linalg.solve(self.ki, dF) * (self.dt / integral.tracking_time)
+            tau = integral.unwind(tau, e, self.ki, self.dt, J)
         return tau + self._posture(q, v, J)
