@@ -214,9 +214,17 @@ def test_listings():
 
 
 def test_help_documents_units_and_defaults():
-    text = track("--help").stdout
-    for phrase in ("--torque-limit", "[N·m]", "--dt", "[s]", "--mismatch", "--preset"):
-        assert phrase in text
+    text = " ".join(track("--help").stdout.split())  # argparse wraps lines
+    for phrase in (
+        "--dt S control and integration step [s] (default 0.01)",
+        "--duration S run length [s] (default 30)",
+        "--integrator {report,semi-implicit,rk4} integration scheme (default rk4",
+        "'urdf' (the effort limits, default), 'none', or limits [N·m]",
+        "viscous B [N·m·s/rad] and Coulomb C [N·m]",
+        "a payload [kg] at the end effector",
+        "--gravity, --no-gravity gravity 9.81 m/s² along −z (default on)",
+    ):
+        assert phrase in text, phrase
 
 
 def _meshcat_children() -> list[str]:

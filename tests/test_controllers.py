@@ -131,6 +131,7 @@ def test_operational_space_square_jacobian_is_the_reports_law(two_link, two_link
     c = OperationalSpace(two_link, two_link_task, kp=kp, kd=kd)
     c.reset(0.01)
     a1, a2 = rm.A1, rm.A2
+    checked = 0
     for _ in range(50):
         q = rng.uniform(-np.pi, np.pi, 2)
         if abs(np.sin(q[1])) < 0.2:
@@ -147,6 +148,8 @@ def test_operational_space_square_jacobian_is_the_reports_law(two_link, two_link
         a_x = ref.ddx + kd * (ref.dx - J @ v) + kp * (ref.x - rm.fk(q)) - dJv
         tau = rm.inertia(q) @ np.linalg.solve(J, a_x) + rm.coriolis(q, v) + rm.gravity(q)
         np.testing.assert_allclose(c.compute(0.0, q, v, ref), tau, rtol=0, atol=1e-10)
+        checked += 1
+    assert checked >= 30  # most draws are away from the singular sin θ2 ≈ 0
 
 
 # ---------------------------------------------------------------- redundancy
@@ -160,6 +163,7 @@ def test_redundant_posture_does_not_touch_the_task(three_link, rng):
     plant = Plant(three_link, torque_limit="none")
     soft = make_controller("operational-space", three_link, task, kp_posture=1.0)
     stiff = make_controller("operational-space", three_link, task, kp_posture=50.0)
+    checked = 0
     for _ in range(20):
         q, v = rng.uniform(-2, 2, 3), rng.uniform(-1, 1, 3)
         st = task.state(q, v)
@@ -179,6 +183,8 @@ def test_redundant_posture_does_not_touch_the_task(three_link, rng):
         x_acc = st.J @ a_soft + st.dJ_v
         want = ref.ddx + 4.0 * (ref.dx - st.dx) + 4.0 * (ref.x - st.x)
         np.testing.assert_allclose(x_acc, want, atol=1e-10)
+        checked += 1
+    assert checked >= 10  # enough draws away from singular configurations
 
 
 def test_redundant_task_error_independent_of_posture_gain(three_link):

@@ -44,6 +44,7 @@ def test_jacobian_and_drift_against_finite_differences(request, rng, robot_name)
 
 
 def test_task_inertia_is_report_mass_mu(two_link_task, rng):
+    checked = 0
     for q in rng.uniform(-np.pi, np.pi, (50, 2)):
         J = ref.jacobian(q)
         if abs(np.linalg.det(J)) < 0.05:
@@ -52,10 +53,13 @@ def test_task_inertia_is_report_mass_mu(two_link_task, rng):
         np.testing.assert_allclose(
             two_link_task.inertia(q), Jinv.T @ ref.inertia(q) @ Jinv, rtol=1e-10
         )
+        checked += 1
+    assert checked >= 30
 
 
 def test_task_bias_is_report_n_mu(two_link_task, rng):
     # the report: n_mu = J^-T (n - M J^-1 Jdot qdot)
+    checked = 0
     for q, v in zip(rng.uniform(-np.pi, np.pi, (50, 2)), rng.uniform(-2, 2, (50, 2))):
         J = ref.jacobian(q)
         if abs(np.linalg.det(J)) < 0.05:
@@ -64,6 +68,8 @@ def test_task_bias_is_report_n_mu(two_link_task, rng):
         dJ_v = two_link_task.dJ_v(q, v)
         expected = np.linalg.solve(J.T, n - ref.inertia(q) @ np.linalg.solve(J, dJ_v))
         np.testing.assert_allclose(two_link_task.bias(q, v), expected, rtol=1e-9, atol=1e-9)
+        checked += 1
+    assert checked >= 30
 
 
 def test_task_inertia_stays_bounded_at_singularity(two_link_task):
