@@ -7,12 +7,20 @@ import numpy as np
 from stack.errors import InvalidArgument
 
 
+def _numbers(name: str, value) -> np.ndarray:
+    """``value`` as a new float array if it holds real numbers (not text, not booleans)."""
+    try:
+        array = np.asarray(value)
+    except ValueError:  # ragged nesting
+        array = None
+    if array is None or array.dtype.kind not in "iuf":
+        raise InvalidArgument(f"{name} must be numbers, got {value!r}")
+    return np.array(array, dtype=float)
+
+
 def as_vector(name: str, value, size: int | None = None) -> np.ndarray:
     """Return ``value`` as a finite 1-D float array of length ``size`` or raise InvalidArgument."""
-    try:
-        array = np.array(value, dtype=float)
-    except (TypeError, ValueError):
-        raise InvalidArgument(f"{name} must be numbers, got {value!r}") from None
+    array = _numbers(name, value)
     if array.ndim == 0 and size is not None:
         raise InvalidArgument(f"{name} must have {size} values, got a scalar")
     if array.ndim != 1 or (size is not None and array.shape[0] != size):
@@ -29,10 +37,7 @@ def as_gain(name: str, value, size: int, *, allow_zero: bool = False) -> np.ndar
     Scalars and vectors must be positive (non-negative with ``allow_zero``); a matrix must be
     symmetric positive (semi-)definite.
     """
-    try:
-        array = np.array(value, dtype=float)
-    except (TypeError, ValueError):
-        raise InvalidArgument(f"gain {name} must be numbers, got {value!r}") from None
+    array = _numbers(f"gain {name}", value)
     if not np.all(np.isfinite(array)):
         raise InvalidArgument(f"gain {name} must be finite, got {value!r}")
     if array.ndim == 0 or (array.ndim == 1 and array.shape[0] == 1):

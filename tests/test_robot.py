@@ -127,6 +127,8 @@ def test_unknown_frame_lists_frames():
         lambda r: r.inverse_dynamics([0.1, 0.2], [0, 0], [[1, 2]]),
         lambda r: r.forward_dynamics([0.1, 0.2], [0, 0], "ab"),
         lambda r: r.gravity([np.nan, 0]),
+        lambda r: r.gravity(["1", "2"]),
+        lambda r: r.gravity([True, False]),
     ],
 )
 def test_wrong_shapes_raise(two_link, call):
