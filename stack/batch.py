@@ -202,6 +202,8 @@ def simulate_batch(
     V, TAU, TAU_CMD = np.full_like(Q, np.nan), np.full_like(Q, np.nan), np.full_like(Q, np.nan)
     diverged_at = np.full(B, np.nan)
     alive = np.ones(B, dtype=bool)
+    all_alive = True
+    bound2 = state_bound * state_bound
     controller.reset(dt, (nv, B))
     q_ref, v_ref, a_ref = reference.q, reference.v, reference.a
     for k in range(n):
@@ -212,10 +214,14 @@ def simulate_batch(
             break
         q_next, v_next = _step(plant, integrator, q, v, tau, dt)
         # the single path's rule: |v| per rollout beyond the bound (NaN fails the comparison)
-        bad = alive & ~(np.einsum("ij,ij->j", v_next, v_next) < state_bound * state_bound)
-        if bad.any():
-            diverged_at[bad] = t[k + 1]
-            alive &= ~bad
+        ok = np.einsum("ij,ij->j", v_next, v_next) < bound2
+        if all_alive and ok.all():
+            q, v = q_next, v_next
+            continue
+        bad = alive & ~ok
+        diverged_at[bad] = t[k + 1]
+        alive &= ok
+        all_alive = False
         # rollouts that diverged keep their last finite state (and are marked)
         q = np.where(alive, q_next, q)
         v = np.where(alive, v_next, v)

@@ -150,7 +150,7 @@ def _hand_loop_osc(robot, task, t, q0, ref, kp, kd, kp_n, kd_n):
     return Q
 
 
-def _run_time(f, repeats=3) -> float:
+def _run_time(f, repeats=5) -> float:
     best = np.inf
     for _ in range(repeats):
         start = time.perf_counter()
