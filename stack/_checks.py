@@ -14,8 +14,16 @@ def _numbers(name: str, value) -> np.ndarray:
     except ValueError:  # ragged nesting
         array = None
     if array is None or array.dtype.kind not in "iuf":
-        raise InvalidArgument(f"{name} must be numbers, got {value!r}")
+        raise InvalidArgument(f"{name} must be real numbers, got {value!r}")
     return np.array(array, dtype=float)
+
+
+def as_array(name: str, value) -> np.ndarray:
+    """``value`` as a new finite float array of any shape, or raise InvalidArgument."""
+    array = _numbers(name, value)
+    if not np.all(np.isfinite(array)):
+        raise InvalidArgument(f"{name} must be finite, got {array}")
+    return array
 
 
 def as_vector(name: str, value, size: int | None = None) -> np.ndarray:

@@ -5,6 +5,7 @@ from typing import NamedTuple
 
 import numpy as np
 
+from stack import _checks as checks
 from stack.errors import InvalidArgument
 
 
@@ -72,15 +73,7 @@ class Trajectory(ABC):
 
 def as_array(owner: str, name: str, value) -> np.ndarray:
     """Return ``value`` as a new finite float array, or raise InvalidArgument."""
-    try:
-        array = np.asarray(value)
-    except ValueError:  # ragged nested sequences
-        array = None
-    if array is None or array.dtype.kind not in "iuf":
-        raise InvalidArgument(f"{owner}: {name} must be real numbers, got {value!r}")
-    if not np.all(np.isfinite(array)):
-        raise InvalidArgument(f"{owner}: {name} must be finite, got {array}")
-    return array.astype(float)
+    return checks.as_array(f"{owner}: {name}", value)
 
 
 def as_vector(owner: str, name: str, value, like: tuple[str, np.ndarray] | None = None):
