@@ -12,6 +12,7 @@ from stack.errors import (
     UnknownName,
     UnknownRobot,
     Unreachable,
+    ViewerError,
 )
 from stack.robot import Robot, load_robot
 
@@ -29,6 +30,7 @@ __all__ = [
     "UnknownName",
     "UnknownRobot",
     "Unreachable",
+    "ViewerError",
     "__version__",
     "load_robot",
 ]

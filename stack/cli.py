@@ -468,11 +468,6 @@ def main(argv: list[str] | None = None, prog: str = "track.py") -> int:
         print(f"{prog}: error: {exc}", file=sys.stderr)
         return EXIT_USAGE
     if log.diverged:
-        d = log.divergence
-        print(
-            f"{prog}: run diverged at t = {d['time']:.6g} s: {d['cause']}; partial log in "
-            f"{out_dir}",
-            file=sys.stderr,
-        )
+        print(f"{prog}: {log.divergence_error()}; partial log in {out_dir}", file=sys.stderr)
         return EXIT_DIVERGED
     return EXIT_OK

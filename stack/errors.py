@@ -68,6 +68,10 @@ class NotConverged(StackError):
     """An iterative solver (numerical IK) stopped before reaching its tolerance."""
 
 
+class ViewerError(StackError):
+    """The Meshcat server could not start, or did not answer in time."""
+
+
 class SimulationDiverged(StackError):
     """A run produced NaN/inf or left its state bound; ``time`` and ``cause`` say where and why."""
 

@@ -33,6 +33,8 @@ from pathlib import Path
 
 import numpy as np
 
+from stack.errors import SimulationDiverged
+
 STEADY_FRACTION = 0.1
 SETTLING_BAND = 0.02
 
@@ -81,6 +83,12 @@ class RunLog:
     @property
     def diverged(self) -> bool:
         return self.divergence is not None
+
+    def divergence_error(self) -> SimulationDiverged | None:
+        """The divergence as the package's error (time and cause), or None."""
+        if self.divergence is None:
+            return None
+        return SimulationDiverged(self.divergence["time"], self.divergence["cause"])
 
     @property
     def kinematic(self) -> bool:

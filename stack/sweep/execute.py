@@ -84,8 +84,7 @@ def evaluate(task: Task) -> dict:
             return row
         row.update(flatten_metrics(log.metrics()))
         if log.diverged:
-            d = log.divergence
-            errors.append(f"simulation diverged at t = {d['time']:.6g} s: {d['cause']}")
+            errors.append(str(log.divergence_error()))
         if task.stability_samples > 0:
             from stack.sweep.stability import linearise
 

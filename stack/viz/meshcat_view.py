@@ -70,7 +70,7 @@ with warnings.catch_warnings():  # meshcat 0.3.2 imports zmq.eventloop.ioloop (d
     from meshcat.visualizer import ViewerWindow
     from pinocchio.visualize import MeshcatVisualizer
 
-from stack.errors import InvalidArgument, StackError
+from stack.errors import InvalidArgument, ViewerError
 
 __all__ = [
     "ArmView",
@@ -98,10 +98,6 @@ _LOOP_ONCE = 2200  # THREE.LoopOnce
 _LOOP_REPEAT = 2201  # THREE.LoopRepeat
 # XML namespace names that main.min.js compares against; they are identifiers, never loaded
 _NAMESPACE_URLS = {"http://www.w3.org/1999/xhtml", "http://www.w3.org/2000/svg"}
-
-
-class ViewerError(StackError):
-    """The Meshcat server could not start, or did not answer in time."""
 
 
 # ===================================================================== server
