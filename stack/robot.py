@@ -18,7 +18,7 @@ import pinocchio as pin
 from stack import catalogue
 from stack._checks import as_vector
 from stack._pin import mass_matrix
-from stack.errors import FrameNotFound, MeshNotFound, RobotLoadError
+from stack.errors import FrameNotFound, MeshNotFound, RobotLoadError, UnknownName
 from stack.model_check import Finding, check_model, unresolved_meshes
 
 GRAVITY = np.array([0.0, 0.0, -9.81])  # [m/s^2], world frame
@@ -283,7 +283,8 @@ def load_robot(
     package_dirs : directories that hold the packages of ``package://`` mesh URIs.
     ee_frame : the end-effector frame; default: the catalogue's, or the chain's last frame.
     gravity : gravity 9.81 m/s² along −z when True, none when False.
-    locked_joints : joint names removed from the model, held at their home (or zero) value.
+    locked_joints : joint names removed from the model (in addition to the catalogue's), each
+        held at its catalogued home value, or at zero.
     require_meshes : raise MeshNotFound when a mesh URI resolves to no file (else a finding).
     home : a default configuration [rad]; default: the catalogue's, or the middle of the limits
         clipped to ±0 where the limits are infinite.
@@ -318,22 +319,27 @@ def load_robot(
         raise RobotLoadError(f"Pinocchio cannot build a model from {str(path)!r}: {exc}") from None
     full_model.gravity = pin.Motion(GRAVITY if gravity else np.zeros(3), np.zeros(3))
 
-    lock = list(locked_joints) or (list(arm.locked_joints) if arm else [])
+    # the catalogue's locks first, then the user's (which add to them)
+    arm_locks = list(arm.locked_joints) if arm else []
+    arm_values = dict(zip(arm.locked_joints, arm.locked_values)) if arm else {}
+    user_locks = [j for j in locked_joints if j not in arm_locks]
+    # a catalogued home is given for the joints left after the catalogue's locks
+    kept = [n for n in list(full_model.names)[1:] if n not in arm_locks]
+    home_of = dict(zip(kept, arm.home)) if arm and arm.home is not None else {}
     lock_ids, q_full = [], pin.neutral(full_model)
-    for i, joint in enumerate(lock):
+    for joint in arm_locks + user_locks:
         if not full_model.existJointName(joint):
-            from stack.errors import UnknownName
-
             raise UnknownName("joint", joint, list(full_model.names)[1:])
         jid = full_model.getJointId(joint)
         lock_ids.append(jid)
-        if arm and arm.locked_values and not locked_joints:
-            q_full[full_model.joints[jid].idx_q] = arm.locked_values[i]
+        value = arm_values.get(joint, home_of.get(joint))  # held there, or at neutral
+        if value is not None:
+            q_full[full_model.joints[jid].idx_q] = value
     model = pin.buildReducedModel(full_model, lock_ids, q_full) if lock_ids else full_model
 
     frame = ee_frame or (arm.ee_frame if arm else _default_ee_frame(model))
-    if home is None and arm is not None and arm.home is not None:
-        home = np.array(arm.home)
+    if home is None and home_of:
+        home = np.array([home_of[n] for n in list(model.names)[1:]])
     if home is None:
         lo, hi = model.lowerPositionLimit, model.upperPositionLimit
         finite = np.isfinite(lo) & np.isfinite(hi) & (hi - lo < 1e3)

@@ -269,3 +269,14 @@ def test_default_runs_track_after_the_transient(arm, space):
     assert np.sqrt(np.mean(e**2)) < bound
     if setup.robot.nv > 3 and space == "task":  # redundant for a 3-D position task
         assert setup.controller.posture is not None
+
+
+def test_user_locks_add_to_the_catalogues():
+    # panda's fingers stay locked; locking joint 7 as well leaves 6 joints, held at home
+    robot = stack.load_robot("panda", locked_joints=["panda_joint7"])
+    assert robot.nv == 6 and "panda_joint7" not in robot.joint_names
+    full = stack.load_robot("panda")
+    np.testing.assert_array_equal(robot.home, full.home[:6])
+    # the locked joint sits at its home value π/4: the hand is where the full arm puts it
+    np.testing.assert_allclose(robot.frame_position(robot.home),
+                               full.frame_position(full.home), atol=1e-12)

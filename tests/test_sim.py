@@ -340,3 +340,10 @@ def test_memory_is_the_preallocated_log_only(two_link):
     assert arrays2 == pytest.approx(2 * arrays1, rel=1e-3)
     assert peak1 - arrays1 < 32_000 and peak2 - arrays2 < 32_000
     assert peak2 / peak1 < 2.1
+
+
+def test_mismatch_is_validated_even_when_it_changes_nothing(two_link):
+    from stack.errors import InvalidArgument
+
+    with pytest.raises(InvalidArgument, match="a scalar or 2 values"):
+        Plant(two_link, mismatch=Mismatch(mass_scale=(1.0, 1.0, 1.0)))

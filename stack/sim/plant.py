@@ -121,7 +121,8 @@ class Plant:
     ):
         self.robot = robot
         self.mismatch = mismatch or Mismatch()
-        self.model = perturbed_model(robot, self.mismatch) if self.mismatch.active else robot.model
+        perturbed = perturbed_model(robot, self.mismatch)  # validates the mismatch, always
+        self.model = perturbed if self.mismatch.active else robot.model
         self.data = self.model.createData()
         self.friction = friction or Friction.make(robot.nv)
         self._friction_on = self.friction.active
