@@ -22,6 +22,7 @@ import pinocchio as pin
 from stack import catalogue
 from stack._checks import as_vector
 from stack.controllers import controller_class, make_controller
+from stack.controllers.task import TaskController
 from stack.errors import InvalidArgument, UnknownName, UnknownRobot
 from stack.kinematics import TwoLinkGeometry
 from stack.log import RunLog
@@ -287,6 +288,9 @@ def build(scenario: Scenario) -> Setup:
                 "has none: give --torque-limit urdf or numbers [N·m]"
             )
         options["torque_limit"] = plant.torque_limit
+    extra = _arm_extra(robot.name)
+    if issubclass(cls, TaskController) and "null_kp" in extra:  # the arm's posture gains
+        options.update(kp_posture=extra["null_kp"], kd_posture=extra.get("null_kd"))
     controller = make_controller(
         controller_name, robot, task, **_default_gains(s, robot, controller_name), **options
     )
