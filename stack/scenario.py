@@ -22,6 +22,7 @@ import pinocchio as pin
 from stack import catalogue
 from stack._checks import as_vector
 from stack.controllers import controller_class, make_controller
+from stack.controllers.base import WithIntegral
 from stack.controllers.task import TaskController
 from stack.errors import InvalidArgument, UnknownName, UnknownRobot
 from stack.kinematics import TwoLinkGeometry
@@ -268,7 +269,7 @@ def build(scenario: Scenario) -> Setup:
     )
     options = {}
     if s.anti_windup not in (None, "none"):
-        if "anti_windup" not in cls.__init__.__code__.co_varnames:
+        if not issubclass(cls, WithIntegral) or cls.command != "torque":
             raise InvalidArgument(
                 f"controller {controller_name!r} has no integral: anti-windup applies to "
                 "pid-gravity and task-pid-gravity"
@@ -297,7 +298,8 @@ def build(scenario: Scenario) -> Setup:
     q0 = _initial(
         s.q0, reference.q[0], _default_q0(robot, s.space, trajectory_name), robot.nq, "q0"
     )
-    q0 = q0 + np.broadcast_to(np.asarray(s.q0_offset, dtype=float), q0.shape)
+    offset = np.atleast_1d(np.asarray(s.q0_offset, dtype=float))
+    q0 = q0 + (offset[0] if offset.shape == (1,) else as_vector("q0_offset", offset, robot.nq))
     v0 = _initial(s.v0, reference.v[0], np.zeros(robot.nv), robot.nv, "v0")
     settings = {
         "robot": robot.name,
