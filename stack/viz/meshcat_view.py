@@ -71,21 +71,9 @@ with warnings.catch_warnings():  # meshcat 0.3.2 imports zmq.eventloop.ioloop (d
     from pinocchio.visualize import MeshcatVisualizer
 
 from stack.errors import InvalidArgument, ViewerError
+from stack.viz import _MESHCAT_NAMES  # the public names, listed once (lazy import)
 
-__all__ = [
-    "ArmView",
-    "MeshcatServer",
-    "OfflineWindow",
-    "ViewerError",
-    "animation_frames",
-    "close_viewer",
-    "connect",
-    "default_camera",
-    "listening_sockets",
-    "remote_urls",
-    "start_server",
-    "write_html",
-]
+__all__ = sorted(_MESHCAT_NAMES)
 
 DEFAULT_WEB_PORT = 7000  # first HTTP/WebSocket port tried (meshcat's default)
 DEFAULT_ZMQ_PORT = 6000  # first ZMQ port tried (meshcat's default)
