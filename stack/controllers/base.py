@@ -6,17 +6,23 @@ control period, then :meth:`Controller.compute` at each control step k with the 
 measured state and the reference sample. The command is joint torques [N·m] for torque
 controllers (``command == "torque"``) and joint velocities [rad/s] for kinematic controllers
 (``command == "velocity"``).
+
+Most laws also have a compiled body (:mod:`stack.controllers.compiled`): built after
+``__init__``, it replaces ``compute`` on the instance and follows every later change of a gain
+or of ``dt``. Every constructor takes ``compiled=None`` (use it where it can run), ``True``
+(require it) or ``False`` (run the Python body).
 """
 
 from __future__ import annotations
 
-from abc import ABC, abstractmethod
+from abc import ABCMeta, abstractmethod
 from typing import NamedTuple
 
 import numpy as np
 import pinocchio as pin
 
 from stack._checks import as_gain, as_vector
+from stack.controllers import compiled as _compiled
 from stack.errors import InvalidArgument
 from stack.robot import Robot
 
@@ -36,7 +42,19 @@ class Reference(NamedTuple):
     ddx: np.ndarray | None = None
 
 
-class Controller(ABC):
+class _WithCompiledBody(ABCMeta):
+    """Builds a controller, then binds its compiled body (if any) as its ``compute``."""
+
+    def __call__(cls, *args, compiled: bool | None = None, **kwargs):
+        controller = super().__call__(*args, **kwargs)
+        core = _compiled.attach(controller, compiled)
+        if core is not None:
+            object.__setattr__(controller, "_core", core)
+            object.__setattr__(controller, "compute", core.compute)
+        return controller
+
+
+class Controller(metaclass=_WithCompiledBody):
     """Base of every control law.
 
     Class attributes
@@ -65,10 +83,21 @@ class Controller(ABC):
             setattr(self, name, as_gain(name, value, size))
 
     def __setattr__(self, name: str, value) -> None:
-        # a gain K keeps its map x ↦ K·x in _K (see `linear_map`), however it is set
+        # a gain K keeps its map x ↦ K·x in _K (see `linear_map`), however it is set, and the
+        # compiled body follows gains and dt
         object.__setattr__(self, name, value)
+        core = self.__dict__.get("_core")
         if name in type(self).gain_names:
             object.__setattr__(self, "_" + name, linear_map(np.asarray(value, dtype=float)))
+            if core is not None:
+                core.set_gain(name, np.asarray(value, dtype=float))
+        elif name == "dt" and core is not None:
+            core.set_dt(value)
+
+    @property
+    def compiled(self) -> bool:
+        """Whether ``compute`` runs the compiled body (False: the Python one)."""
+        return "_core" in self.__dict__
 
     def reset(self, dt: float) -> None:
         """Start a run with control period ``dt`` [s]: clears internal state."""
@@ -167,10 +196,19 @@ class ErrorIntegral:
         self.mode = mode
         self.limit = None if limit is None else as_vector("torque_limit", limit, nv)
         self.tracking_time = float(tracking_time)
-        self.value = np.zeros(size)
+        self._value = np.zeros(size)
+
+    @property
+    def value(self) -> np.ndarray:
+        """∫e dt; one array for the life of the integral (a compiled body updates it in place)."""
+        return self._value
+
+    @value.setter
+    def value(self, new) -> None:
+        self._value[...] = new
 
     def reset(self) -> None:
-        self.value = np.zeros_like(self.value)
+        self._value[...] = 0.0
 
     def add(self, e: np.ndarray, dt: float) -> None:
         self.value += e * dt

@@ -53,7 +53,13 @@ class Backstepping(Controller):
         self.task = task
         self._set_gains(task.m, k1=k1)
         self._set_gains(robot.nv, k2=k2)
-        self.last_lyapunov = np.nan
+        self._last_lyapunov = np.nan
+
+    @property
+    def last_lyapunov(self) -> float:
+        """V = ½(e1ᵀe1 + e2ᵀe2) at the last :meth:`compute`."""
+        core = self.__dict__.get("_core")
+        return core.last_lyapunov if core is not None else self._last_lyapunov
 
     def errors(self, q, v, ref: Reference):
         """The cascade's errors e1, e2 at (q, v) and what they are made of.
@@ -81,7 +87,7 @@ class Backstepping(Controller):
         alpha_dot = J_pinv @ w_dot + dJ_pinv @ w
         M = mass_matrix(self.model, self.data, q)
         n = pin.nonLinearEffects(self.model, self.data, q, v)
-        self.last_lyapunov = 0.5 * (e1 @ e1 + e2 @ e2)
+        self._last_lyapunov = 0.5 * (e1 @ e1 + e2 @ e2)
         return n + M @ (alpha_dot - J.T @ e1 - self.k2 @ e2)
 
     def lyapunov(self, q, v, ref: Reference) -> float:

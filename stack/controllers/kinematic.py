@@ -16,7 +16,7 @@ from __future__ import annotations
 import numpy as np
 import pinocchio as pin
 
-from stack.controllers.base import Controller, Reference
+from stack.controllers.base import Controller, Reference, WithIntegral
 from stack.robot import Robot
 from stack.task_space import TaskSpace, damped_pinv
 
@@ -44,7 +44,7 @@ class KinematicP(Controller):
         return ref.v + self._kp(pin.difference(self.model, q, ref.q))
 
 
-class KinematicPI(Controller):
+class KinematicPI(WithIntegral, Controller):
     name = "kinematic-pi"
     command = "velocity"
     needs = ("q", "v")
@@ -53,20 +53,12 @@ class KinematicPI(Controller):
     def __init__(self, robot: Robot, kp=4.0, ki=1.0):
         super().__init__(robot)
         self._set_gains(robot.nv, kp=kp, ki=ki)
-        self.integral = np.zeros(robot.nv)
-
-    def reset(self, dt: float) -> None:
-        super().reset(dt)
-        self.integral = np.zeros(self.robot.nv)
-
-    @property
-    def state(self):
-        return {"integral": self.integral.copy()}
+        self._make_integral(robot.nv, None, None, 0.1)
 
     def compute(self, t, q, v, ref: Reference) -> np.ndarray:
         e = pin.difference(self.model, q, ref.q)
-        self.integral += e * self.dt
-        return ref.v + self._kp(e) + self._ki(self.integral)
+        self.integral.add(e, self.dt)
+        return ref.v + self._kp(e) + self._ki(self.integral.value)
 
 
 class ResolvedRate(Controller):

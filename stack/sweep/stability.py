@@ -75,11 +75,7 @@ def _integral_get(controller):
 
 
 def _integral_set(controller, value: np.ndarray) -> None:
-    holder = controller.integral
-    if hasattr(holder, "value"):  # ErrorIntegral
-        holder.value = np.array(value, dtype=float)
-    else:  # a plain array (kinematic-pi)
-        controller.integral = np.array(value, dtype=float)
+    controller.integral.value = value  # in place: a compiled body shares the array
 
 
 def _snapshot(controller) -> dict:

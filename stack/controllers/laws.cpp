@@ -1,0 +1,466 @@
+// Compiled bodies of the control laws: the same arithmetic as the Python laws in
+// stack/controllers/{kinematic,joint,task,cascade}.py, which stay the reference (the tests
+// compare the two to 1e-10), done in one call so a control step costs about as much as the
+// Pinocchio calls it needs.
+//
+// A `Law` is built from the controller's own pinocchio.Model (taken by reference through
+// boost.python, as Pinocchio's bindings share their registry) and a dict of parameters
+// (gains as matrices, the task rows, the posture, the integral's numpy array). Its
+// `compute(t, q, v, ref)` is bound as the controller's `compute`; `ref` is the Reference
+// NamedTuple (q, v, a, x, dx, ddx). The integral lives in the Python ErrorIntegral's array
+// and is updated in place, so `state["integral"]` and the Python law see the same value.
+
+#include <pinocchio/multibody.hpp>
+#include <pinocchio/spatial.hpp>
+#include <pinocchio/algorithm/cholesky.hpp>
+#include <pinocchio/algorithm/crba.hpp>
+#include <pinocchio/algorithm/frames.hpp>
+#include <pinocchio/algorithm/jacobian.hpp>
+#include <pinocchio/algorithm/joint-configuration.hpp>
+#include <pinocchio/algorithm/kinematics.hpp>
+#include <pinocchio/algorithm/rnea.hpp>
+
+#include <Eigen/Eigenvalues>
+#include <boost/python.hpp>
+#include <boost/version.hpp>
+
+#define NPY_NO_DEPRECATED_API NPY_1_7_API_VERSION
+#include <numpy/arrayobject.h>
+
+#include <limits>
+#include <string>
+
+namespace bp = boost::python;
+using pinocchio::Data;
+using pinocchio::Model;
+using Vec = Eigen::VectorXd;
+using Mat = Eigen::MatrixXd;
+using CVecMap = Eigen::Map<const Vec>;
+using VecMap = Eigen::Map<Vec>;
+using CRef = Eigen::Ref<const Vec>;  // the argument type Pinocchio's library is instantiated for
+
+namespace {
+
+enum class Kind {
+  KinematicP,
+  KinematicPI,
+  ComputedTorque,
+  PDGravity,
+  PIDGravity,
+  ResolvedRate,
+  TaskFeedForward,
+  OperationalSpace,
+  TaskPDGravity,
+  TaskPIDGravity,
+  Backstepping
+};
+
+enum RefField { RQ = 0, RV, RA, RX, RDX, RDDX };
+const char * const kRefNames[] = {"q", "v", "a", "x", "dx", "ddx"};
+
+[[noreturn]] void raise(PyObject * type, const std::string & message) {
+  PyErr_SetString(type, message.c_str());
+  bp::throw_error_already_set();
+  throw std::logic_error("unreachable");
+}
+
+// Copies a vector of `size` floats into `dst` (a preallocated VectorXd: the argument type
+// Pinocchio's library is instantiated for, so no algorithm is compiled again here).
+void read_vector(PyObject * obj, Vec & dst, const char * name) {
+  const Eigen::Index size = dst.size();
+  if (obj == Py_None) raise(PyExc_ValueError, std::string("reference field ") + name + " is None");
+  if (PyArray_CheckExact(obj)) {  // the hot path: a float64 vector, copied as is
+    auto * a = reinterpret_cast<PyArrayObject *>(obj);
+    if (PyArray_TYPE(a) == NPY_DOUBLE && PyArray_NDIM(a) == 1 && PyArray_DIM(a, 0) == size &&
+        PyArray_ISCARRAY_RO(a)) {
+      dst = CVecMap(static_cast<const double *>(PyArray_DATA(a)), size);
+      return;
+    }
+  }
+  PyObject * arr = PyArray_FROMANY(obj, NPY_DOUBLE, 1, 1, NPY_ARRAY_IN_ARRAY);
+  if (arr == nullptr) bp::throw_error_already_set();
+  bp::object owner{bp::handle<>(arr)};
+  auto * a = reinterpret_cast<PyArrayObject *>(arr);
+  if (PyArray_DIM(a, 0) != size)
+    raise(PyExc_ValueError, std::string(name) + " must have " + std::to_string(size) +
+                                " entries, got " + std::to_string(PyArray_DIM(a, 0)));
+  dst = CVecMap(static_cast<const double *>(PyArray_DATA(a)), size);
+}
+
+bp::object new_vector(Eigen::Index size, double ** data) {
+  npy_intp dims[1] = {static_cast<npy_intp>(size)};
+  PyObject * arr = PyArray_SimpleNew(1, dims, NPY_DOUBLE);
+  if (arr == nullptr) bp::throw_error_already_set();
+  *data = static_cast<double *>(PyArray_DATA(reinterpret_cast<PyArrayObject *>(arr)));
+  return bp::object(bp::handle<>(arr));
+}
+
+Mat to_matrix(const bp::object & obj, Eigen::Index rows, Eigen::Index cols, const char * name) {
+  PyObject * arr = PyArray_FROMANY(obj.ptr(), NPY_DOUBLE, 2, 2, NPY_ARRAY_IN_ARRAY);
+  if (arr == nullptr) bp::throw_error_already_set();
+  bp::object keep{bp::handle<>(arr)};
+  auto * a = reinterpret_cast<PyArrayObject *>(arr);
+  if (PyArray_DIM(a, 0) != rows || PyArray_DIM(a, 1) != cols)
+    raise(PyExc_ValueError, std::string(name) + " must be " + std::to_string(rows) + "x" +
+                                std::to_string(cols));
+  using RowMat = Eigen::Matrix<double, Eigen::Dynamic, Eigen::Dynamic, Eigen::RowMajor>;
+  return Eigen::Map<const RowMat>(static_cast<const double *>(PyArray_DATA(a)), rows, cols);
+}
+
+void symmetrize_from_upper(Mat & M) {
+  M.triangularView<Eigen::StrictlyLower>() = M.transpose().triangularView<Eigen::StrictlyLower>();
+}
+
+// stack.task_space.damped_inverse_spd: the inverse in the eigenbasis, damped along
+// eigen-directions below rcond·w_max.
+Mat damped_inverse_spd(const Mat & A, double rcond) {
+  Eigen::SelfAdjointEigenSolver<Mat> es(A);
+  Vec w = es.eigenvalues();
+  const Mat & V = es.eigenvectors();
+  const double threshold =
+      rcond * std::max(w[w.size() - 1], std::numeric_limits<double>::min());
+  for (Eigen::Index i = 0; i < w.size(); ++i) {
+    if (w[i] < threshold) {
+      const double r = std::max(w[i], 0.0) / threshold;
+      w[i] += (1.0 - r * r) * threshold;
+    }
+  }
+  return (V * w.cwiseInverse().asDiagonal()) * V.transpose();
+}
+
+class Law {
+ public:
+  Law(bp::object model_obj, const std::string & name, bp::dict params)
+      : model_obj_(model_obj),
+        model_(bp::extract<const Model &>(model_obj)()),
+        data_(model_),
+        nq_(model_.nq),
+        nv_(model_.nv),
+        kind_(kind_of(name)) {
+    dt_ = bp::extract<double>(params.get("dt", 0.0));
+    rcond_ = bp::extract<double>(params.get("rcond", 1e-3));
+    if (is_task()) {
+      if (!params.has_key("frame_id")) raise(PyExc_ValueError, "law " + name + " needs a task");
+      frame_id_ = bp::extract<pinocchio::FrameIndex>(params["frame_id"]);
+      if (frame_id_ >= static_cast<pinocchio::FrameIndex>(model_.nframes))
+        raise(PyExc_ValueError, "frame_id out of range");
+      pose_ = bp::extract<bool>(params["pose"]);
+      m_ = pose_ ? 6 : bp::len(params["S"]);
+      if (!pose_) S_ = to_matrix(params["S"], m_, 3, "S");
+    }
+    gain_size_ = is_task() ? m_ : nv_;
+    q_.resize(nq_), v_.resize(nv_), zero_v_ = Vec::Zero(nv_), e_q_.resize(nv_);
+    ref_[RQ].resize(nq_), ref_[RV].resize(nv_), ref_[RA].resize(nv_);
+    ref_[RX].resize(m_), ref_[RDX].resize(m_), ref_[RDDX].resize(m_);
+    J6_.setZero(6, nv_), dJ6_.setZero(6, nv_);
+    bp::list gains = bp::extract<bp::list>(params["gains"]);
+    for (bp::ssize_t i = 0; i < bp::len(gains); ++i)
+      set_gain(bp::extract<std::string>(gains[i][0]), gains[i][1]);
+    if (params.has_key("integral")) {
+      integral_obj_ = params["integral"];
+      auto * a = reinterpret_cast<PyArrayObject *>(integral_obj_.ptr());
+      if (!PyArray_Check(integral_obj_.ptr()) || PyArray_TYPE(a) != NPY_DOUBLE ||
+          PyArray_NDIM(a) != 1 || PyArray_DIM(a, 0) != gain_size_ || !PyArray_ISCARRAY(a))
+        raise(PyExc_ValueError, "integral must be a writable contiguous float64 array of " +
+                                    std::to_string(gain_size_) + " entries");
+      integral_ = static_cast<double *>(PyArray_DATA(a));
+    }
+    const bool needs_integral = kind_ == Kind::KinematicPI || kind_ == Kind::PIDGravity ||
+                                kind_ == Kind::TaskPIDGravity;
+    if (needs_integral && integral_ == nullptr)
+      raise(PyExc_ValueError, "law " + name + " needs params['integral']");
+    if (params.has_key("posture")) {
+      bp::object p = params["posture"];
+      posture_ = true;
+      q_home_.resize(nq_);
+      read_vector(bp::object(p["q_home"]).ptr(), q_home_, "q_home");
+      kp_n_ = to_matrix(p["kp"], nv_, nv_, "kp_posture");
+      kd_n_ = to_matrix(p["kd"], nv_, nv_, "kd_posture");
+    }
+  }
+
+  void set_gain(const std::string & name, const bp::object & value) {
+    const bool joint_k2 = name == "k2";  // backstepping's k2 acts on joint velocities
+    const Eigen::Index n = joint_k2 ? nv_ : gain_size_;
+    Mat K = to_matrix(value, n, n, name.c_str());
+    if (name == "kp" || name == "k1") kp_ = K;
+    else if (name == "kd" || name == "k2") kd_ = K;
+    else if (name == "ki") ki_ = K;
+    else raise(PyExc_ValueError, "unknown gain " + name + "; valid gains: kp, kd, ki, k1, k2");
+  }
+
+  void set_dt(double dt) { dt_ = dt; }
+  double last_lyapunov() const { return last_lyapunov_; }
+
+  bp::object compute(double /*t*/, bp::object q, bp::object v, bp::object ref) {
+    if (!PyTuple_Check(ref.ptr()) || PyTuple_GET_SIZE(ref.ptr()) != 6)
+      raise(PyExc_TypeError, "ref must be a Reference (q, v, a, x, dx, ddx)");
+    read_vector(q.ptr(), q_, "q");
+    read_vector(v.ptr(), v_, "v");
+    ref_obj_ = ref.ptr();
+    switch (kind_) {
+      case Kind::KinematicP: return kinematic(false);
+      case Kind::KinematicPI: return kinematic(true);
+      case Kind::ComputedTorque: return computed_torque();
+      case Kind::PDGravity: return joint_pd_gravity(false);
+      case Kind::PIDGravity: return joint_pd_gravity(true);
+      case Kind::ResolvedRate: return resolved_rate();
+      case Kind::TaskFeedForward: return task_feed_forward();
+      case Kind::OperationalSpace: return operational_space();
+      case Kind::TaskPDGravity: return task_pd_gravity(false);
+      case Kind::TaskPIDGravity: return task_pd_gravity(true);
+      case Kind::Backstepping: return backstepping();
+    }
+    raise(PyExc_RuntimeError, "unknown law");
+  }
+
+ private:
+  static Kind kind_of(const std::string & name) {
+    static const std::pair<const char *, Kind> kinds[] = {
+        {"kinematic-p", Kind::KinematicP},
+        {"kinematic-pi", Kind::KinematicPI},
+        {"computed-torque", Kind::ComputedTorque},
+        {"pd-gravity", Kind::PDGravity},
+        {"pid-gravity", Kind::PIDGravity},
+        {"resolved-rate", Kind::ResolvedRate},
+        {"task-feed-forward", Kind::TaskFeedForward},
+        {"operational-space", Kind::OperationalSpace},
+        {"task-pd-gravity", Kind::TaskPDGravity},
+        {"task-pid-gravity", Kind::TaskPIDGravity},
+        {"backstepping", Kind::Backstepping}};
+    std::string valid;
+    for (const auto & k : kinds) {
+      if (name == k.first) return k.second;
+      valid += (valid.empty() ? "" : ", ") + std::string(k.first);
+    }
+    raise(PyExc_ValueError, "no compiled law " + name + "; compiled laws: " + valid);
+  }
+
+  bool is_task() const {
+    return kind_ == Kind::ResolvedRate || kind_ == Kind::TaskFeedForward ||
+           kind_ == Kind::OperationalSpace || kind_ == Kind::TaskPDGravity ||
+           kind_ == Kind::TaskPIDGravity || kind_ == Kind::Backstepping;
+  }
+
+  // the reference field f of this step, read into its buffer
+  const Vec & ref(RefField f) {
+    read_vector(PyTuple_GET_ITEM(ref_obj_, f), ref_[f], kRefNames[f]);
+    return ref_[f];
+  }
+
+  // e = q_d ⊖ q [rad] (in e_q_)
+  const Vec & joint_error(const Vec & q, const Vec & q_ref) {
+    pinocchio::difference(model_, q, q_ref, e_q_);
+    return e_q_;
+  }
+
+  // ∫e dt, updated before use as in the report (ErrorIntegral.add)
+  VecMap integrate(const Vec & e) {
+    VecMap I(integral_, e.size());
+    I += e * dt_;
+    return I;
+  }
+
+  static bp::object out(const Vec & value) {
+    double * data;
+    bp::object arr = new_vector(value.size(), &data);
+    VecMap(data, value.size()) = value;
+    return arr;
+  }
+
+  // ----------------------------------------------------------------- joint space
+  bp::object kinematic(bool with_integral) {
+    const Vec & e = joint_error(q_, ref(RQ));
+    Vec qdot = ref(RV) + kp_ * e;
+    if (with_integral) qdot += ki_ * integrate(e);
+    return out(qdot);
+  }
+
+  bp::object computed_torque() {
+    const Vec & e = joint_error(q_, ref(RQ));
+    const Vec a = ref(RA) + kd_ * (ref(RV) - v_) + kp_ * e;
+    return out(pinocchio::rnea(model_, data_, CRef(q_), CRef(v_), CRef(a)));
+  }
+
+  bp::object joint_pd_gravity(bool with_integral) {
+    const Vec & e = joint_error(q_, ref(RQ));
+    Vec tau = kp_ * e + kd_ * (ref(RV) - v_);
+    if (with_integral) tau += ki_ * integrate(e);
+    return out(tau + pinocchio::computeGeneralizedGravity(model_, data_, CRef(q_)));
+  }
+
+  // ----------------------------------------------------------------- task space
+  struct TaskState {
+    Vec x, dx, dJ_v;
+    Mat J;
+  };
+
+  // stack.task_space.TaskSpace.evaluate
+  TaskState evaluate(const Vec & q, const Vec & v) {
+    pinocchio::forwardKinematics(model_, data_, CRef(q), CRef(v), CRef(zero_v_));
+    J6_.setZero();
+    pinocchio::computeFrameJacobian(model_, data_, q, frame_id_,
+                                    pinocchio::LOCAL_WORLD_ALIGNED, J6_);
+    const pinocchio::SE3 & oMf = pinocchio::updateFramePlacement(model_, data_, frame_id_);
+    const pinocchio::Motion acc = pinocchio::getFrameClassicalAcceleration(
+        model_, data_, frame_id_, pinocchio::LOCAL_WORLD_ALIGNED);
+    TaskState st;
+    if (pose_) {
+      st.x.resize(6);
+      st.x << oMf.translation(), pinocchio::log3(oMf.rotation());
+      st.J = J6_;
+      st.dJ_v = acc.toVector();
+    } else {
+      st.x = S_ * oMf.translation();
+      st.J = S_ * J6_.topRows<3>();
+      st.dJ_v = S_ * acc.linear();
+    }
+    st.dx = st.J * v;
+    return st;
+  }
+
+  // stack.task_space.TaskSpace.error: x_d ⊖ x
+  Vec task_error(const Vec & x_ref, const Vec & x) const {
+    if (!pose_) return x_ref - x;
+    Vec e(6);
+    const Eigen::Matrix3d R_err = pinocchio::exp3(Eigen::Vector3d(x_ref.tail<3>())) *
+                                  pinocchio::exp3(Eigen::Vector3d(x.tail<3>())).transpose();
+    e << x_ref.head<3>() - x.head<3>(), pinocchio::log3(R_err);
+    return e;
+  }
+
+  // M⁻¹ by Pinocchio's sparse Cholesky of M (the Python laws use the ABA-based
+  // computeMinverse, which the library does not instantiate for a q argument: same M⁻¹ to
+  // rounding, and this one costs no extra compile time)
+  const Mat & minverse(const Vec & q) {
+    mass_matrix(q);
+    pinocchio::cholesky::decompose(model_, data_);
+    Minv_.resize(nv_, nv_);
+    pinocchio::cholesky::computeMinv(model_, data_, Minv_);
+    return Minv_;
+  }
+
+  const Mat & mass_matrix(const Vec & q) {
+    M_ = pinocchio::crba(model_, data_, CRef(q));
+    symmetrize_from_upper(M_);
+    return M_;
+  }
+
+  // NullSpacePosture.torque with J̄ᵀ = (M⁻¹Jᵀ Λ)ᵀ
+  Vec posture_torque(const Mat & J, const Mat & Lambda, const Mat & Minv_Jt) {
+    const Mat Jbar_T = (Minv_Jt * Lambda).transpose();
+    const Mat & M = mass_matrix(q_);
+    Vec e(nv_);
+    pinocchio::difference(model_, q_, q_home_, e);
+    const Vec tau0 = M * (kp_n_ * e - kd_n_ * v_);
+    return tau0 - J.transpose() * (Jbar_T * tau0);
+  }
+
+  Vec posture_torque(const Mat & J) {
+    const Mat Minv_Jt = minverse(q_) * J.transpose();
+    const Mat Lambda = damped_inverse_spd(J * Minv_Jt, rcond_);
+    return posture_torque(J, Lambda, Minv_Jt);
+  }
+
+  bp::object resolved_rate() {
+    const TaskState st = evaluate(q_, zero_v_);
+    const Mat J_pinv = st.J.transpose() * damped_inverse_spd(st.J * st.J.transpose(), rcond_);
+    return out(J_pinv * (ref(RDX) + kp_ * task_error(ref(RX), st.x)));
+  }
+
+  bp::object task_feed_forward() {
+    const Vec & q_d = ref(RQ);
+    const Vec & v_d = ref(RV);
+    const TaskState st = evaluate(q_d, v_d);
+    const Mat Minv_Jt = minverse(q_d) * st.J.transpose();
+    const Mat Lambda = damped_inverse_spd(st.J * Minv_Jt, rcond_);
+    const Vec & n = pinocchio::nonLinearEffects(model_, data_, CRef(q_d), CRef(v_d));
+    return out(st.J.transpose() * (Lambda * (ref(RDDX) - st.dJ_v)) + n);
+  }
+
+  bp::object operational_space() {
+    const TaskState st = evaluate(q_, v_);
+    const Mat Minv_Jt = minverse(q_) * st.J.transpose();
+    const Mat Lambda = damped_inverse_spd(st.J * Minv_Jt, rcond_);
+    const Vec n = pinocchio::nonLinearEffects(model_, data_, CRef(q_), CRef(v_));
+    const Vec a_x =
+        ref(RDDX) + kd_ * (ref(RDX) - st.dx) + kp_ * task_error(ref(RX), st.x) - st.dJ_v;
+    Vec tau = st.J.transpose() * (Lambda * a_x) + n;
+    if (posture_) tau += posture_torque(st.J, Lambda, Minv_Jt);
+    return out(tau);
+  }
+
+  bp::object task_pd_gravity(bool with_integral) {
+    const TaskState st = evaluate(q_, v_);
+    const Vec e = task_error(ref(RX), st.x);
+    Vec F = kp_ * e + kd_ * (ref(RDX) - st.dx);
+    if (with_integral) F += ki_ * integrate(e);
+    const Vec & g = pinocchio::computeGeneralizedGravity(model_, data_, CRef(q_));
+    Vec tau = st.J.transpose() * F + g;
+    if (posture_) tau += posture_torque(st.J);
+    return out(tau);
+  }
+
+  // stack.controllers.cascade.Backstepping.compute (derivation there); k1 in kp_, k2 in kd_
+  bp::object backstepping() {
+    const Vec & dx_d = ref(RDX);
+    const TaskState st = evaluate(q_, v_);
+    pinocchio::computeJointJacobiansTimeVariation(model_, data_, CRef(q_), CRef(v_));
+    dJ6_.setZero();
+    pinocchio::getFrameJacobianTimeVariation(model_, data_, frame_id_,
+                                             pinocchio::LOCAL_WORLD_ALIGNED, dJ6_);
+    const Mat dJ = pose_ ? Mat(dJ6_) : Mat(S_ * dJ6_.topRows<3>());
+    const Mat & J = st.J;
+    const Mat JJt_inv = damped_inverse_spd(J * J.transpose(), rcond_);
+    const Mat J_pinv = J.transpose() * JJt_inv;
+    const Vec e1 = -task_error(ref(RX), st.x);
+    const Vec w = dx_d - kp_ * e1;
+    const Vec e2 = v_ - J_pinv * w;
+    const Vec w_dot = ref(RDDX) - kp_ * (st.dx - dx_d);
+    const Mat N = Mat::Identity(nv_, nv_) - J_pinv * J;
+    const Mat dJ_pinv = -J_pinv * dJ * J_pinv + N * dJ.transpose() * JJt_inv;
+    const Vec alpha_dot = J_pinv * w_dot + dJ_pinv * w;
+    const Mat & M = mass_matrix(q_);
+    const Vec n = pinocchio::nonLinearEffects(model_, data_, CRef(q_), CRef(v_));
+    last_lyapunov_ = 0.5 * (e1.squaredNorm() + e2.squaredNorm());
+    return out(n + M * (alpha_dot - J.transpose() * e1 - kd_ * e2));
+  }
+
+  using Matrix6x = Eigen::Matrix<double, 6, Eigen::Dynamic>;  // pinocchio::context::Matrix6xs
+
+  bp::object model_obj_;  // keeps the Python model (and so model_) alive
+  const Model & model_;
+  Data data_;
+  Eigen::Index nq_, nv_, m_ = 0, gain_size_ = 0;
+  Kind kind_;
+  double dt_ = 0.0, rcond_ = 1e-3, last_lyapunov_ = std::numeric_limits<double>::quiet_NaN();
+  pinocchio::FrameIndex frame_id_ = 0;
+  bool pose_ = false, posture_ = false;
+  Mat S_, kp_, kd_, ki_, kp_n_, kd_n_, Minv_, M_;
+  Matrix6x J6_, dJ6_;
+  Vec q_, v_, zero_v_, e_q_, q_home_;
+  Vec ref_[6];               // this step's reference fields (q, v, a, x, dx, ddx)
+  PyObject * ref_obj_ = nullptr;  // this step's Reference (borrowed during compute)
+  bp::object integral_obj_;  // the ErrorIntegral's array, updated in place
+  double * integral_ = nullptr;
+};
+
+void * init_numpy() {
+  import_array();
+  return nullptr;
+}
+
+}  // namespace
+
+BOOST_PYTHON_MODULE(_laws) {
+  init_numpy();
+  bp::scope().attr("PINOCCHIO_VERSION") = PINOCCHIO_VERSION;
+  bp::scope().attr("BOOST_VERSION") = BOOST_LIB_VERSION;
+  bp::class_<Law, boost::noncopyable>(
+      "Law", "The compiled body of one control law (see stack/controllers/laws.cpp).",
+      bp::init<bp::object, std::string, bp::dict>(bp::args("self", "model", "name", "params")))
+      .def("compute", &Law::compute, bp::args("self", "t", "q", "v", "ref"))
+      .def("set_gain", &Law::set_gain, bp::args("self", "name", "value"))
+      .def("set_dt", &Law::set_dt, bp::args("self", "dt"))
+      .add_property("last_lyapunov", &Law::last_lyapunov);
+}
