@@ -28,14 +28,22 @@ from stack.task_space import LWA, TaskSpace
 
 def best_time(f: Callable[[], object], number: int, repeats: int = 5) -> float:
     """Best per-call time [µs] of ``f`` over ``repeats`` batches of ``number`` calls."""
-    f()
-    best = np.inf
+    return best_times([f], number, repeats)[0]
+
+
+def best_times(fs: list[Callable[[], object]], number: int, repeats: int = 5) -> list[float]:
+    """Best per-call time [µs] of each of ``fs``, their batches interleaved so that a slow
+    spell of the machine falls on all of them alike."""
+    for f in fs:
+        f()
+    best = [np.inf] * len(fs)
     for _ in range(repeats):
-        start = time.perf_counter()
-        for _ in range(number):
-            f()
-        best = min(best, (time.perf_counter() - start) / number)
-    return best * 1e6
+        for i, f in enumerate(fs):
+            start = time.perf_counter()
+            for _ in range(number):
+                f()
+            best[i] = min(best[i], (time.perf_counter() - start) / number)
+    return [b * 1e6 for b in best]
 
 
 def _floor_calls(name: str, robot, task: TaskSpace, q, v, ref: Reference):
@@ -76,7 +84,16 @@ def _floor_calls(name: str, robot, task: TaskSpace, q, v, ref: Reference):
     return calls[name]
 
 
+LATENCY_TARGET = 2.0  # every controller within 2× its floor …
+LATENCY_TARGET_COMPUTED_TORQUE = 1.5  # … and joint-space computed torque within 1.5×
+
+
+def latency_target(controller: str) -> float:
+    return LATENCY_TARGET_COMPUTED_TORQUE if controller == "computed-torque" else LATENCY_TARGET
+
+
 def control_latency(arms=("two_link", "ur5", "panda"), number=3000) -> list[dict]:
+    """µs per ``compute`` for every controller, beside its floor and its Python body."""
     rows = []
     for arm in arms:
         robot = load_robot(arm)
@@ -88,13 +105,17 @@ def control_latency(arms=("two_link", "ur5", "panda"), number=3000) -> list[dict
                         np.zeros(task.m), np.zeros(task.m))
         for name in CONTROLLERS:
             controller = make_controller(name, robot, task)
-            controller.reset(1e-3)
-            ours = best_time(
-                lambda c=controller, q=q, v=v, ref=ref: c.compute(0.0, q, v, ref), number
-            )
-            floor = best_time(_floor_calls(name, robot, task, q, v, ref), number)
+            python = make_controller(name, robot, task, compiled=False)
+            for c in (controller, python):
+                c.reset(1e-3)
+            ours, floor, py = best_times(
+                [lambda c=controller, q=q, v=v, ref=ref: c.compute(0.0, q, v, ref),
+                 _floor_calls(name, robot, task, q, v, ref),
+                 lambda c=python, q=q, v=v, ref=ref: c.compute(0.0, q, v, ref)], number)
             rows.append({"arm": arm, "nv": robot.nv, "controller": name,
-                         "floor_us": floor, "ours_us": ours, "ratio": ours / floor})
+                         "compiled": controller.compiled, "floor_us": floor, "ours_us": ours,
+                         "python_us": py, "ratio": ours / floor,
+                         "target": latency_target(name)})
     return rows
 
 
@@ -262,12 +283,20 @@ def run_all(quick: bool = False) -> dict:
 
 
 def format_tables(results: dict) -> str:
+    latency = results["control_latency"]
+    missed = [r for r in latency if r["ratio"] > r["target"]]
     lines = [f"machine: {json.dumps(results['machine'])}", "",
-             "control latency [µs per step]",
-             f"{'arm':9s} {'controller':18s} {'floor':>8s} {'ours':>8s} {'ratio':>6s}"]
-    for r in results["control_latency"]:
+             "control latency [µs per step]: ours (compiled body where marked *), its floor "
+             "(the bare Pinocchio calls), the Python body",
+             f"{'arm':9s} {'controller':18s} {'floor':>8s} {'ours':>8s} {'ratio':>6s} "
+             f"{'target':>6s} {'python':>8s}"]
+    for r in latency:
         lines.append(f"{r['arm']:9s} {r['controller']:18s} {r['floor_us']:8.2f} "
-                     f"{r['ours_us']:8.2f} {r['ratio']:6.2f}")
+                     f"{r['ours_us']:8.2f}{'*' if r['compiled'] else ' '}{r['ratio']:6.2f} "
+                     f"{r['target']:6.1f} {r['python_us']:8.2f}")
+    lines.append(f"worst ratio {max(r['ratio'] for r in latency):.2f}; "
+                 + ("every row within its target" if not missed else
+                    "over target: " + ", ".join(f"{r['arm']}/{r['controller']}" for r in missed)))
     lines += ["", "closed loop [µs per simulated step]"]
     for r in results["closed_loop"]:
         lines.append(f"{r['loop']:48s} floor {r['floor_us']:8.2f} ours {r['ours_us']:8.2f} "
