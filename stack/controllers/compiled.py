@@ -25,24 +25,6 @@ import pinocchio as pin
 from stack.errors import InvalidArgument
 from stack.task_space import RCOND
 
-# the laws laws.cpp implements (the others are one Pinocchio call or a copy in Python already)
-COMPILED_LAWS = frozenset(
-    {
-        "kinematic-p",
-        "kinematic-pi",
-        "computed-torque",
-        "pd-gravity",
-        "pid-gravity",
-        "resolved-rate",
-        "task-feed-forward",
-        "operational-space",
-        "task-pd-gravity",
-        "task-pid-gravity",
-        "backstepping",
-    }
-)
-
-
 def _load():
     """(the extension module, None) or (None, why it is not used)."""
     if os.environ.get("STACK_PURE_PYTHON"):
@@ -60,6 +42,8 @@ def _load():
 
 
 LAWS, UNAVAILABLE = _load()
+# the laws laws.cpp implements (the others are one Pinocchio call or a copy in Python already)
+COMPILED_LAWS = frozenset(LAWS.NAMES if LAWS is not None else ())
 _warned = False
 
 

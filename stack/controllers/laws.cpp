@@ -55,6 +55,20 @@ enum class Kind {
   Backstepping
 };
 
+// the registry names (stack.controllers.CONTROLLERS) of the laws compiled here
+const std::pair<const char *, Kind> kLaws[] = {
+    {"kinematic-p", Kind::KinematicP},
+    {"kinematic-pi", Kind::KinematicPI},
+    {"computed-torque", Kind::ComputedTorque},
+    {"pd-gravity", Kind::PDGravity},
+    {"pid-gravity", Kind::PIDGravity},
+    {"resolved-rate", Kind::ResolvedRate},
+    {"task-feed-forward", Kind::TaskFeedForward},
+    {"operational-space", Kind::OperationalSpace},
+    {"task-pd-gravity", Kind::TaskPDGravity},
+    {"task-pid-gravity", Kind::TaskPIDGravity},
+    {"backstepping", Kind::Backstepping}};
+
 enum RefField { RQ = 0, RV, RA, RX, RDX, RDDX };
 const char * const kRefNames[] = {"q", "v", "a", "x", "dx", "ddx"};
 
@@ -216,20 +230,8 @@ class Law {
 
  private:
   static Kind kind_of(const std::string & name) {
-    static const std::pair<const char *, Kind> kinds[] = {
-        {"kinematic-p", Kind::KinematicP},
-        {"kinematic-pi", Kind::KinematicPI},
-        {"computed-torque", Kind::ComputedTorque},
-        {"pd-gravity", Kind::PDGravity},
-        {"pid-gravity", Kind::PIDGravity},
-        {"resolved-rate", Kind::ResolvedRate},
-        {"task-feed-forward", Kind::TaskFeedForward},
-        {"operational-space", Kind::OperationalSpace},
-        {"task-pd-gravity", Kind::TaskPDGravity},
-        {"task-pid-gravity", Kind::TaskPIDGravity},
-        {"backstepping", Kind::Backstepping}};
     std::string valid;
-    for (const auto & k : kinds) {
+    for (const auto & k : kLaws) {
       if (name == k.first) return k.second;
       valid += (valid.empty() ? "" : ", ") + std::string(k.first);
     }
@@ -456,6 +458,9 @@ BOOST_PYTHON_MODULE(_laws) {
   init_numpy();
   bp::scope().attr("PINOCCHIO_VERSION") = PINOCCHIO_VERSION;
   bp::scope().attr("BOOST_VERSION") = BOOST_LIB_VERSION;
+  bp::list names;
+  for (const auto & k : kLaws) names.append(k.first);
+  bp::scope().attr("NAMES") = bp::tuple(names);
   bp::class_<Law, boost::noncopyable>(
       "Law", "The compiled body of one control law (see stack/controllers/laws.cpp).",
       bp::init<bp::object, std::string, bp::dict>(bp::args("self", "model", "name", "params")))
