@@ -119,6 +119,22 @@ def test_closed_loop_runs_are_the_same(name, monkeypatch):
         )
 
 
+def test_gains_set_later_are_shaped_and_reach_the_compiled_body(two_link):
+    c = make_controller("pd-gravity", two_link, compiled=True)
+    c.reset(1e-3)
+    c.kp = 10.0  # a scalar, as at construction
+    np.testing.assert_array_equal(c.kp, 10.0 * np.eye(2))
+    q, ref = two_link.home, Reference(two_link.home + 0.1, np.zeros(2), np.zeros(2))
+    tau = c.compute(0.0, q, np.zeros(2), ref)
+    np.testing.assert_allclose(tau, 10.0 * 0.1 + two_link.gravity(q), rtol=1e-13)
+    with pytest.raises(InvalidArgument, match=r"gain kd has shape \(3,\), expected a scalar"):
+        c.kd = [1.0, 2.0, 3.0]
+    c.kp = -1.0  # the stability analysis probes negative gains this way
+    np.testing.assert_allclose(
+        c.compute(0.0, q, np.zeros(2), ref), -0.1 + two_link.gravity(q), rtol=1e-13
+    )
+
+
 def test_integral_is_shared_with_the_python_state(two_link):
     c = make_controller("pid-gravity", two_link, ki=2.0, compiled=True)
     c.reset(0.01)

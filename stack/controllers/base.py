@@ -85,6 +85,10 @@ class Controller(metaclass=_WithCompiledBody):
     def __setattr__(self, name: str, value) -> None:
         # a gain K keeps its map x ↦ K·x in _K (see `linear_map`), however it is set, and the
         # compiled body follows gains and dt
+        if name in type(self).gain_names and name in self.__dict__:
+            # a later change may be a scalar, vector or matrix as at construction; its sign is
+            # not checked (the stability analysis probes negative gains this way)
+            value = _gain_matrix(name, value, self.__dict__[name].shape[0])
         object.__setattr__(self, name, value)
         core = self.__dict__.get("_core")
         if name in type(self).gain_names:
@@ -130,6 +134,18 @@ class Controller(metaclass=_WithCompiledBody):
 
         parts = [f"{k}={fmt(v)}" for k, v in self.gains.items()]
         return f"{type(self).__name__}({self.robot.name!r}{''.join(', ' + p for p in parts)})"
+
+
+def _gain_matrix(name: str, value, size: int) -> np.ndarray:
+    """A gain set on a built controller, as a (size, size) matrix; any sign."""
+    K = np.asarray(value, dtype=float)
+    if K.ndim == 0 or K.shape == (size,):
+        return np.diag(np.broadcast_to(K, (size,))).copy()
+    if K.shape != (size, size):
+        raise InvalidArgument(
+            f"gain {name} has shape {K.shape}, expected a scalar, ({size},) or ({size}, {size})"
+        )
+    return K
 
 
 def is_diagonal(K: np.ndarray) -> bool:
@@ -211,7 +227,7 @@ class ErrorIntegral:
         self._value[...] = 0.0
 
     def add(self, e: np.ndarray, dt: float) -> None:
-        self.value += e * dt
+        self._value += e * dt
 
     def wound_up(self, tau: np.ndarray) -> bool:
         return self.mode != "none" and bool(np.any(np.abs(tau) > self.limit))

@@ -25,6 +25,7 @@ import pinocchio as pin
 from stack.errors import InvalidArgument
 from stack.task_space import RCOND
 
+
 def _load():
     """(the extension module, None) or (None, why it is not used)."""
     if os.environ.get("STACK_PURE_PYTHON"):
