@@ -72,6 +72,9 @@ const std::pair<const char *, Kind> kLaws[] = {
 enum RefField { RQ = 0, RV, RA, RX, RDX, RDDX };
 const char * const kRefNames[] = {"q", "v", "a", "x", "dx", "ddx"};
 
+// stack.errors.InvalidArgument (a ValueError), set when the module is imported
+PyObject * g_invalid_argument = PyExc_ValueError;
+
 [[noreturn]] void raise(PyObject * type, const std::string & message) {
   PyErr_SetString(type, message.c_str());
   bp::throw_error_already_set();
@@ -82,7 +85,7 @@ const char * const kRefNames[] = {"q", "v", "a", "x", "dx", "ddx"};
 // Pinocchio's library is instantiated for, so no algorithm is compiled again here).
 void read_vector(PyObject * obj, Vec & dst, const char * name) {
   const Eigen::Index size = dst.size();
-  if (obj == Py_None) raise(PyExc_ValueError, std::string("reference field ") + name + " is None");
+  if (obj == Py_None) raise(g_invalid_argument, std::string("reference field ") + name + " is None");
   if (PyArray_CheckExact(obj)) {  // the hot path: a float64 vector, copied as is
     auto * a = reinterpret_cast<PyArrayObject *>(obj);
     if (PyArray_TYPE(a) == NPY_DOUBLE && PyArray_NDIM(a) == 1 && PyArray_DIM(a, 0) == size &&
@@ -96,7 +99,7 @@ void read_vector(PyObject * obj, Vec & dst, const char * name) {
   bp::object owner{bp::handle<>(arr)};
   auto * a = reinterpret_cast<PyArrayObject *>(arr);
   if (PyArray_DIM(a, 0) != size)
-    raise(PyExc_ValueError, std::string(name) + " must have " + std::to_string(size) +
+    raise(g_invalid_argument, std::string(name) + " must have " + std::to_string(size) +
                                 " entries, got " + std::to_string(PyArray_DIM(a, 0)));
   dst = CVecMap(static_cast<const double *>(PyArray_DATA(a)), size);
 }
@@ -115,7 +118,7 @@ Mat to_matrix(const bp::object & obj, Eigen::Index rows, Eigen::Index cols, cons
   bp::object keep{bp::handle<>(arr)};
   auto * a = reinterpret_cast<PyArrayObject *>(arr);
   if (PyArray_DIM(a, 0) != rows || PyArray_DIM(a, 1) != cols)
-    raise(PyExc_ValueError, std::string(name) + " must be " + std::to_string(rows) + "x" +
+    raise(g_invalid_argument, std::string(name) + " must be " + std::to_string(rows) + "x" +
                                 std::to_string(cols));
   using RowMat = Eigen::Matrix<double, Eigen::Dynamic, Eigen::Dynamic, Eigen::RowMajor>;
   return Eigen::Map<const RowMat>(static_cast<const double *>(PyArray_DATA(a)), rows, cols);
@@ -154,10 +157,10 @@ class Law {
     dt_ = bp::extract<double>(params.get("dt", 0.0));
     rcond_ = bp::extract<double>(params.get("rcond", 1e-3));
     if (is_task()) {
-      if (!params.has_key("frame_id")) raise(PyExc_ValueError, "law " + name + " needs a task");
+      if (!params.has_key("frame_id")) raise(g_invalid_argument, "law " + name + " needs a task");
       frame_id_ = bp::extract<pinocchio::FrameIndex>(params["frame_id"]);
       if (frame_id_ >= static_cast<pinocchio::FrameIndex>(model_.nframes))
-        raise(PyExc_ValueError, "frame_id out of range");
+        raise(g_invalid_argument, "frame_id out of range");
       pose_ = bp::extract<bool>(params["pose"]);
       m_ = pose_ ? 6 : bp::len(params["S"]);
       if (!pose_) S_ = to_matrix(params["S"], m_, 3, "S");
@@ -175,14 +178,14 @@ class Law {
       auto * a = reinterpret_cast<PyArrayObject *>(integral_obj_.ptr());
       if (!PyArray_Check(integral_obj_.ptr()) || PyArray_TYPE(a) != NPY_DOUBLE ||
           PyArray_NDIM(a) != 1 || PyArray_DIM(a, 0) != gain_size_ || !PyArray_ISCARRAY(a))
-        raise(PyExc_ValueError, "integral must be a writable contiguous float64 array of " +
+        raise(g_invalid_argument, "integral must be a writable contiguous float64 array of " +
                                     std::to_string(gain_size_) + " entries");
       integral_ = static_cast<double *>(PyArray_DATA(a));
     }
     const bool needs_integral = kind_ == Kind::KinematicPI || kind_ == Kind::PIDGravity ||
                                 kind_ == Kind::TaskPIDGravity;
     if (needs_integral && integral_ == nullptr)
-      raise(PyExc_ValueError, "law " + name + " needs params['integral']");
+      raise(g_invalid_argument, "law " + name + " needs params['integral']");
     if (params.has_key("posture")) {
       bp::object p = params["posture"];
       posture_ = true;
@@ -200,7 +203,7 @@ class Law {
     if (name == "kp" || name == "k1") kp_ = K;
     else if (name == "kd" || name == "k2") kd_ = K;
     else if (name == "ki") ki_ = K;
-    else raise(PyExc_ValueError, "unknown gain " + name + "; valid gains: kp, kd, ki, k1, k2");
+    else raise(g_invalid_argument, "unknown gain " + name + "; valid gains: kp, kd, ki, k1, k2");
   }
 
   void set_dt(double dt) { dt_ = dt; }
@@ -208,7 +211,7 @@ class Law {
 
   bp::object compute(double /*t*/, bp::object q, bp::object v, bp::object ref) {
     if (!PyTuple_Check(ref.ptr()) || PyTuple_GET_SIZE(ref.ptr()) != 6)
-      raise(PyExc_TypeError, "ref must be a Reference (q, v, a, x, dx, ddx)");
+      raise(g_invalid_argument, "ref must be a Reference (q, v, a, x, dx, ddx)");
     read_vector(q.ptr(), q_, "q");
     read_vector(v.ptr(), v_, "v");
     ref_obj_ = ref.ptr();
@@ -235,7 +238,7 @@ class Law {
       if (name == k.first) return k.second;
       valid += (valid.empty() ? "" : ", ") + std::string(k.first);
     }
-    raise(PyExc_ValueError, "no compiled law " + name + "; compiled laws: " + valid);
+    raise(g_invalid_argument, "no compiled law " + name + "; compiled laws: " + valid);
   }
 
   bool is_task() const {
@@ -456,6 +459,9 @@ void * init_numpy() {
 
 BOOST_PYTHON_MODULE(_laws) {
   init_numpy();
+  bp::object errors = bp::import("stack.errors");
+  g_invalid_argument = bp::object(errors.attr("InvalidArgument")).ptr();
+  Py_INCREF(g_invalid_argument);  // held for the life of the process
   bp::scope().attr("PINOCCHIO_VERSION") = PINOCCHIO_VERSION;
   bp::scope().attr("BOOST_VERSION") = BOOST_LIB_VERSION;
   bp::list names;
