@@ -168,9 +168,9 @@ def test_bad_inputs_raise_one_clear_error(two_link, two_link_task):
     q, v = two_link.home, np.zeros(2)
     with pytest.raises(InvalidArgument, match="q must have 2 entries, got 3"):
         c.compute(0.0, np.zeros(3), v, Reference(x=np.zeros(2), dx=np.zeros(2), ddx=np.zeros(2)))
-    with pytest.raises(InvalidArgument, match="reference field x is None"):
+    with pytest.raises(InvalidArgument, match=r"ref\.x is None"):
         c.compute(0.0, q, v, Reference(dx=np.zeros(2), ddx=np.zeros(2)))
-    with pytest.raises(InvalidArgument, match="ddx must have 2 entries, got 6"):
+    with pytest.raises(InvalidArgument, match=r"ref\.ddx must have 2 entries, got 6"):
         c.compute(0.0, q, v, Reference(x=np.zeros(2), dx=np.zeros(2), ddx=np.zeros(6)))
     with pytest.raises(InvalidArgument, match="ref must be a Reference"):
         c.compute(0.0, q, v, (1, 2))

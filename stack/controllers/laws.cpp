@@ -70,7 +70,7 @@ const std::pair<const char *, Kind> kLaws[] = {
     {"backstepping", Kind::Backstepping}};
 
 enum RefField { RQ = 0, RV, RA, RX, RDX, RDDX };
-const char * const kRefNames[] = {"q", "v", "a", "x", "dx", "ddx"};
+const char * const kRefNames[] = {"ref.q", "ref.v", "ref.a", "ref.x", "ref.dx", "ref.ddx"};
 
 // stack.errors.InvalidArgument (a ValueError), set when the module is imported
 PyObject * g_invalid_argument = PyExc_ValueError;
@@ -85,7 +85,7 @@ PyObject * g_invalid_argument = PyExc_ValueError;
 // Pinocchio's library is instantiated for, so no algorithm is compiled again here).
 void read_vector(PyObject * obj, Vec & dst, const char * name) {
   const Eigen::Index size = dst.size();
-  if (obj == Py_None) raise(g_invalid_argument, std::string("reference field ") + name + " is None");
+  if (obj == Py_None) raise(g_invalid_argument, std::string(name) + " is None");
   if (PyArray_CheckExact(obj)) {  // the hot path: a float64 vector, copied as is
     auto * a = reinterpret_cast<PyArrayObject *>(obj);
     if (PyArray_TYPE(a) == NPY_DOUBLE && PyArray_NDIM(a) == 1 && PyArray_DIM(a, 0) == size &&
