@@ -351,10 +351,10 @@ class Law {
     return M_;
   }
 
-  // NullSpacePosture.torque with J̄ᵀ = (M⁻¹Jᵀ Λ)ᵀ
+  // NullSpacePosture.torque with J̄ᵀ = (M⁻¹Jᵀ Λ)ᵀ; after minverse(q_) this step, so M_ is M(q)
   Vec posture_torque(const Mat & J, const Mat & Lambda, const Mat & Minv_Jt) {
     const Mat Jbar_T = (Minv_Jt * Lambda).transpose();
-    const Mat & M = mass_matrix(q_);
+    const Mat & M = M_;
     Vec e(nv_);
     pinocchio::difference(model_, q_, q_home_, e);
     const Vec tau0 = M * (kp_n_ * e - kd_n_ * v_);
