@@ -1,6 +1,7 @@
 """The compiled law bodies (laws.cpp) against the Python ones, which are the reference."""
 
 import numpy as np
+import pinocchio as pin
 import pytest
 
 import stack
@@ -25,9 +26,13 @@ def test_the_compiled_bodies_are_built_and_bound(two_link, two_link_task):
 
 
 @pytest.fixture(scope="module")
-def arms(three_link):
+def arms(three_link, tmp_path_factory):
+    continuous = tmp_path_factory.mktemp("urdf") / "two_link_continuous.urdf"
+    shipped = stack.catalogue.shipped_urdf_dir() / "two_link.urdf"
+    continuous.write_text(shipped.read_text().replace('type="revolute"', 'type="continuous"'))
     return {
         "two_link": stack.load_robot("two_link"),
+        "two_link_continuous": stack.load_robot(continuous),  # nq = 4 ≠ nv = 2
         "three_link": three_link,
         "ur5": stack.load_robot("ur5"),
         "panda": stack.load_robot("panda"),
@@ -36,6 +41,7 @@ def arms(three_link):
 
 CASES = [
     ("two_link", None),
+    ("two_link_continuous", None),  # q as (cos, sin) pairs: difference() on SO(2)
     ("three_link", "planar"),  # redundant: the null-space posture
     ("ur5", "position"),
     ("ur5", "pose"),
@@ -46,9 +52,9 @@ CASES = [
 
 def _random_steps(robot, task, rng, n):
     for _ in range(n):
-        q = robot.home + rng.normal(0.0, 0.3, robot.nv)
+        q = pin.integrate(robot.model, robot.home, rng.normal(0.0, 0.3, robot.nv))
         v = rng.normal(0.0, 1.0, robot.nv)
-        q_d = robot.home + rng.normal(0.0, 0.3, robot.nv)
+        q_d = pin.integrate(robot.model, robot.home, rng.normal(0.0, 0.3, robot.nv))
         x_d = task.x(q_d)
         yield (
             q,
