@@ -16,7 +16,6 @@ RTOL = 1e-10  # of max(1, |command|): the two bodies differ only in rounding (se
 
 def test_the_compiled_bodies_are_built_and_bound(two_link, two_link_task):
     assert compiled.LAWS is not None, compiled.UNAVAILABLE
-    assert compiled.LAWS.PINOCCHIO_VERSION == stack.controllers.compiled.pin.__version__
     for name in CONTROLLERS:
         c = make_controller(name, two_link, two_link_task)
         assert c.compiled == (name in compiled.COMPILED_LAWS), name
@@ -129,10 +128,14 @@ def test_gains_set_later_are_shaped_and_reach_the_compiled_body(two_link):
     c = make_controller("pd-gravity", two_link, compiled=True)
     c.reset(1e-3)
     c.kp = 10.0  # a scalar, as at construction
+    c.kd = [2.0, 3.0]  # a vector
     np.testing.assert_array_equal(c.kp, 10.0 * np.eye(2))
-    q, ref = two_link.home, Reference(two_link.home + 0.1, np.zeros(2), np.zeros(2))
-    tau = c.compute(0.0, q, np.zeros(2), ref)
-    np.testing.assert_allclose(tau, 10.0 * 0.1 + two_link.gravity(q), rtol=1e-13)
+    q, v = two_link.home, np.array([0.5, -1.0])
+    ref = Reference(two_link.home + 0.1, np.zeros(2), np.zeros(2))
+    tau = c.compute(0.0, q, v, ref)
+    expected = 10.0 * 0.1 + np.array([2.0, 3.0]) * (0.0 - v) + two_link.gravity(q)
+    np.testing.assert_allclose(tau, expected, rtol=1e-13)
+    q, v = q, np.zeros(2)
     with pytest.raises(InvalidArgument, match=r"gain kd has shape \(3,\), expected a scalar"):
         c.kd = [1.0, 2.0, 3.0]
     c.kp = -1.0  # the stability analysis probes negative gains this way
@@ -178,7 +181,7 @@ def test_bad_inputs_raise_one_clear_error(two_link, two_link_task):
         c.compute(0.0, q, v, Reference(dx=np.zeros(2), ddx=np.zeros(2)))
     with pytest.raises(InvalidArgument, match=r"ref\.ddx must have 2 entries, got 6"):
         c.compute(0.0, q, v, Reference(x=np.zeros(2), dx=np.zeros(2), ddx=np.zeros(6)))
-    with pytest.raises(InvalidArgument, match="ref must be a Reference"):
+    with pytest.raises(InvalidArgument, match="ref has no field x; pass a Reference"):
         c.compute(0.0, q, v, (1, 2))
 
 
@@ -214,16 +217,134 @@ def test_unavailable_body_warns_once_and_runs_python(two_link, monkeypatch):
         make_controller("computed-torque", two_link, compiled=True)
 
 
-def test_stability_probe_restores_the_shared_integral(monkeypatch):
-    # the sweep's linearisation saves and restores the controller's state around its probes
-    setup = build(preset("report-e7"))
-    assert setup.controller.compiled
-    from stack.sweep.stability import _restore, _snapshot
+def test_stability_probe_restores_the_shared_integral():
+    # the sweep's linearisation probes the controller and restores its state; the compiled
+    # body must then compute with the restored integral, as the Python body does
+    from stack.sweep.stability import linearise
 
+    setup = build(preset("report-e7").replace(duration=2.0))
     c = setup.controller
+    assert c.compiled
     c.reset(0.01)
     c.integral.value = [0.5, -0.25]
-    snap = _snapshot(c)
-    c.compute(0.0, setup.q0, np.zeros(2), Reference(setup.q0 + 1, np.zeros(2), np.zeros(2)))
-    _restore(c, snap)
+    linearise(setup, samples=2)
     np.testing.assert_array_equal(c.state["integral"], [0.5, -0.25])
+    twin = make_controller("pid-gravity", setup.robot, kp=c.kp, ki=c.ki, kd=c.kd, compiled=False)
+    twin.reset(0.01)
+    twin.integral.value = [0.5, -0.25]
+    ref = setup.reference.at(3)
+    np.testing.assert_allclose(
+        c.compute(0.03, setup.q0, np.zeros(2), ref),
+        twin.compute(0.03, setup.q0, np.zeros(2), ref),
+        rtol=1e-12,
+    )
+
+
+def test_what_the_compiled_body_copies_cannot_be_swapped(two_link, two_link_task):
+    c = make_controller("operational-space", two_link, two_link_task, compiled=True)
+    for name in ("model", "task", "posture", "robot"):
+        with pytest.raises(InvalidArgument, match=f"{name} is fixed once the compiled body"):
+            setattr(c, name, getattr(c, name))
+    python = make_controller("operational-space", two_link, two_link_task, compiled=False)
+    python.posture = None  # the Python body may change anything
+
+
+def test_subclasses_and_other_task_spaces_run_their_python_body(two_link, two_link_task):
+    from stack.controllers import PIDGravity
+
+    class Mine(PIDGravity):
+        def compute(self, t, q, v, ref):
+            return np.full(2, 123.0)
+
+    c = Mine(two_link)
+    assert not c.compiled
+    assert c.compute(0.0, two_link.home, np.zeros(2), Reference(two_link.home)) == pytest.approx(
+        [123.0, 123.0]
+    )
+    with pytest.raises(InvalidArgument, match="Mine subclasses 'pid-gravity'"):
+        Mine(two_link, compiled=True)
+
+    class MyTask(TaskSpace):
+        pass
+
+    assert not make_controller("task-pd-gravity", two_link, MyTask(two_link)).compiled
+
+
+def test_copies_and_pickles_get_their_own_compiled_body(two_link):
+    import copy
+    import pickle
+
+    c = make_controller("computed-torque", two_link, kp=9.0, kd=6.0, compiled=True)
+    c.reset(1e-3)
+    q, v = np.array([0.2, 0.4]), np.array([0.1, -0.3])
+    ref = Reference(np.array([0.3, 0.1]), np.zeros(2), np.array([1.0, 2.0]))
+    tau = c.compute(0.0, q, v, ref)
+    for other in (copy.copy(c), copy.deepcopy(c), pickle.loads(pickle.dumps(c))):
+        assert other.compiled and other._core is not c._core
+        np.testing.assert_allclose(other.compute(0.0, q, v, ref), tau, rtol=1e-14)
+        other.kp = 1.0  # changes the copy only
+        assert not np.allclose(other.compute(0.0, q, v, ref), tau)
+        np.testing.assert_array_equal(c.compute(0.0, q, v, ref), tau)
+
+
+def test_inputs_the_python_body_takes_the_compiled_one_takes(two_link, two_link_task):
+    from types import SimpleNamespace
+
+    c = make_controller("kinematic-p", two_link, compiled=True)
+    ref = Reference(two_link.home + 0.1, np.array([0.5, 0.0]))
+    np.testing.assert_allclose(c.compute(0.0, two_link.home, None, ref), [0.9, 0.4], rtol=1e-14)
+    plain = SimpleNamespace(q=ref.q, v=ref.v)  # any object with the fields
+    np.testing.assert_allclose(c.compute(0.0, two_link.home, None, plain), [0.9, 0.4])
+
+
+def test_reentering_compute_while_reading_inputs_is_refused(two_link):
+    c = make_controller("computed-torque", two_link, compiled=True)
+    zero = np.zeros(2)
+
+    class Sneaky:
+        def __array__(self, dtype=None, copy=None):
+            c.compute(0.0, zero, zero, Reference(zero, zero, zero))
+            return np.zeros(2)
+
+    with pytest.raises(InvalidArgument, match="re-entered"):
+        c.compute(0.0, Sneaky(), zero, Reference(zero, zero, zero))
+    np.testing.assert_allclose(  # and the body is usable afterwards
+        c.compute(0.0, zero, zero, Reference(zero, zero, zero)), two_link.gravity(zero)
+    )
+
+
+@pytest.mark.parametrize("name", ["report-e7", "report-e8", "report-e12"])
+def test_linearisation_is_the_same_with_either_body(name, monkeypatch):
+    from stack.sweep.stability import linearise
+
+    scenario = preset(name).replace(duration=2.0)
+    setup = build(scenario)
+    assert setup.controller.compiled
+    fast = linearise(setup, samples=3)
+    _python_only(monkeypatch)
+    slow = linearise(build(scenario), samples=3)
+    for A_fast, A_slow in zip(fast.jacobians, slow.jacobians, strict=True):
+        np.testing.assert_allclose(A_fast, A_slow, rtol=0, atol=1e-6 * max(1, np.abs(A_slow).max()))
+
+
+def test_stability_probe_restores_the_compiled_lyapunov():
+    from stack.sweep.stability import linearise
+
+    setup = build(preset("report-e8").replace(duration=2.0))
+    c = setup.controller
+    assert c.compiled
+    c.reset(0.01)
+    c.compute(
+        0.0,
+        setup.q0,
+        np.zeros(2),
+        setup.reference.at(0)
+        if hasattr(setup.reference, "at")
+        else Reference(
+            x=setup.reference.x[0], dx=setup.reference.dx[0], ddx=setup.reference.ddx[0]
+        ),
+    )
+    before = c.last_lyapunov
+    assert before > 1.0
+    linearise(setup, samples=2)
+    assert c.last_lyapunov == before

@@ -47,11 +47,19 @@ class _WithCompiledBody(ABCMeta):
 
     def __call__(cls, *args, compiled: bool | None = None, **kwargs):
         controller = super().__call__(*args, **kwargs)
-        core = _compiled.attach(controller, compiled)
-        if core is not None:
-            object.__setattr__(controller, "_core", core)
-            object.__setattr__(controller, "compute", core.compute)
+        _bind_compiled_body(controller, compiled)
         return controller
+
+
+# what the compiled body copies at construction (gains and dt it follows)
+FIXED_WITH_COMPILED_BODY = frozenset({"robot", "model", "task", "posture", "integral"})
+
+
+def _bind_compiled_body(controller, compiled: bool | None) -> None:
+    core = _compiled.attach(controller, compiled)
+    if core is not None:
+        object.__setattr__(controller, "_core", core)
+        object.__setattr__(controller, "compute", core.compute)
 
 
 class Controller(metaclass=_WithCompiledBody):
@@ -89,14 +97,32 @@ class Controller(metaclass=_WithCompiledBody):
             # a later change may be a scalar, vector or matrix as at construction; its sign is
             # not checked (the stability analysis probes negative gains this way)
             value = _gain_matrix(name, value, self.__dict__[name].shape[0])
-        object.__setattr__(self, name, value)
         core = self.__dict__.get("_core")
+        if core is not None and name in FIXED_WITH_COMPILED_BODY:
+            raise InvalidArgument(
+                f"{name} is fixed once the compiled body is built; build a new controller "
+                "(or pass compiled=False)"
+            )
+        object.__setattr__(self, name, value)
         if name in type(self).gain_names:
             object.__setattr__(self, "_" + name, linear_map(np.asarray(value, dtype=float)))
             if core is not None:
                 core.set_gain(name, np.asarray(value, dtype=float))
         elif name == "dt" and core is not None:
             core.set_dt(value)
+
+    def __getstate__(self) -> dict:
+        # copies and pickles carry the Python state; a copy builds its own compiled body
+        state = {k: v for k, v in self.__dict__.items() if k not in ("_core", "compute")}
+        state["_compiled"] = "_core" in self.__dict__
+        return state
+
+    def __setstate__(self, state: dict) -> None:
+        state = dict(state)
+        was_compiled = state.pop("_compiled", False)
+        self.__dict__.update(state)
+        if was_compiled:
+            _bind_compiled_body(self, None)
 
     @property
     def compiled(self) -> bool:

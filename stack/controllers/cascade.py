@@ -61,6 +61,13 @@ class Backstepping(Controller):
         core = self.__dict__.get("_core")
         return core.last_lyapunov if core is not None else self._last_lyapunov
 
+    @last_lyapunov.setter
+    def last_lyapunov(self, value: float) -> None:
+        self._last_lyapunov = float(value)
+        core = self.__dict__.get("_core")
+        if core is not None:
+            core.last_lyapunov = float(value)
+
     def errors(self, q, v, ref: Reference):
         """The cascade's errors e1, e2 at (q, v) and what they are made of.
 
@@ -74,21 +81,21 @@ class Backstepping(Controller):
         JJt_inv = damped_inverse_spd(J @ J.T)
         J_pinv = J.T @ JJt_inv
         e1 = -task.error(ref.x, st.x)
-        w = ref.dx - self.k1 @ e1
+        w = ref.dx - self._k1(e1)
         alpha = J_pinv @ w
         return e1, v - alpha, w, st, J_pinv, JJt_inv, dJ
 
     def compute(self, t, q, v, ref: Reference) -> np.ndarray:
         e1, e2, w, st, J_pinv, JJt_inv, dJ = self.errors(q, v, ref)
         J = st.J
-        w_dot = ref.ddx - self.k1 @ (st.dx - ref.dx)
+        w_dot = ref.ddx - self._k1(st.dx - ref.dx)
         N = np.eye(self.robot.nv) - J_pinv @ J
         dJ_pinv = -J_pinv @ dJ @ J_pinv + N @ dJ.T @ JJt_inv
         alpha_dot = J_pinv @ w_dot + dJ_pinv @ w
         M = mass_matrix(self.model, self.data, q)
         n = pin.nonLinearEffects(self.model, self.data, q, v)
         self._last_lyapunov = 0.5 * (e1 @ e1 + e2 @ e2)
-        return n + M @ (alpha_dot - J.T @ e1 - self.k2 @ e2)
+        return n + M @ (alpha_dot - J.T @ e1 - self._k2(e2))
 
     def lyapunov(self, q, v, ref: Reference) -> float:
         """V = ½(e1ᵀe1 + e2ᵀe2) at (q, v)."""

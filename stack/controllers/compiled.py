@@ -8,7 +8,14 @@ more. The tests hold the two to the same numbers. A controller runs its compiled
 - the extension is built for the Pinocchio that is running (the C++ shares Pinocchio's types,
   so a different version is refused rather than risked),
 - ``STACK_PURE_PYTHON`` is not set in the environment, and
-- its law has a compiled body with the options asked for (anti-windup runs in Python).
+- its law has a compiled body with the options asked for (anti-windup runs in Python), and
+- it is the registered class itself with a plain :class:`~stack.task_space.TaskSpace` (a
+  subclass may change what ``compute`` does; only its Python body knows).
+
+The compiled body copies the model, task, posture and integral array at construction and
+follows later assignments of gains and ``dt``; assigning the others raises, and in-place
+edits of them (``posture.q_home[:] = …``) are not seen: build a new controller instead.
+Copies and pickles build their own compiled body.
 
 Otherwise it runs the Python body: same results, slower. ``compiled=True`` at construction
 makes that an error instead; ``compiled=False`` asks for the Python body.
@@ -54,6 +61,15 @@ def why_not(controller) -> str | None:
         return UNAVAILABLE
     if controller.name not in COMPILED_LAWS:
         return f"controller {controller.name!r} has no compiled body"
+    from stack.controllers import CONTROLLERS  # (the registry imports this module's users)
+    from stack.task_space import TaskSpace
+
+    if type(controller) is not CONTROLLERS[controller.name]:
+        # a subclass may change compute or what it calls: only its Python body is known
+        return f"{type(controller).__name__} subclasses {controller.name!r}"
+    task = getattr(controller, "task", None)
+    if task is not None and type(task) is not TaskSpace:
+        return f"the task is a {type(task).__name__}, not a TaskSpace"
     integral = getattr(controller, "integral", None)
     if integral is not None and integral.mode != "none":
         return f"anti-windup {integral.mode!r} runs only in the Python body"

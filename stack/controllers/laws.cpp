@@ -167,8 +167,8 @@ class Law {
     }
     gain_size_ = is_task() ? m_ : nv_;
     q_.resize(nq_), v_.resize(nv_), zero_v_ = Vec::Zero(nv_), e_q_.resize(nv_);
-    ref_[RQ].resize(nq_), ref_[RV].resize(nv_), ref_[RA].resize(nv_);
-    ref_[RX].resize(m_), ref_[RDX].resize(m_), ref_[RDDX].resize(m_);
+    ref_buf_[RQ].resize(nq_), ref_buf_[RV].resize(nv_), ref_buf_[RA].resize(nv_);
+    ref_buf_[RX].resize(m_), ref_buf_[RDX].resize(m_), ref_buf_[RDDX].resize(m_);
     J6_.setZero(6, nv_), dJ6_.setZero(6, nv_);
     bp::list gains = bp::extract<bp::list>(params["gains"]);
     for (bp::ssize_t i = 0; i < bp::len(gains); ++i)
@@ -208,13 +208,19 @@ class Law {
 
   void set_dt(double dt) { dt_ = dt; }
   double last_lyapunov() const { return last_lyapunov_; }
+  void set_last_lyapunov(double value) { last_lyapunov_ = value; }
 
   bp::object compute(double /*t*/, bp::object q, bp::object v, bp::object ref) {
-    if (!PyTuple_Check(ref.ptr()) || PyTuple_GET_SIZE(ref.ptr()) != 6)
-      raise(g_invalid_argument, "ref must be a Reference (q, v, a, x, dx, ddx)");
+    // reading an input may run Python code (an __array__ method) that could call compute
+    // again and overwrite this step's buffers: refuse that instead
+    if (busy_) raise(g_invalid_argument, "compute re-entered while reading its inputs");
+    struct Busy {
+      bool & flag;
+      ~Busy() { flag = false; }
+    } busy{busy_ = true};
     read_vector(q.ptr(), q_, "q");
-    read_vector(v.ptr(), v_, "v");
-    ref_obj_ = ref.ptr();
+    if (reads_v()) read_vector(v.ptr(), v_, "v");  // the kinematic laws ignore v, as in Python
+    ref_ = ref;
     switch (kind_) {
       case Kind::KinematicP: return kinematic(false);
       case Kind::KinematicPI: return kinematic(true);
@@ -247,10 +253,28 @@ class Law {
            kind_ == Kind::TaskPIDGravity || kind_ == Kind::Backstepping;
   }
 
-  // the reference field f of this step, read into its buffer
+  bool reads_v() const {
+    return kind_ != Kind::KinematicP && kind_ != Kind::KinematicPI &&
+           kind_ != Kind::ResolvedRate;
+  }
+
+  // the reference field f of this step, read into its buffer: a Reference (a tuple) by
+  // index, any other object by attribute, as the Python bodies read it
   const Vec & ref(RefField f) {
-    read_vector(PyTuple_GET_ITEM(ref_obj_, f), ref_[f], kRefNames[f]);
-    return ref_[f];
+    PyObject * r = ref_.ptr();
+    if (PyTuple_Check(r) && PyTuple_GET_SIZE(r) == 6) {
+      read_vector(PyTuple_GET_ITEM(r, f), ref_buf_[f], kRefNames[f]);
+    } else {
+      PyObject * field = PyObject_GetAttrString(r, kRefNames[f] + 4);  // "ref.x" → "x"
+      if (field == nullptr) {
+        PyErr_Clear();
+        raise(g_invalid_argument, std::string("ref has no field ") + (kRefNames[f] + 4) +
+                                      "; pass a Reference (q, v, a, x, dx, ddx)");
+      }
+      bp::object owner{bp::handle<>(field)};
+      read_vector(field, ref_buf_[f], kRefNames[f]);
+    }
+    return ref_buf_[f];
   }
 
   // e = q_d ⊖ q [rad] (in e_q_)
@@ -444,8 +468,9 @@ class Law {
   Mat S_, kp_, kd_, ki_, kp_n_, kd_n_, Minv_, M_;
   Matrix6x J6_, dJ6_;
   Vec q_, v_, zero_v_, e_q_, q_home_;
-  Vec ref_[6];               // this step's reference fields (q, v, a, x, dx, ddx)
-  PyObject * ref_obj_ = nullptr;  // this step's Reference (borrowed during compute)
+  Vec ref_buf_[6];  // this step's reference fields (q, v, a, x, dx, ddx)
+  bp::object ref_;  // this step's Reference
+  bool busy_ = false;
   bp::object integral_obj_;  // the ErrorIntegral's array, updated in place
   double * integral_ = nullptr;
 };
@@ -473,5 +498,5 @@ BOOST_PYTHON_MODULE(_laws) {
       .def("compute", &Law::compute, bp::args("self", "t", "q", "v", "ref"))
       .def("set_gain", &Law::set_gain, bp::args("self", "name", "value"))
       .def("set_dt", &Law::set_dt, bp::args("self", "dt"))
-      .add_property("last_lyapunov", &Law::last_lyapunov);
+      .add_property("last_lyapunov", &Law::last_lyapunov, &Law::set_last_lyapunov);
 }

@@ -80,6 +80,8 @@ def _integral_set(controller, value: np.ndarray) -> None:
 
 def _snapshot(controller) -> dict:
     saved = {k: v for k, v in vars(controller).items() if isinstance(v, (int, float))}
+    if hasattr(controller, "last_lyapunov"):  # a property: the compiled body keeps it
+        saved["last_lyapunov"] = controller.last_lyapunov
     return {"scalars": saved, "integral": _integral_get(controller)}
 
 
