@@ -198,7 +198,9 @@ def test_a_different_pinocchio_or_the_switch_means_python(monkeypatch):
     monkeypatch.setattr(compiled.pin, "__version__", "0.0.1")
     laws, why = compiled._load()
     assert laws is None
-    assert "built for Pinocchio" in why and "0.0.1 is running" in why and "reinstall" in why
+    assert "built for Pinocchio" in why and "0.0.1 is running" in why
+    assert f"pip install pin=={compiled.LAWS.PINOCCHIO_VERSION}" in why
+    assert "--no-build-isolation" in why
     monkeypatch.undo()
     monkeypatch.setenv("STACK_PURE_PYTHON", "1")
     assert compiled._load() == (None, "STACK_PURE_PYTHON is set")

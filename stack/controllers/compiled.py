@@ -44,7 +44,9 @@ def _load():
     if _laws.PINOCCHIO_VERSION != pin.__version__:
         return None, (
             f"the compiled laws were built for Pinocchio {_laws.PINOCCHIO_VERSION} but "
-            f"{pin.__version__} is running; reinstall the package to rebuild them"
+            f"{pin.__version__} is running; either pip install pin=={_laws.PINOCCHIO_VERSION}, "
+            "or rebuild against the running one: pip install scikit-build-core cmeel-eigen "
+            "'cmeel-urdfdom[build]' && pip install --no-build-isolation -e ."
         )
     return _laws, None
 
