@@ -105,9 +105,10 @@ class Controller(metaclass=_WithCompiledBody):
             )
         object.__setattr__(self, name, value)
         if name in type(self).gain_names:
-            object.__setattr__(self, "_" + name, linear_map(np.asarray(value, dtype=float)))
+            K = np.asarray(value, dtype=float)
+            object.__setattr__(self, "_" + name, linear_map(K))
             if core is not None:
-                core.set_gain(name, np.asarray(value, dtype=float))
+                core.set_gain(name, K)
         elif name == "dt" and core is not None:
             core.set_dt(value)
 

@@ -30,7 +30,7 @@ import numpy as np
 import pinocchio as pin
 
 from stack.errors import InvalidArgument
-from stack.task_space import RCOND
+from stack.task_space import RCOND, TaskSpace
 
 
 def _load():
@@ -54,7 +54,7 @@ def _load():
 LAWS, UNAVAILABLE = _load()
 # the laws laws.cpp implements (the others are one Pinocchio call or a copy in Python already)
 COMPILED_LAWS = frozenset(LAWS.NAMES if LAWS is not None else ())
-_warned = False
+_warned = LAWS is not None or bool(os.environ.get("STACK_PURE_PYTHON"))  # nothing to warn of
 
 
 def why_not(controller) -> str | None:
@@ -64,7 +64,6 @@ def why_not(controller) -> str | None:
     if controller.name not in COMPILED_LAWS:
         return f"controller {controller.name!r} has no compiled body"
     from stack.controllers import CONTROLLERS  # (the registry imports this module's users)
-    from stack.task_space import TaskSpace
 
     if type(controller) is not CONTROLLERS[controller.name]:
         # a subclass may change compute or what it calls: only its Python body is known
@@ -106,7 +105,7 @@ def attach(controller, compiled: bool | None):
     if reason is not None:
         if compiled:
             raise InvalidArgument(f"no compiled body for {controller.name!r}: {reason}")
-        if LAWS is None and not _warned and not os.environ.get("STACK_PURE_PYTHON"):
+        if not _warned:
             _warned = True
             warnings.warn(f"control laws run in Python (slower): {reason}", stacklevel=3)
         return None

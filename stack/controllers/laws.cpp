@@ -22,7 +22,6 @@
 
 #include <Eigen/Eigenvalues>
 #include <boost/python.hpp>
-#include <boost/version.hpp>
 
 #define NPY_NO_DEPRECATED_API NPY_1_7_API_VERSION
 #include <numpy/arrayobject.h>
@@ -55,19 +54,26 @@ enum class Kind {
   Backstepping
 };
 
-// the registry names (stack.controllers.CONTROLLERS) of the laws compiled here
-const std::pair<const char *, Kind> kLaws[] = {
-    {"kinematic-p", Kind::KinematicP},
-    {"kinematic-pi", Kind::KinematicPI},
-    {"computed-torque", Kind::ComputedTorque},
-    {"pd-gravity", Kind::PDGravity},
-    {"pid-gravity", Kind::PIDGravity},
-    {"resolved-rate", Kind::ResolvedRate},
-    {"task-feed-forward", Kind::TaskFeedForward},
-    {"operational-space", Kind::OperationalSpace},
-    {"task-pd-gravity", Kind::TaskPDGravity},
-    {"task-pid-gravity", Kind::TaskPIDGravity},
-    {"backstepping", Kind::Backstepping}};
+// the laws compiled here: registry name (stack.controllers.CONTROLLERS) and what each reads
+struct LawSpec {
+  const char * name;
+  Kind kind;
+  bool task;      // a task-space law (needs frame_id, S or pose)
+  bool integral;  // keeps ∫e dt (needs params["integral"])
+  bool reads_v;   // uses the measured v (the kinematic laws ignore it, as in Python)
+};
+const LawSpec kLaws[] = {
+    {"kinematic-p", Kind::KinematicP, false, false, false},
+    {"kinematic-pi", Kind::KinematicPI, false, true, false},
+    {"computed-torque", Kind::ComputedTorque, false, false, true},
+    {"pd-gravity", Kind::PDGravity, false, false, true},
+    {"pid-gravity", Kind::PIDGravity, false, true, true},
+    {"resolved-rate", Kind::ResolvedRate, true, false, false},
+    {"task-feed-forward", Kind::TaskFeedForward, true, false, true},
+    {"operational-space", Kind::OperationalSpace, true, false, true},
+    {"task-pd-gravity", Kind::TaskPDGravity, true, false, true},
+    {"task-pid-gravity", Kind::TaskPIDGravity, true, true, true},
+    {"backstepping", Kind::Backstepping, true, false, true}};
 
 enum RefField { RQ = 0, RV, RA, RX, RDX, RDDX };
 const char * const kRefNames[] = {"ref.q", "ref.v", "ref.a", "ref.x", "ref.dx", "ref.ddx"};
@@ -153,10 +159,11 @@ class Law {
         data_(model_),
         nq_(model_.nq),
         nv_(model_.nv),
-        kind_(kind_of(name)) {
+        spec_(spec_of(name)),
+        kind_(spec_.kind) {
     dt_ = bp::extract<double>(params.get("dt", 0.0));
     rcond_ = bp::extract<double>(params.get("rcond", 1e-3));
-    if (is_task()) {
+    if (spec_.task) {
       if (!params.has_key("frame_id")) raise(g_invalid_argument, "law " + name + " needs a task");
       frame_id_ = bp::extract<pinocchio::FrameIndex>(params["frame_id"]);
       if (frame_id_ >= static_cast<pinocchio::FrameIndex>(model_.nframes))
@@ -165,7 +172,7 @@ class Law {
       m_ = pose_ ? 6 : bp::len(params["S"]);
       if (!pose_) S_ = to_matrix(params["S"], m_, 3, "S");
     }
-    gain_size_ = is_task() ? m_ : nv_;
+    gain_size_ = spec_.task ? m_ : nv_;
     q_.resize(nq_), v_.resize(nv_), zero_v_ = Vec::Zero(nv_), e_q_.resize(nv_);
     ref_buf_[RQ].resize(nq_), ref_buf_[RV].resize(nv_), ref_buf_[RA].resize(nv_);
     ref_buf_[RX].resize(m_), ref_buf_[RDX].resize(m_), ref_buf_[RDDX].resize(m_);
@@ -182,9 +189,7 @@ class Law {
                                     std::to_string(gain_size_) + " entries");
       integral_ = static_cast<double *>(PyArray_DATA(a));
     }
-    const bool needs_integral = kind_ == Kind::KinematicPI || kind_ == Kind::PIDGravity ||
-                                kind_ == Kind::TaskPIDGravity;
-    if (needs_integral && integral_ == nullptr)
+    if (spec_.integral && integral_ == nullptr)
       raise(g_invalid_argument, "law " + name + " needs params['integral']");
     if (params.has_key("posture")) {
       bp::object p = params["posture"];
@@ -214,12 +219,13 @@ class Law {
     // reading an input may run Python code (an __array__ method) that could call compute
     // again and overwrite this step's buffers: refuse that instead
     if (busy_) raise(g_invalid_argument, "compute re-entered while reading its inputs");
-    struct Busy {
+    struct Busy {  // on every exit: not busy, and this step's reference released
       bool & flag;
-      ~Busy() { flag = false; }
-    } busy{busy_ = true};
+      bp::object & ref;
+      ~Busy() { flag = false, ref = bp::object(); }
+    } busy{busy_ = true, ref_};
     read_vector(q.ptr(), q_, "q");
-    if (reads_v()) read_vector(v.ptr(), v_, "v");  // the kinematic laws ignore v, as in Python
+    if (spec_.reads_v) read_vector(v.ptr(), v_, "v");
     ref_ = ref;
     switch (kind_) {
       case Kind::KinematicP: return kinematic(false);
@@ -238,24 +244,13 @@ class Law {
   }
 
  private:
-  static Kind kind_of(const std::string & name) {
+  static const LawSpec & spec_of(const std::string & name) {
     std::string valid;
     for (const auto & k : kLaws) {
-      if (name == k.first) return k.second;
-      valid += (valid.empty() ? "" : ", ") + std::string(k.first);
+      if (name == k.name) return k;
+      valid += (valid.empty() ? "" : ", ") + std::string(k.name);
     }
     raise(g_invalid_argument, "no compiled law " + name + "; compiled laws: " + valid);
-  }
-
-  bool is_task() const {
-    return kind_ == Kind::ResolvedRate || kind_ == Kind::TaskFeedForward ||
-           kind_ == Kind::OperationalSpace || kind_ == Kind::TaskPDGravity ||
-           kind_ == Kind::TaskPIDGravity || kind_ == Kind::Backstepping;
-  }
-
-  bool reads_v() const {
-    return kind_ != Kind::KinematicP && kind_ != Kind::KinematicPI &&
-           kind_ != Kind::ResolvedRate;
   }
 
   // the reference field f of this step, read into its buffer: a Reference (a tuple) by
@@ -461,6 +456,7 @@ class Law {
   const Model & model_;
   Data data_;
   Eigen::Index nq_, nv_, m_ = 0, gain_size_ = 0;
+  const LawSpec & spec_;
   Kind kind_;
   double dt_ = 0.0, rcond_ = 1e-3, last_lyapunov_ = std::numeric_limits<double>::quiet_NaN();
   pinocchio::FrameIndex frame_id_ = 0;
@@ -488,9 +484,8 @@ BOOST_PYTHON_MODULE(_laws) {
   g_invalid_argument = bp::object(errors.attr("InvalidArgument")).ptr();
   Py_INCREF(g_invalid_argument);  // held for the life of the process
   bp::scope().attr("PINOCCHIO_VERSION") = PINOCCHIO_VERSION;
-  bp::scope().attr("BOOST_VERSION") = BOOST_LIB_VERSION;
   bp::list names;
-  for (const auto & k : kLaws) names.append(k.first);
+  for (const auto & k : kLaws) names.append(k.name);
   bp::scope().attr("NAMES") = bp::tuple(names);
   bp::class_<Law, boost::noncopyable>(
       "Law", "The compiled body of one control law (see stack/controllers/laws.cpp).",
