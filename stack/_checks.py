@@ -39,11 +39,15 @@ def as_vector(name: str, value, size: int | None = None) -> np.ndarray:
     return array
 
 
-def as_gain(name: str, value, size: int, *, allow_zero: bool = False) -> np.ndarray:
+def as_gain(
+    name: str, value, size: int, *, allow_zero: bool = False, any_sign: bool = False
+) -> np.ndarray:
     """A gain given as a scalar, a per-axis vector or a (size, size) matrix, as a matrix.
 
     Scalars and vectors must be positive (non-negative with ``allow_zero``); a matrix must be
-    symmetric positive (semi-)definite.
+    symmetric positive (semi-)definite. ``any_sign`` skips the sign, symmetry and definiteness
+    checks (any finite linear map of the right shape: the stability analysis probes unstable
+    gains this way).
     """
     array = _numbers(f"gain {name}", value)
     if not np.all(np.isfinite(array)):
@@ -56,7 +60,7 @@ def as_gain(name: str, value, size: int, *, allow_zero: bool = False) -> np.ndar
                 f"gain {name} has {array.shape[0]} values, expected 1 or {size} (one per axis)"
             )
         bad = array < 0 if allow_zero else array <= 0
-        if np.any(bad):
+        if np.any(bad) and not any_sign:
             sign = "non-negative" if allow_zero else "positive"
             raise InvalidArgument(f"gain {name} must be {sign}, got {array.tolist()}")
         return np.diag(array)
@@ -64,6 +68,8 @@ def as_gain(name: str, value, size: int, *, allow_zero: bool = False) -> np.ndar
         raise InvalidArgument(
             f"gain {name} has shape {array.shape}, expected a scalar, ({size},) or ({size}, {size})"
         )
+    if any_sign:
+        return array
     if not np.allclose(array, array.T, atol=1e-12):
         raise InvalidArgument(f"gain matrix {name} must be symmetric")
     eig_min = np.linalg.eigvalsh(array).min()

@@ -8,26 +8,28 @@ What may differ between rollouts: gains (per rollout, per axis), initial states,
 c, and torque limits. The plant's model (including a mismatch) is the same for every rollout:
 a ``ModelPool`` holds one model per *thread*, not per rollout.
 
-Controllers with a batched form are the joint-space torque laws whose Pinocchio work is RNEA:
-feed-forward, computed torque, PD + gravity and PID + gravity (g(q) = rnea(q, 0, 0)). Their
-arithmetic is the single-rollout path's, in the same order, so results agree with
+The laws with a batched form are the registry's rows with ``batched`` (a ``compute_batch``
+beside the law's Python body: the joint-space torque laws whose Pinocchio work is RNEA). Their
+arithmetic is the single-rollout body's, in the same order, so results agree with
 :func:`stack.sim.simulate` to rounding (tested to 1e-12).
 """
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass
 
 import numpy as np
 import pinocchio as pin
 
+from stack.controllers.registry import LAWS, law
 from stack.errors import InvalidArgument
 from stack.reference import ReferenceArrays
 from stack.robot import Robot
 from stack.sim.integrators import INTEGRATORS
 from stack.sim.runner import STATE_BOUND
 
-BATCHED = ("feed-forward", "computed-torque", "pd-gravity", "pid-gravity")
+BATCHED = tuple(name for name, spec in LAWS.items() if spec.batched)
 
 
 def _per_rollout(name: str, value, nv: int, batch: int) -> np.ndarray:
@@ -63,58 +65,49 @@ class Pool:
         return pin.abaInParallel(self.threads, self.pool, q, v, tau).reshape(q.shape)
 
 
-@dataclass
 class BatchController:
-    """A batched joint-space torque law; gains are (nv, B) diagonals, one column per rollout."""
+    """A batched law: ``body`` is its ``compute_batch``; each gain is an (nv, B) array, one
+    column per rollout, set as an attribute by the law's own name (``kp``, ``kd``, ``ki``)."""
 
-    name: str
-    pool: Pool
-    kp: np.ndarray | None = None
-    kd: np.ndarray | None = None
-    ki: np.ndarray | None = None
-    dt: float = 0.0
+    def __init__(self, name: str, pool: Pool, body: Callable, gains: dict[str, np.ndarray]):
+        self.name, self.pool, self.body = name, pool, body
+        self.gain_names = tuple(gains)
+        for gain, value in gains.items():
+            setattr(self, gain, value)
+        self.dt = 0.0
 
     def reset(self, dt: float, shape) -> None:
         self.dt = dt
         self.integral = np.zeros(shape)
 
+    def rnea(self, q, v, a) -> np.ndarray:
+        return self.pool.rnea(q, v, a)
+
+    def gravity(self, q) -> np.ndarray:
+        zero = np.zeros_like(q)
+        return self.pool.rnea(q, zero, zero)
+
     def compute(self, q, v, q_d, v_d, a_d) -> np.ndarray:
         """Torques (nv, B) for states (nv, B) and one reference row (nv, 1) broadcast."""
-        name = self.name
-        if name == "feed-forward":
-            shape = q.shape
-            return self.pool.rnea(
-                np.broadcast_to(q_d, shape).copy(), np.broadcast_to(v_d, shape).copy(),
-                np.broadcast_to(a_d, shape).copy(),
-            )
-        e = q_d - q
-        if name == "computed-torque":
-            return self.pool.rnea(q, v, a_d + self.kd * (v_d - v) + self.kp * e)
-        zero = np.zeros_like(v)
-        g = self.pool.rnea(q, zero, zero)
-        if name == "pd-gravity":
-            return self.kp * e + self.kd * (v_d - v) + g
-        self.integral += e * self.dt
-        return self.kp * e + self.kd * (v_d - v) + self.ki * self.integral + g
+        return self.body(self, q, v, q_d, v_d, a_d)
 
 
 def make_batch_controller(name, robot: Robot, batch: int, *, kp=4.0, kd=4.0, ki=4.0, threads=1):
-    """A batched controller ``name`` (one of ``BATCHED``) with per-rollout gains."""
-    if name not in BATCHED:
+    """A batched law ``name`` (one of ``BATCHED``) with per-rollout gains (flags kp, kd, ki)."""
+    spec = law(name)
+    if not spec.batched:
         raise InvalidArgument(
             f"controller {name!r} has no batched form; batched controllers: {', '.join(BATCHED)}"
         )
     nv = robot.nv
+    flags = {"kp": kp, "kd": kd, "ki": ki}
     gains = {}
-    if name != "feed-forward":
-        gains["kp"] = _per_rollout("kp", kp, nv, batch)
-        gains["kd"] = _per_rollout("kd", kd, nv, batch)
-        if name == "pid-gravity":
-            gains["ki"] = _per_rollout("ki", ki, nv, batch)
-        for key, value in gains.items():
-            if np.any(value <= 0) or not np.all(np.isfinite(value)):
-                raise InvalidArgument(f"gain {key} must be positive and finite")
-    return BatchController(name, Pool(robot.model, threads), **gains)
+    for flag, gain in zip(spec.gain_flags, spec.gains):
+        value = _per_rollout(gain, flags[flag], nv, batch)
+        if np.any(value <= 0) or not np.all(np.isfinite(value)):
+            raise InvalidArgument(f"gain {gain} must be positive and finite")
+        gains[gain] = value
+    return BatchController(name, Pool(robot.model, threads), spec.cls.compute_batch, gains)
 
 
 class BatchPlant:

@@ -18,8 +18,9 @@ import numpy as np
 import pinocchio as pin
 
 from stack.batch import BatchPlant, make_batch_controller, simulate_batch
-from stack.controllers import CONTROLLERS, Reference, make_controller
+from stack.controllers.registry import LAWS, make_controller
 from stack.presets import preset
+from stack.reference import Reference
 from stack.robot import load_robot
 from stack.scenario import Scenario, build
 from stack.sim import simulate
@@ -47,7 +48,8 @@ def best_times(fs: list[Callable[[], object]], number: int, repeats: int = 5) ->
 
 
 def _floor_calls(name: str, robot, task: TaskSpace, q, v, ref: Reference):
-    """The Pinocchio calls controller ``name`` needs, bare (no Python arithmetic)."""
+    """The Pinocchio calls law ``name`` needs, bare (no Python arithmetic); None for a law
+    without a floor here (its row then shows ours and its Python body only)."""
     m, d = robot.model, robot.model.createData()
     zero = np.zeros(robot.nv)
     fid = task.frame_id
@@ -81,7 +83,7 @@ def _floor_calls(name: str, robot, task: TaskSpace, q, v, ref: Reference):
                                  pin.crba(m, d, q), pin.nonLinearEffects(m, d, q, v)),
     }
     calls["task-pid-gravity"] = calls["task-pd-gravity"]
-    return calls[name]
+    return calls.get(name)
 
 
 LATENCY_TARGET = 2.0  # every controller within 2× its floor …
@@ -93,7 +95,8 @@ def latency_target(controller: str) -> float:
 
 
 def control_latency(arms=("two_link", "ur5", "panda"), number=3000) -> list[dict]:
-    """µs per ``compute`` for every controller, beside its floor and its Python body."""
+    """µs per step for every registered law: on its default backend (the compiled kernel
+    where it has one), beside its floor and its Python body."""
     rows = []
     for arm in arms:
         robot = load_robot(arm)
@@ -103,18 +106,22 @@ def control_latency(arms=("two_link", "ur5", "panda"), number=3000) -> list[dict
         x = task.x(robot.home)
         ref = Reference(robot.home, np.zeros(robot.nv), np.zeros(robot.nv), x,
                         np.zeros(task.m), np.zeros(task.m))
-        for name in CONTROLLERS:
+        for name in LAWS:
             controller = make_controller(name, robot, task)
-            python = make_controller(name, robot, task, compiled=False)
+            python = make_controller(name, robot, task, backend="python")
             for c in (controller, python):
                 c.reset(1e-3)
-            ours, floor, py = best_times(
-                [lambda c=controller, q=q, v=v, ref=ref: c.compute(0.0, q, v, ref),
-                 _floor_calls(name, robot, task, q, v, ref),
-                 lambda c=python, q=q, v=v, ref=ref: c.compute(0.0, q, v, ref)], number)
+            floor = _floor_calls(name, robot, task, q, v, ref)
+            calls = [lambda f=controller.step, q=q, v=v, ref=ref: f(0.0, q, v, ref),
+                     lambda f=python.step, q=q, v=v, ref=ref: f(0.0, q, v, ref)]
+            if floor is not None:  # (batches interleaved in the order ours, floor, Python)
+                calls.insert(1, floor)
+            times = best_times(calls, number)
+            ours, py = times[0], times[-1]
+            floor_us = times[1] if floor is not None else float("nan")
             rows.append({"arm": arm, "nv": robot.nv, "controller": name,
-                         "compiled": controller.compiled, "floor_us": floor, "ours_us": ours,
-                         "python_us": py, "ratio": ours / floor,
+                         "backend": controller.backend, "floor_us": floor_us, "ours_us": ours,
+                         "python_us": py, "ratio": ours / floor_us,
                          "target": latency_target(name)})
     return rows
 
@@ -284,17 +291,18 @@ def run_all(quick: bool = False) -> dict:
 
 def format_tables(results: dict) -> str:
     latency = results["control_latency"]
-    missed = [r for r in latency if r["ratio"] > r["target"]]
+    missed = [r for r in latency if r["ratio"] > r["target"]]  # (NaN: no floor, never missed)
     lines = [f"machine: {json.dumps(results['machine'])}", "",
-             "control latency [µs per step]: ours (compiled body where marked *), its floor "
+             "control latency [µs per step]: ours (compiled kernel where marked *), its floor "
              "(the bare Pinocchio calls), the Python body",
              f"{'arm':9s} {'controller':18s} {'floor':>8s} {'ours':>8s} {'ratio':>6s} "
              f"{'target':>6s} {'python':>8s}"]
     for r in latency:
         lines.append(f"{r['arm']:9s} {r['controller']:18s} {r['floor_us']:8.2f} "
-                     f"{r['ours_us']:8.2f}{'*' if r['compiled'] else ' '}{r['ratio']:6.2f} "
+                     f"{r['ours_us']:8.2f}{'*' if r['backend'] == 'compiled' else ' '}"
+                     f"{r['ratio']:6.2f} "
                      f"{r['target']:6.1f} {r['python_us']:8.2f}")
-    lines.append(f"worst ratio {max(r['ratio'] for r in latency):.2f}; "
+    lines.append(f"worst ratio {np.nanmax([r['ratio'] for r in latency]):.2f}; "
                  + ("every row within its target" if not missed else
                     "over target: " + ", ".join(f"{r['arm']}/{r['controller']}" for r in missed)))
     lines += ["", "closed loop [µs per simulated step]"]

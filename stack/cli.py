@@ -15,7 +15,8 @@ from pathlib import Path
 import numpy as np
 
 from stack import catalogue
-from stack.controllers import CONTROLLERS, DESCRIPTIONS, gain_flags
+from stack.controllers.base import BACKENDS
+from stack.controllers.registry import LAWS, law
 from stack.errors import InvalidArgument, StackError
 from stack.presets import PRESET_HELP, PRESETS, preset
 from stack.scenario import TRAJECTORIES, TRAJECTORY_HELP, Scenario, run
@@ -139,10 +140,15 @@ def add_run_arguments(p: argparse.ArgumentParser) -> dict:
     ctrl.add_argument(
         "--controller",
         metavar="NAME",
-        help="control law (default: operational-space for task, computed-torque for joint; see --list-controllers)",
+        help="control law (default: operational-space for task, computed-torque for joint; see --list-controllers), or your own: FILE.py:Class or package.module:Class",
     )
     ctrl.add_argument(
         "--list-controllers", action="store_true", help="list the controllers and exit"
+    )
+    ctrl.add_argument(
+        "--backend",
+        choices=BACKENDS,
+        help="where the law runs: its compiled kernel where one applies (auto, the default), the kernel or an error (compiled), or its Python body (python)",
     )
     ctrl.add_argument(
         "--kp",
@@ -252,10 +258,13 @@ def add_run_arguments(p: argparse.ArgumentParser) -> dict:
 
 def _listing(args) -> str | None:
     if args.list_controllers:
-        return "\n".join(
-            f"{name:18s} {DESCRIPTIONS[name]}; gains: {', '.join(gain_flags(name)) or 'none'}"
-            for name in CONTROLLERS
-        )
+        lines = [
+            f"{name:18s} {spec.description}; gains: {', '.join(spec.gain_flags) or 'none'}"
+            f"{'; compiled kernel' if spec.kernel else ''}"
+            for name, spec in LAWS.items()
+        ]
+        lines.append("FILE.py:Class    a law of your own (a subclass of stack.controllers.Controller)")
+        return "\n".join(lines)
     if args.list_presets:
         return "\n".join(f"{name:11s} {PRESET_HELP[name]}" for name in PRESETS)
     if args.list_trajectories:
@@ -287,6 +296,7 @@ def scenario_from_args(args) -> Scenario:
         "task",
         "space",
         "controller",
+        "backend",
         "trajectory",
         "anti_windup",
         "duration",
@@ -328,7 +338,7 @@ def scenario_from_args(args) -> Scenario:
             user_params = dict(parse_param(p) for p in args.param or ())
             changes["params"] = user_params
         if args.controller and args.controller != base.controller:
-            accepted = gain_flags(args.controller)
+            accepted = law(args.controller).gain_flags
             for gain in ("kp", "kd", "ki"):
                 if gain not in changes and gain not in accepted:
                     changes[gain] = None
@@ -381,8 +391,17 @@ class Progress:
 def format_summary(log, setup, out_dir: Path) -> str:
     m = log.metrics()
     s = setup.scenario
+    settings = setup.settings
+    source = settings.get("controller_source")
+    backend = settings["backend"]
+    note = settings.get("backend_note")
+    if backend == "python" and s.backend == "auto" and note and "without a compiled" not in note:
+        backend += f": {note}"  # a kernel exists but does not run: say why
+    law_text = f"{settings['controller_repr']} [{backend}]" + (
+        f" · your law from {source['spec']}" if source else ""
+    )
     lines = [
-        f"{setup.robot.name} · {setup.settings['controller_repr']} · {setup.settings['trajectory']} · "
+        f"{setup.robot.name} · {law_text} · {settings['trajectory']} · "
         f"{s.integrator}, dt = {s.dt:g} s, {log.t[-1] if len(log.t) else 0:g} s, "
         f"g {'on' if s.gravity else 'off'}"
     ]

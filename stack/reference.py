@@ -1,4 +1,5 @@
-"""A run's reference, sampled up front at every control time: joint and task parts.
+"""A run's reference: one step's sample (:class:`Reference`, what a controller reads) and the
+whole run's, sampled up front at every control time (:class:`ReferenceArrays`).
 
 A joint trajectory gives q, v, a; where a task space is used, x = x(q_d), ẋ = J v_d and
 ẍ = J a_d + J̇ v_d follow exactly. A task trajectory gives x, ẋ, ẍ; the joint part comes from
@@ -13,11 +14,25 @@ from typing import NamedTuple
 
 import numpy as np
 
-from stack.controllers.base import Reference
 from stack.errors import InvalidArgument, NotConverged, Unreachable
 from stack.kinematics import TwoLinkGeometry, ik_dls
 from stack.task_space import TaskSpace, damped_pinv
 from stack.trajectories import Trajectory
+
+
+class Reference(NamedTuple):
+    """The reference at one control step, what a controller reads; unused fields may be None.
+
+    q, v, a : joint position [rad], velocity [rad/s], acceleration [rad/s²].
+    x, dx, ddx : task position [m], velocity [m/s], acceleration [m/s²] (a pose: [m, rad]).
+    """
+
+    q: np.ndarray | None = None
+    v: np.ndarray | None = None
+    a: np.ndarray | None = None
+    x: np.ndarray | None = None
+    dx: np.ndarray | None = None
+    ddx: np.ndarray | None = None
 
 
 class ReferenceArrays(NamedTuple):

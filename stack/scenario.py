@@ -21,8 +21,9 @@ import pinocchio as pin
 
 from stack import catalogue
 from stack._checks import as_vector
-from stack.controllers import controller_class, make_controller
-from stack.controllers.base import WithIntegral
+from stack.controllers.base import BACKENDS
+from stack.controllers.integral import WithIntegral
+from stack.controllers.registry import law, make_controller, why_no_kernel
 from stack.controllers.task import TaskController
 from stack.errors import InvalidArgument, UnknownName, UnknownRobot
 from stack.kinematics import TwoLinkGeometry
@@ -80,7 +81,8 @@ class Scenario:
     lock: tuple = ()
     task: str | None = None  # task kind: "planar", "position" or "pose"; None: the arm's
     space: str = "task"
-    controller: str | None = None
+    controller: str | None = None  # a registered name, or a user's "file.py:Class"
+    backend: str = "auto"  # where the law runs: "auto", "compiled" or "python"
     trajectory: str | None = None
     params: dict = field(default_factory=dict)
     kp: object = None
@@ -249,8 +251,13 @@ def build(scenario: Scenario) -> Setup:
         gravity=s.gravity,
         locked_joints=list(s.lock),
     )
+    if s.backend not in BACKENDS:
+        raise InvalidArgument(
+            f"unknown backend {s.backend!r}; valid backends: {', '.join(BACKENDS)}"
+        )
     controller_name = s.controller or DEFAULT_CONTROLLER[s.space]
-    cls = controller_class(controller_name)
+    spec = law(controller_name)
+    cls = spec.cls
     trajectory_name = s.trajectory or _default_trajectory_name(robot, s.space)
     traj_space = TRAJECTORIES.get(trajectory_name, (s.space,))[0]
     uses_task = cls.space == "task" or traj_space == "task" or s.space == "task"
@@ -293,7 +300,8 @@ def build(scenario: Scenario) -> Setup:
     if issubclass(cls, TaskController) and "null_kp" in extra:  # the arm's posture gains
         options.update(kp_posture=extra["null_kp"], kd_posture=extra.get("null_kd"))
     controller = make_controller(
-        controller_name, robot, task, **_default_gains(s, robot, controller_name), **options
+        spec, robot, task, **_default_gains(s, robot, controller_name), backend=s.backend,
+        **options,
     )
     q0 = _initial(
         s.q0, reference.q[0], _default_q0(robot, s.space, trajectory_name), robot.nq, "q0"
@@ -309,6 +317,9 @@ def build(scenario: Scenario) -> Setup:
         "task_frame": task.frame if task else None,
         "controller": controller_name,
         "controller_repr": repr(controller),
+        "controller_source": _law_source(spec),
+        "backend": controller.backend,
+        "backend_note": None if controller.kernel is not None else why_no_kernel(spec, controller),
         "gains": controller.gains,
         "anti_windup": s.anti_windup,
         "trajectory": trajectory_name,
@@ -341,6 +352,24 @@ def run(scenario: Scenario, progress=None) -> tuple[RunLog, Setup]:
         progress=progress,
     )
     return log, setup
+
+
+def _law_source(spec) -> dict | None:
+    """Where a user's law came from (its file and the file's SHA-256), for the run's record."""
+    if spec.plugin is None:
+        return None
+    import hashlib
+    import inspect
+
+    try:
+        path = inspect.getsourcefile(spec.cls)
+    except TypeError:
+        path = None
+    out = {"spec": spec.plugin, "class": spec.cls.__qualname__, "file": path}
+    if path:
+        with open(path, "rb") as f:
+            out["sha256"] = hashlib.sha256(f.read()).hexdigest()
+    return out
 
 
 def _refuse_plant_options(s: Scenario, controller: str) -> None:

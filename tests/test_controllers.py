@@ -4,7 +4,7 @@ import numpy as np
 import pytest
 import report_model as rm
 
-from stack.controllers import CONTROLLERS, Reference, make_controller
+from stack.controllers import LAWS, Reference, make_controller
 from stack.controllers.joint import ComputedTorque, PIDGravity
 from stack.controllers.task import OperationalSpace
 from stack.errors import InvalidArgument
@@ -370,7 +370,7 @@ def test_feed_forward_drift_is_integration_error():
 
 
 @pytest.mark.parametrize("q2", [0.0, 1e-9])
-@pytest.mark.parametrize("name", sorted(CONTROLLERS))
+@pytest.mark.parametrize("name", sorted(LAWS))
 def test_no_controller_blows_up_at_the_stretched_arm(two_link, two_link_task, name, q2):
     # At q2 = 0 the Jacobian loses its radial row; an undamped inverse would give |τ| ~ 1/σ² → ∞
     # (1e18 at q2 = 1e-9). Damped, the torques stay of the size of gravity (≤ 18.6 N·m at the

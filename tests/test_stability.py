@@ -1,8 +1,8 @@
 """stack.sweep.stability: the linearised closed loop against closed forms and the simulation.
 
 The controllers validate their gains positive (stack._checks.as_gain), so the zero and
-negative gains below are set on a built controller directly (``controller.kp = ...``),
-bypassing that check, as the linearisation and the simulation both only call ``compute``.
+negative gains below are set on a built controller with ``set_gains(..., any_sign=True)``,
+which skips that check (the linearisation and the simulation both only run the law).
 """
 
 import itertools
@@ -26,10 +26,8 @@ GAINS = list(itertools.product((-0.5, 0.0, 3.0), (-0.5, 0.0, 5.0)))
 def with_gains(scenario, kp, kd, **more):
     setup = build(scenario)
     nv = setup.robot.nv
-    setup.controller.kp = kp * np.eye(nv)  # bypasses the positive-gain check on purpose
-    setup.controller.kd = kd * np.eye(nv)
-    for name, value in more.items():
-        setattr(setup.controller, name, value * np.eye(nv))
+    gains = {"kp": kp, "kd": kd, **more}
+    setup.controller.set_gains(any_sign=True, **{k: g * np.eye(nv) for k, g in gains.items()})
     return setup
 
 

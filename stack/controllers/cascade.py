@@ -35,7 +35,8 @@ import numpy as np
 import pinocchio as pin
 
 from stack._pin import mass_matrix
-from stack.controllers.base import Controller, Reference
+from stack.controllers.base import Controller
+from stack.reference import Reference
 from stack.robot import Robot
 from stack.task_space import TaskSpace, damped_inverse_spd
 
@@ -51,22 +52,23 @@ class Backstepping(Controller):
     def __init__(self, robot: Robot, task: TaskSpace, k1=4.0, k2=4.0):
         super().__init__(robot)
         self.task = task
-        self._set_gains(task.m, k1=k1)
-        self._set_gains(robot.nv, k2=k2)
+        self.set_gains(k1=k1, k2=k2)
         self._last_lyapunov = np.nan
+
+    def gain_size(self, name: str) -> int:
+        """k1 acts on the task error (m axes), k2 on the joint-velocity error (nv)."""
+        return self.robot.nv if name == "k2" else self.task.m
 
     @property
     def last_lyapunov(self) -> float:
-        """V = ½(e1ᵀe1 + e2ᵀe2) at the last :meth:`compute`."""
-        core = self.__dict__.get("_core")
-        return core.last_lyapunov if core is not None else self._last_lyapunov
+        """V = ½(e1ᵀe1 + e2ᵀe2) at the last step (kept by the kernel when one runs)."""
+        return self._last_lyapunov if self.kernel is None else self.kernel.last_lyapunov
 
     @last_lyapunov.setter
     def last_lyapunov(self, value: float) -> None:
         self._last_lyapunov = float(value)
-        core = self.__dict__.get("_core")
-        if core is not None:
-            core.last_lyapunov = float(value)
+        if self.kernel is not None:
+            self.kernel.last_lyapunov = float(value)
 
     def errors(self, q, v, ref: Reference):
         """The cascade's errors e1, e2 at (q, v) and what they are made of.

@@ -6,6 +6,10 @@ With e = q_d − q and ė = v_d − v:
 - ``computed-torque``   τ = rnea(q, v, a_d + Kd ė + Kp e)                             (E6)
 - ``pd-gravity``        τ = Kp e + Kd ė + g(q)
 - ``pid-gravity``       τ = Kp e + Ki ∫e dt + Kd ė + g(q)                              (E7)
+
+Each also has a batched form, ``compute_batch``: the same arithmetic in the same order on B
+rollouts at once (:mod:`stack.batch`: states and per-rollout gains are (nv, B) arrays, the
+reference an (nv, 1) column, RNEA over a model pool; g(q) = rnea(q, 0, 0)).
 """
 
 from __future__ import annotations
@@ -13,7 +17,9 @@ from __future__ import annotations
 import numpy as np
 import pinocchio as pin
 
-from stack.controllers.base import Controller, Reference, WithIntegral
+from stack.controllers.base import Controller
+from stack.controllers.integral import WithIntegral
+from stack.reference import Reference
 from stack.robot import Robot
 
 
@@ -25,6 +31,11 @@ class FeedForward(Controller):
     def compute(self, t, q, v, ref: Reference) -> np.ndarray:
         return pin.rnea(self.model, self.data, ref.q, ref.v, ref.a)
 
+    @staticmethod
+    def compute_batch(b, q, v, q_d, v_d, a_d) -> np.ndarray:
+        shape = q.shape  # every rollout gets the same open-loop torque
+        return b.rnea(*(np.broadcast_to(r, shape).copy() for r in (q_d, v_d, a_d)))
+
 
 class ComputedTorque(Controller):
     """τ = rnea(q, v, a_d + Kd ė + Kp e): with a perfect model, ë + Kd ė + Kp e = 0."""
@@ -34,12 +45,16 @@ class ComputedTorque(Controller):
 
     def __init__(self, robot: Robot, kp=4.0, kd=4.0):
         super().__init__(robot)
-        self._set_gains(robot.nv, kp=kp, kd=kd)
+        self.set_gains(kp=kp, kd=kd)
 
     def compute(self, t, q, v, ref: Reference) -> np.ndarray:
         model = self.model
         a = ref.a + self._kd(ref.v - v) + self._kp(pin.difference(model, q, ref.q))
         return pin.rnea(model, self.data, q, v, a)
+
+    @staticmethod
+    def compute_batch(b, q, v, q_d, v_d, a_d) -> np.ndarray:
+        return b.rnea(q, v, a_d + b.kd * (v_d - v) + b.kp * (q_d - q))
 
 
 class PDGravity(Controller):
@@ -50,12 +65,16 @@ class PDGravity(Controller):
 
     def __init__(self, robot: Robot, kp=4.0, kd=4.0):
         super().__init__(robot)
-        self._set_gains(robot.nv, kp=kp, kd=kd)
+        self.set_gains(kp=kp, kd=kd)
 
     def compute(self, t, q, v, ref: Reference) -> np.ndarray:
         e = pin.difference(self.model, q, ref.q)
         g = pin.computeGeneralizedGravity(self.model, self.data, q)
         return self._kp(e) + self._kd(ref.v - v) + g
+
+    @staticmethod
+    def compute_batch(b, q, v, q_d, v_d, a_d) -> np.ndarray:
+        return b.kp * (q_d - q) + b.kd * (v_d - v) + b.gravity(q)
 
 
 class PIDGravity(WithIntegral, Controller):
@@ -80,9 +99,8 @@ class PIDGravity(WithIntegral, Controller):
         tracking_time=0.1,
     ):
         super().__init__(robot)
-        nv = robot.nv
-        self._set_gains(nv, kp=kp, ki=ki, kd=kd)
-        self._make_integral(nv, anti_windup, torque_limit, tracking_time)
+        self.set_gains(kp=kp, ki=ki, kd=kd)
+        self._make_integral(robot.nv, anti_windup, torque_limit, tracking_time)
 
     def compute(self, t, q, v, ref: Reference) -> np.ndarray:
         e = pin.difference(self.model, q, ref.q)
@@ -93,3 +111,9 @@ class PIDGravity(WithIntegral, Controller):
         if integral.wound_up(tau):
             tau = integral.unwind(tau, e, self.ki, self.dt)
         return tau
+
+    @staticmethod
+    def compute_batch(b, q, v, q_d, v_d, a_d) -> np.ndarray:
+        e = q_d - q
+        b.integral += e * b.dt
+        return b.kp * e + b.kd * (v_d - v) + b.ki * b.integral + b.gravity(q)

@@ -16,7 +16,9 @@ from __future__ import annotations
 import numpy as np
 import pinocchio as pin
 
-from stack.controllers.base import Controller, Reference, WithIntegral
+from stack.controllers.base import Controller
+from stack.controllers.integral import WithIntegral
+from stack.reference import Reference
 from stack.robot import Robot
 from stack.task_space import TaskSpace, damped_pinv
 
@@ -38,7 +40,7 @@ class KinematicP(Controller):
 
     def __init__(self, robot: Robot, kp=4.0):
         super().__init__(robot)
-        self._set_gains(robot.nv, kp=kp)
+        self.set_gains(kp=kp)
 
     def compute(self, t, q, v, ref: Reference) -> np.ndarray:
         return ref.v + self._kp(pin.difference(self.model, q, ref.q))
@@ -52,7 +54,7 @@ class KinematicPI(WithIntegral, Controller):
 
     def __init__(self, robot: Robot, kp=4.0, ki=1.0):
         super().__init__(robot)
-        self._set_gains(robot.nv, kp=kp, ki=ki)
+        self.set_gains(kp=kp, ki=ki)
         self._make_integral(robot.nv, None, None, 0.1)
 
     def compute(self, t, q, v, ref: Reference) -> np.ndarray:
@@ -71,7 +73,7 @@ class ResolvedRate(Controller):
     def __init__(self, robot: Robot, task: TaskSpace, kp=4.0):
         super().__init__(robot)
         self.task = task
-        self._set_gains(task.m, kp=kp)
+        self.set_gains(kp=kp)
         self._zero = np.zeros(robot.nv)
 
     def compute(self, t, q, v, ref: Reference) -> np.ndarray:

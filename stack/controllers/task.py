@@ -27,12 +27,10 @@ import pinocchio as pin
 
 from stack._checks import as_gain
 from stack._pin import mass_matrix
-from stack.controllers.base import (
-    Controller,
-    NullSpacePosture,
-    Reference,
-    WithIntegral,
-)
+from stack.controllers.base import Controller
+from stack.controllers.integral import WithIntegral
+from stack.controllers.posture import NullSpacePosture
+from stack.reference import Reference
 from stack.robot import Robot
 from stack.task_space import TaskSpace, damped_inverse_spd
 
@@ -94,7 +92,7 @@ class OperationalSpace(TaskController):
 
     def __init__(self, robot: Robot, task: TaskSpace, kp=4.0, kd=4.0, **posture):
         super().__init__(robot, task, **posture)
-        self._set_gains(task.m, kp=kp, kd=kd)
+        self.set_gains(kp=kp, kd=kd)
 
     def compute(self, t, q, v, ref: Reference) -> np.ndarray:
         st = self.task.evaluate(self.model, self.data, q, v)
@@ -117,7 +115,7 @@ class TaskPDGravity(TaskController):
 
     def __init__(self, robot: Robot, task: TaskSpace, kp=4.0, kd=4.0, **posture):
         super().__init__(robot, task, **posture)
-        self._set_gains(task.m, kp=kp, kd=kd)
+        self.set_gains(kp=kp, kd=kd)
 
     def compute(self, t, q, v, ref: Reference) -> np.ndarray:
         st = self.task.evaluate(self.model, self.data, q, v)
@@ -146,9 +144,8 @@ class TaskPIDGravity(WithIntegral, TaskController):
         **posture,
     ):
         super().__init__(robot, task, **posture)
-        m = task.m
-        self._set_gains(m, kp=kp, ki=ki, kd=kd)
-        self._make_integral(m, anti_windup, torque_limit, tracking_time)
+        self.set_gains(kp=kp, ki=ki, kd=kd)
+        self._make_integral(task.m, anti_windup, torque_limit, tracking_time)
 
     def compute(self, t, q, v, ref: Reference) -> np.ndarray:
         st = self.task.evaluate(self.model, self.data, q, v)

@@ -18,10 +18,10 @@ from itertools import repeat
 
 import numpy as np
 
-from stack.controllers.base import Controller, Reference
+from stack.controllers.base import Controller
 from stack.errors import InvalidArgument
 from stack.log import RunLog
-from stack.reference import ReferenceArrays
+from stack.reference import Reference, ReferenceArrays
 from stack.sim.integrators import INTEGRATORS, STEPS, step_kinematic
 from stack.sim.plant import Plant
 from stack.task_space import TaskSpace
@@ -82,7 +82,7 @@ def simulate(
     model = plant.model
     Q, V, TAU, TAU_CMD = log.q, log.v, log.tau, log.tau_cmd
     n = len(t)
-    compute = controller.compute
+    compute = controller.step  # the chosen backend's compute
     saturate = plant.saturate if plant.torque_limit is not None else None
     limits = plant.enforce_limits if plant.position_limits else None
     q_ref, v_ref, a_ref = reference.q, reference.v, reference.a

@@ -9,7 +9,7 @@ from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
 
-from stack.controllers import gain_flags
+from stack.controllers.registry import law
 from stack.errors import InvalidArgument
 from stack.scenario import DEFAULT_CONTROLLER, Scenario, build
 from stack.sweep import stability
@@ -45,7 +45,7 @@ def validate(base: Scenario, spec: SweepSpec):
     name = base.controller or DEFAULT_CONTROLLER.get(base.space, "")
     swept_gains = [p for p in spec.parameters if p in GAINS]
     if swept_gains and name:
-        accepted = gain_flags(name)
+        accepted = law(name).gain_flags
         missing = [g for g in swept_gains if g not in accepted]
         if missing:
             takes = ", ".join(accepted) if accepted else "no gains"

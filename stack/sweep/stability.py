@@ -9,12 +9,13 @@ The closed loop is written as a continuous-time system ż = f(t, z) with
   q̇ = v,  v̇ = ABA_plant(q, v, sat(u(t, q, v, ξ)) − b⊙v − c⊙sign(v_d)),  ξ̇ = e(q, v);
 - velocity (kinematic) controllers: z = q (and ξ for ``kinematic-pi``): q̇ = u(t, q[, ξ]).
 
-u is the controller's own ``compute`` (so any control law works, with the model it believes
+u is the controller's own law (so any control law works, with the model it believes
 in) and the dynamics are the *plant's* (its mass scale, payload, friction and torque limit:
 model mismatch shows in the eigenvalues). The integral is set directly in the controller with
-its period ``dt`` set to 0 while u is evaluated (so u uses exactly ξ), and ξ̇ is read from the
-controller too: the change of its integral over one probing call of period h, divided by h. The
-controller's period, integral and scalar attributes are saved before and restored after.
+its period set to 0 (``reset(0)``) while u is evaluated (so u uses exactly ξ), and ξ̇ is read
+from the controller too: the change of its integral over one probing call of period h, divided
+by h. The controller's period, integral and scalar attributes are saved before and restored
+after. u is the controller's :attr:`~stack.controllers.Controller.step`, on its backend.
 
 A = ∂f/∂z is taken by central finite differences (step ``eps`` on every coordinate, q perturbed
 in the tangent space: q = q_d ⊕ δq) about the reference, z* = (q_d(t_k), v_d(t_k), ξ = 0), at
@@ -75,17 +76,20 @@ def _integral_get(controller):
 
 
 def _integral_set(controller, value: np.ndarray) -> None:
-    controller.integral.value = value  # in place: a compiled body shares the array
+    controller.integral.value = value  # in place: a compiled kernel shares the array
 
 
 def _snapshot(controller) -> dict:
-    saved = {k: v for k, v in vars(controller).items() if isinstance(v, (int, float))}
-    if hasattr(controller, "last_lyapunov"):  # a property: the compiled body keeps it
-        saved["last_lyapunov"] = controller.last_lyapunov
-    return {"scalars": saved, "integral": _integral_get(controller)}
+    """What probing changes: the period, the integral and the law's scalar attributes."""
+    scalars = {k: v for k, v in vars(controller).items()
+               if isinstance(v, (int, float)) and k != "dt"}
+    if hasattr(controller, "last_lyapunov"):  # a property: a compiled kernel keeps it
+        scalars["last_lyapunov"] = controller.last_lyapunov
+    return {"dt": controller.dt, "scalars": scalars, "integral": _integral_get(controller)}
 
 
 def _restore(controller, snap: dict) -> None:
+    controller.reset(snap["dt"])  # the period reaches a kernel through reset only
     for k, v in snap["scalars"].items():
         setattr(controller, k, v)
     if snap["integral"] is not None:
@@ -126,15 +130,16 @@ class ClosedLoop:
             rest = dz[2 * nv :]
         ctrl = self.controller
         xi_dot = np.zeros(0)
-        if self.n_int:
+        if self.n_int:  # (reset clears the integral: it is set after each)
             xi = rest[: self.n_int].copy()
+            ctrl.reset(_PROBE)
             _integral_set(ctrl, xi)
-            ctrl.dt = _PROBE
-            ctrl.compute(t, q, v, ref)
+            ctrl.step(t, q, v, ref)
             xi_dot = (_integral_get(ctrl) - xi) / _PROBE
+        ctrl.reset(0.0)  # period 0: u uses exactly ξ
+        if self.n_int:
             _integral_set(ctrl, xi)
-        ctrl.dt = 0.0
-        u = np.asarray(ctrl.compute(t, q, v, ref), dtype=float)
+        u = np.asarray(ctrl.step(t, q, v, ref), dtype=float)
         if self.kinematic:
             return np.concatenate([u, xi_dot])
         plant = self.plant

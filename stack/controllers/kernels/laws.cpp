@@ -1,14 +1,20 @@
-// Compiled bodies of the control laws: the same arithmetic as the Python laws in
+// Compiled kernels of the control laws: the same arithmetic as the Python bodies in
 // stack/controllers/{kinematic,joint,task,cascade}.py, which stay the reference (the tests
 // compare the two to 1e-10), done in one call so a control step costs about as much as the
-// Pinocchio calls it needs.
+// Pinocchio calls it needs. Optional: without a C++ compiler the package installs without
+// this extension and every law runs its Python body (stack/controllers/kernels/__init__.py).
 //
 // A `Law` is built from the controller's own pinocchio.Model (taken by reference through
 // boost.python, as Pinocchio's bindings share their registry) and a dict of parameters
-// (gains as matrices, the task rows, the posture, the integral's numpy array). Its
-// `compute(t, q, v, ref)` is bound as the controller's `compute`; `ref` is the Reference
-// NamedTuple (q, v, a, x, dx, ddx). The integral lives in the Python ErrorIntegral's array
-// and is updated in place, so `state["integral"]` and the Python law see the same value.
+// (gains as matrices by their Python names, the task rows, the posture, the integral's numpy
+// array). A controller holds it as its `kernel`; `kernel.compute(t, q, v, ref)` is its step
+// on the compiled backend, `ref` the Reference NamedTuple (q, v, a, x, dx, ddx). The integral
+// lives in the Python ErrorIntegral's array and is updated in place, so `state["integral"]`
+// and the Python law see the same value.
+//
+// Helpers that exist in both languages carry the Python name: damped_inverse_spd
+// (stack.task_space), evaluate and task_error (TaskSpace.evaluate, TaskSpace.error),
+// posture_torque (NullSpacePosture.torque); damped_inverse_spd is exported for the tests.
 
 #include <pinocchio/multibody.hpp>
 #include <pinocchio/spatial.hpp>
@@ -26,8 +32,11 @@
 #define NPY_NO_DEPRECATED_API NPY_1_7_API_VERSION
 #include <numpy/arrayobject.h>
 
+#include <algorithm>
 #include <limits>
+#include <sstream>
 #include <string>
+#include <vector>
 
 namespace bp = boost::python;
 using pinocchio::Data;
@@ -54,26 +63,35 @@ enum class Kind {
   Backstepping
 };
 
-// the laws compiled here: registry name (stack.controllers.CONTROLLERS) and what each reads
-struct LawSpec {
+// the kernels compiled here: registry name (stack.controllers.registry.LAWS), the law's gains
+// by their Python names (Controller.gain_names, in order) and what it reads
+struct KernelSpec {
   const char * name;
   Kind kind;
-  bool task;      // a task-space law (needs frame_id, S or pose)
-  bool integral;  // keeps ∫e dt (needs params["integral"])
-  bool reads_v;   // uses the measured v (the kinematic laws ignore it, as in Python)
+  const char * gains;  // space-separated
+  bool task;           // a task-space law (needs frame_id, S or pose)
+  bool integral;       // keeps ∫e dt (needs params["integral"])
+  bool reads_v;        // uses the measured v (the kinematic laws ignore it, as in Python)
 };
-const LawSpec kLaws[] = {
-    {"kinematic-p", Kind::KinematicP, false, false, false},
-    {"kinematic-pi", Kind::KinematicPI, false, true, false},
-    {"computed-torque", Kind::ComputedTorque, false, false, true},
-    {"pd-gravity", Kind::PDGravity, false, false, true},
-    {"pid-gravity", Kind::PIDGravity, false, true, true},
-    {"resolved-rate", Kind::ResolvedRate, true, false, false},
-    {"task-feed-forward", Kind::TaskFeedForward, true, false, true},
-    {"operational-space", Kind::OperationalSpace, true, false, true},
-    {"task-pd-gravity", Kind::TaskPDGravity, true, false, true},
-    {"task-pid-gravity", Kind::TaskPIDGravity, true, true, true},
-    {"backstepping", Kind::Backstepping, true, false, true}};
+const KernelSpec kLaws[] = {
+    {"kinematic-p", Kind::KinematicP, "kp", false, false, false},
+    {"kinematic-pi", Kind::KinematicPI, "kp ki", false, true, false},
+    {"computed-torque", Kind::ComputedTorque, "kp kd", false, false, true},
+    {"pd-gravity", Kind::PDGravity, "kp kd", false, false, true},
+    {"pid-gravity", Kind::PIDGravity, "kp ki kd", false, true, true},
+    {"resolved-rate", Kind::ResolvedRate, "kp", true, false, false},
+    {"task-feed-forward", Kind::TaskFeedForward, "", true, false, true},
+    {"operational-space", Kind::OperationalSpace, "kp kd", true, false, true},
+    {"task-pd-gravity", Kind::TaskPDGravity, "kp kd", true, false, true},
+    {"task-pid-gravity", Kind::TaskPIDGravity, "kp ki kd", true, true, true},
+    {"backstepping", Kind::Backstepping, "k1 k2", true, false, true}};
+
+std::vector<std::string> split_words(const char * text) {
+  std::vector<std::string> words;
+  std::istringstream in(text);
+  for (std::string w; in >> w;) words.push_back(w);
+  return words;
+}
 
 enum RefField { RQ = 0, RV, RA, RX, RDX, RDDX };
 const char * const kRefNames[] = {"ref.q", "ref.v", "ref.a", "ref.x", "ref.dx", "ref.ddx"};
@@ -180,6 +198,8 @@ class Law {
     bp::list gains = bp::extract<bp::list>(params["gains"]);
     for (bp::ssize_t i = 0; i < bp::len(gains); ++i)
       set_gain(bp::extract<std::string>(gains[i][0]), gains[i][1]);
+    for (const auto & g : split_words(spec_.gains))
+      if (gain(g).size() == 0) raise(g_invalid_argument, "law " + name + " needs gain " + g);
     if (params.has_key("integral")) {
       integral_obj_ = params["integral"];
       auto * a = reinterpret_cast<PyArrayObject *>(integral_obj_.ptr());
@@ -201,14 +221,11 @@ class Law {
     }
   }
 
+  // gain `name` of this law (its Python name), as an n × n matrix
   void set_gain(const std::string & name, const bp::object & value) {
-    const bool joint_k2 = name == "k2";  // backstepping's k2 acts on joint velocities
-    const Eigen::Index n = joint_k2 ? nv_ : gain_size_;
-    Mat K = to_matrix(value, n, n, name.c_str());
-    if (name == "kp" || name == "k1") kp_ = K;
-    else if (name == "kd" || name == "k2") kd_ = K;
-    else if (name == "ki") ki_ = K;
-    else raise(g_invalid_argument, "unknown gain " + name + "; valid gains: kp, kd, ki, k1, k2");
+    // backstepping's k2 acts on the joint-velocity error (Backstepping.gain_size)
+    const Eigen::Index n = name == "k2" ? nv_ : gain_size_;
+    gain(name) = to_matrix(value, n, n, name.c_str());
   }
 
   void set_dt(double dt) { dt_ = dt; }
@@ -244,7 +261,22 @@ class Law {
   }
 
  private:
-  static const LawSpec & spec_of(const std::string & name) {
+  Mat & gain(const std::string & name) {
+    const std::vector<std::string> valid = split_words(spec_.gains);
+    if (std::find(valid.begin(), valid.end(), name) == valid.end()) {
+      std::string listed;
+      for (const auto & g : valid) listed += (listed.empty() ? "" : ", ") + g;
+      raise(g_invalid_argument, std::string("law ") + spec_.name + " has no gain " + name +
+                                    "; its gains: " + (listed.empty() ? "none" : listed));
+    }
+    if (name == "kp") return kp_;
+    if (name == "kd") return kd_;
+    if (name == "ki") return ki_;
+    if (name == "k1") return k1_;
+    return k2_;
+  }
+
+  static const KernelSpec & spec_of(const std::string & name) {
     std::string valid;
     for (const auto & k : kLaws) {
       if (name == k.name) return k;
@@ -425,7 +457,7 @@ class Law {
     return out(tau);
   }
 
-  // stack.controllers.cascade.Backstepping.compute (derivation there); k1 in kp_, k2 in kd_
+  // stack.controllers.cascade.Backstepping.compute (derivation there)
   bp::object backstepping() {
     const Vec & dx_d = ref(RDX);
     const TaskState st = evaluate(q_, v_);
@@ -438,16 +470,16 @@ class Law {
     const Mat JJt_inv = damped_inverse_spd(J * J.transpose(), rcond_);
     const Mat J_pinv = J.transpose() * JJt_inv;
     const Vec e1 = -task_error(ref(RX), st.x);
-    const Vec w = dx_d - kp_ * e1;
+    const Vec w = dx_d - k1_ * e1;
     const Vec e2 = v_ - J_pinv * w;
-    const Vec w_dot = ref(RDDX) - kp_ * (st.dx - dx_d);
+    const Vec w_dot = ref(RDDX) - k1_ * (st.dx - dx_d);
     const Mat N = Mat::Identity(nv_, nv_) - J_pinv * J;
     const Mat dJ_pinv = -J_pinv * dJ * J_pinv + N * dJ.transpose() * JJt_inv;
     const Vec alpha_dot = J_pinv * w_dot + dJ_pinv * w;
     const Mat & M = mass_matrix(q_);
     const Vec n = pinocchio::nonLinearEffects(model_, data_, CRef(q_), CRef(v_));
     last_lyapunov_ = 0.5 * (e1.squaredNorm() + e2.squaredNorm());
-    return out(n + M * (alpha_dot - J.transpose() * e1 - kd_ * e2));
+    return out(n + M * (alpha_dot - J.transpose() * e1 - k2_ * e2));
   }
 
   using Matrix6x = Eigen::Matrix<double, 6, Eigen::Dynamic>;  // pinocchio::context::Matrix6xs
@@ -456,12 +488,12 @@ class Law {
   const Model & model_;
   Data data_;
   Eigen::Index nq_, nv_, m_ = 0, gain_size_ = 0;
-  const LawSpec & spec_;
+  const KernelSpec & spec_;
   Kind kind_;
   double dt_ = 0.0, rcond_ = 1e-3, last_lyapunov_ = std::numeric_limits<double>::quiet_NaN();
   pinocchio::FrameIndex frame_id_ = 0;
   bool pose_ = false, posture_ = false;
-  Mat S_, kp_, kd_, ki_, kp_n_, kd_n_, Minv_, M_;
+  Mat S_, kp_, kd_, ki_, k1_, k2_, kp_n_, kd_n_, Minv_, M_;
   Matrix6x J6_, dJ6_;
   Vec q_, v_, zero_v_, e_q_, q_home_;
   Vec ref_buf_[6];  // this step's reference fields (q, v, a, x, dx, ddx)
@@ -470,6 +502,21 @@ class Law {
   bp::object integral_obj_;  // the ErrorIntegral's array, updated in place
   double * integral_ = nullptr;
 };
+
+bp::object damped_inverse_spd_py(const bp::object & A, double rcond) {
+  PyObject * arr = PyArray_FROMANY(A.ptr(), NPY_DOUBLE, 2, 2, NPY_ARRAY_IN_ARRAY);
+  if (arr == nullptr) bp::throw_error_already_set();
+  bp::object keep{bp::handle<>(arr)};
+  const auto n = PyArray_DIM(reinterpret_cast<PyArrayObject *>(arr), 0);
+  const Mat inv = damped_inverse_spd(to_matrix(A, n, n, "A"), rcond);
+  npy_intp dims[2] = {static_cast<npy_intp>(n), static_cast<npy_intp>(n)};
+  PyObject * res = PyArray_SimpleNew(2, dims, NPY_DOUBLE);
+  if (res == nullptr) bp::throw_error_already_set();
+  using RowMat = Eigen::Matrix<double, Eigen::Dynamic, Eigen::Dynamic, Eigen::RowMajor>;
+  Eigen::Map<RowMat>(static_cast<double *>(PyArray_DATA(reinterpret_cast<PyArrayObject *>(res))),
+                     n, n) = inv;
+  return bp::object(bp::handle<>(res));
+}
 
 void * init_numpy() {
   import_array();
@@ -485,10 +532,19 @@ BOOST_PYTHON_MODULE(_laws) {
   Py_INCREF(g_invalid_argument);  // held for the life of the process
   bp::scope().attr("PINOCCHIO_VERSION") = PINOCCHIO_VERSION;
   bp::list names;
-  for (const auto & k : kLaws) names.append(k.name);
+  bp::dict gains;
+  for (const auto & k : kLaws) {
+    names.append(k.name);
+    bp::list g;
+    for (const auto & w : split_words(k.gains)) g.append(w);
+    gains[k.name] = bp::tuple(g);
+  }
   bp::scope().attr("NAMES") = bp::tuple(names);
+  bp::scope().attr("GAINS") = gains;
+  bp::def("damped_inverse_spd", &damped_inverse_spd_py, bp::args("A", "rcond"),
+          "stack.task_space.damped_inverse_spd, as the kernels compute it (for the tests).");
   bp::class_<Law, boost::noncopyable>(
-      "Law", "The compiled body of one control law (see stack/controllers/laws.cpp).",
+      "Law", "The compiled kernel of one control law (stack/controllers/kernels/laws.cpp).",
       bp::init<bp::object, std::string, bp::dict>(bp::args("self", "model", "name", "params")))
       .def("compute", &Law::compute, bp::args("self", "t", "q", "v", "ref"))
       .def("set_gain", &Law::set_gain, bp::args("self", "name", "value"))

@@ -1,0 +1,108 @@
+"""Optional compiled kernels of the control laws: the same law, one C++ call per step.
+
+A law is written once, in Python (its ``compute``). For the laws on the hot path,
+``laws.cpp`` beside this file holds the same arithmetic against Pinocchio's C++ API, built into
+``stack.controllers.kernels._laws`` when the package is installed with a working C++ compiler
+(without one, the install skips it and every law runs its Python body). The tests hold every
+kernel to its Python body step by step (``tests/test_kernels.py``); the registry
+(:mod:`stack.controllers.registry`) says which laws have one (``kernel=True``).
+
+Choosing the backend (``make_controller(..., backend=...)``):
+
+``"python"``    the Python body.
+``"compiled"``  the kernel; InvalidArgument says why when there is none for this controller.
+``"auto"``      the kernel where one applies, else the Python body: ``controller.backend``
+                says which runs, :func:`why_not` why not.
+
+A kernel applies when the extension is built for the Pinocchio that is running (it shares
+Pinocchio's C++ types, so another version is refused rather than risked), ``STACK_PURE_PYTHON``
+is not set, the law has a kernel, the controller is exactly the registered class (a subclass
+may change what ``compute`` does), its task is a plain :class:`~stack.task_space.TaskSpace`,
+and anti-windup is off (it runs in Python only).
+
+A kernel copies the model, task rows, posture and gains when it is built and keeps the
+integral's array (updated in place, so ``controller.state`` sees it); it follows
+``controller.set_gains`` and ``controller.reset``. It is not picklable: a sweep sends
+scenarios to its workers, never built controllers.
+"""
+
+from __future__ import annotations
+
+import os
+
+import numpy as np
+import pinocchio as pin
+
+from stack.errors import InvalidArgument
+from stack.task_space import RCOND, TaskSpace
+
+
+def _load():
+    """(the extension module, None) or (None, why it is not used)."""
+    if os.environ.get("STACK_PURE_PYTHON"):
+        return None, "STACK_PURE_PYTHON is set"
+    try:
+        from stack.controllers.kernels import _laws
+    except ImportError as exc:
+        return None, (
+            f"the compiled kernels are not built ({exc}); install with a working C++ compiler "
+            "(g++) to build them: pip install -e ."
+        )
+    if _laws.PINOCCHIO_VERSION != pin.__version__:
+        return None, (
+            f"the compiled kernels were built for Pinocchio {_laws.PINOCCHIO_VERSION} but "
+            f"{pin.__version__} is running; either pip install pin=={_laws.PINOCCHIO_VERSION}, "
+            "or rebuild against the running one: pip install scikit-build-core cmeel-eigen "
+            "'cmeel-urdfdom[build]' && pip install --no-build-isolation -e ."
+        )
+    return _laws, None
+
+
+EXTENSION, UNAVAILABLE = _load()
+#: the laws with a kernel in the built extension (empty when it is not usable)
+NAMES = frozenset(EXTENSION.NAMES if EXTENSION is not None else ())
+
+
+def why_not(controller, law_class: type) -> str | None:
+    """Why ``controller`` (built as ``law_class``) cannot run a kernel; None if it can."""
+    if EXTENSION is None:
+        return UNAVAILABLE
+    name = law_class.name
+    if name not in NAMES:
+        return f"controller {name!r} has no compiled kernel"
+    if type(controller) is not law_class:
+        return f"{type(controller).__name__} subclasses {name!r}: only its Python body is known"
+    task = getattr(controller, "task", None)
+    if task is not None and type(task) is not TaskSpace:
+        return f"the task is a {type(task).__name__}, not a TaskSpace"
+    integral = getattr(controller, "integral", None)
+    if integral is not None and integral.mode != "none":
+        return f"anti-windup {integral.mode!r} runs only in the Python body"
+    return None
+
+
+def params(controller) -> dict:
+    """What a kernel copies from ``controller``: gains, period, task rows, posture, integral."""
+    out = {
+        "dt": float(controller.dt),
+        "rcond": RCOND,
+        "gains": [(name, np.asarray(getattr(controller, name))) for name in controller.gain_names],
+    }
+    task = getattr(controller, "task", None)
+    if task is not None:
+        out.update(frame_id=task.frame_id, pose=task.kind == "pose", S=task.S)
+    posture = getattr(controller, "posture", None)
+    if posture is not None:
+        out["posture"] = {"q_home": posture.q_home, "kp": posture.kp, "kd": posture.kd}
+    integral = getattr(controller, "integral", None)
+    if integral is not None:
+        out["integral"] = integral.value
+    return out
+
+
+def build(controller, law_class: type):
+    """The compiled kernel of ``controller``; raises InvalidArgument saying why there is none."""
+    reason = why_not(controller, law_class)
+    if reason is not None:
+        raise InvalidArgument(f"no compiled kernel for {law_class.name!r}: {reason}")
+    return EXTENSION.Law(controller.model, law_class.name, params(controller))

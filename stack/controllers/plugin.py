@@ -1,0 +1,129 @@
+"""Laws a user brings: ``path/to/my_law.py:MyLaw`` or ``package.module:MyLaw``.
+
+The class must be a subclass of :class:`stack.controllers.Controller` that implements
+``compute``; it is then built and run like a registered law (logs, plots, views, sweeps). A
+file is loaded by its path (once per process while it is unchanged), a module by import. Every
+mistake — a missing file or module, code that fails to import, a missing class, a class that is
+not a controller — raises InvalidArgument with one line naming it.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import importlib
+import importlib.util
+import inspect
+import sys
+import traceback
+from pathlib import Path
+
+from stack.controllers.base import Controller
+from stack.errors import InvalidArgument
+
+COMMANDS = ("torque", "velocity")
+SPACES = ("joint", "task")
+_FORM = "give FILE.py:Class or package.module:Class"
+_loaded: dict[tuple, object] = {}  # (path, mtime, size) → module
+
+
+def is_plugin(name: str) -> bool:
+    """Whether a controller name is a user's ``target:Class`` (registered names have no colon)."""
+    return ":" in name
+
+
+def _is_path(target: str) -> bool:
+    return target.endswith(".py") or "/" in target or "\\" in target
+
+
+def _where(exc: BaseException, path: Path | None) -> str:
+    """' (line N)' of the innermost frame in the user's file, if any."""
+    if isinstance(exc, SyntaxError) and exc.lineno:
+        return f" (line {exc.lineno})"
+    if path is not None:
+        for frame in reversed(traceback.extract_tb(exc.__traceback__)):
+            if Path(frame.filename).resolve() == path:
+                return f" (line {frame.lineno})"
+    return ""
+
+
+def _failure(spec: str, what: str, exc: Exception, path: Path | None = None) -> InvalidArgument:
+    text = " ".join(str(exc).split())
+    detail = f"{type(exc).__name__}: {text}" if text else type(exc).__name__
+    return InvalidArgument(f"controller {spec!r}: {what} failed: {detail}{_where(exc, path)}")
+
+
+def _load_file(spec: str, target: str):
+    path = Path(target).expanduser().resolve()
+    if not path.is_file():
+        kind = "is a folder" if path.is_dir() else "does not exist"
+        raise InvalidArgument(f"controller {spec!r}: file {target!r} {kind}; {_FORM}")
+    stat = path.stat()
+    key = (str(path), stat.st_mtime_ns, stat.st_size)
+    if key in _loaded:
+        return _loaded[key]
+    digest = hashlib.sha1(str(path).encode()).hexdigest()[:10]
+    module_name = f"stack_user_law_{path.stem}_{digest}"  # unique: never shadows a real module
+    module_spec = importlib.util.spec_from_file_location(module_name, path)
+    if module_spec is None or module_spec.loader is None:
+        raise InvalidArgument(f"controller {spec!r}: {target!r} is not a Python file; {_FORM}")
+    module = importlib.util.module_from_spec(module_spec)
+    sys.modules[module_name] = module  # dataclasses and pickling look the module up by name
+    try:
+        module_spec.loader.exec_module(module)
+    except Exception as exc:
+        del sys.modules[module_name]
+        raise _failure(spec, f"loading {target!r}", exc, path) from None
+    _loaded[key] = module
+    return module
+
+
+def _load_module(spec: str, target: str):
+    try:
+        return importlib.import_module(target)
+    except ModuleNotFoundError as exc:
+        if exc.name and (target == exc.name or target.startswith(exc.name + ".")):
+            raise InvalidArgument(
+                f"controller {spec!r}: no module named {target!r} (nor a file: a path ends in "
+                f".py); {_FORM}"
+            ) from None
+        raise _failure(spec, f"importing {target!r}", exc) from None
+    except Exception as exc:
+        raise _failure(spec, f"importing {target!r}", exc) from None
+
+
+def load_law_class(spec: str) -> type[Controller]:
+    """The Controller subclass that ``spec`` (``FILE.py:Class`` or ``module:Class``) names."""
+    target, _, class_name = spec.rpartition(":")
+    target, class_name = target.strip(), class_name.strip()
+    if not target or not class_name:
+        raise InvalidArgument(f"controller {spec!r} names no {'class' if target else 'file'}; "
+                              f"{_FORM}")
+    module = _load_file(spec, target) if _is_path(target) else _load_module(spec, target)
+    cls = getattr(module, class_name, None)
+    if cls is None:
+        found = sorted(
+            n for n, obj in vars(module).items()
+            if inspect.isclass(obj) and issubclass(obj, Controller) and obj.__module__ ==
+            module.__name__
+        )
+        listed = ", ".join(found) if found else "none"
+        raise InvalidArgument(
+            f"controller {spec!r}: {target!r} has no {class_name!r}; the controllers it "
+            f"defines: {listed}"
+        )
+    if not (inspect.isclass(cls) and issubclass(cls, Controller)):
+        kind = "a class" if inspect.isclass(cls) else f"a {type(cls).__name__}"
+        raise InvalidArgument(
+            f"controller {spec!r}: {class_name!r} is {kind}, not a subclass of "
+            "stack.controllers.Controller"
+        )
+    if inspect.isabstract(cls):
+        missing = ", ".join(sorted(cls.__abstractmethods__))
+        raise InvalidArgument(f"controller {spec!r}: {class_name} does not implement {missing}")
+    for attr, valid in (("command", COMMANDS), ("space", SPACES)):
+        if getattr(cls, attr) not in valid:
+            raise InvalidArgument(
+                f"controller {spec!r}: {class_name}.{attr} is {getattr(cls, attr)!r}; valid: "
+                f"{', '.join(valid)}"
+            )
+    return cls

@@ -1,0 +1,182 @@
+"""The registry of control laws: one row per law, and the one way to build a law by name.
+
+A row (:class:`LawSpec`) declares a law once: its class (which carries its name, command,
+space and gains), a one-line description, the command-line gain flags where they differ from
+the constructor's names, and whether it has a compiled kernel (:mod:`stack.controllers.kernels`)
+and a batched form (a ``compute_batch`` beside its Python body, :mod:`stack.batch`). Every list
+reads it: ``--controller`` and ``--list-controllers``, the sweep's gain names, the bench rows,
+the batched laws; a test holds the compiled kernels' names to it.
+
+A law a user brings (``path/to/my_law.py:MyLaw`` or ``package.module:MyLaw``) gets a row of its
+own when it is named (:func:`law`), so it is built and run like a registered one.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+from stack.controllers import kernels
+from stack.controllers.base import BACKENDS, Controller
+from stack.controllers.cascade import Backstepping
+from stack.controllers.joint import ComputedTorque, FeedForward, PDGravity, PIDGravity
+from stack.controllers.kinematic import KinematicOpenLoop, KinematicP, KinematicPI, ResolvedRate
+from stack.controllers.plugin import is_plugin, load_law_class
+from stack.controllers.task import (
+    OperationalSpace,
+    TaskFeedForward,
+    TaskPDGravity,
+    TaskPIDGravity,
+)
+from stack.errors import InvalidArgument, UnknownName
+
+GAIN_FLAGS = ("kp", "kd", "ki")  # the generic gain flags of the command line and the sweeps
+
+
+@dataclass(frozen=True)
+class LawSpec:
+    """One law of the registry (or a law a user brings: ``plugin`` is then its spec).
+
+    cls : the Controller subclass; its ``name`` is the registry name.
+    description : one line for ``--list-controllers``.
+    kernel : it has a compiled kernel in ``kernels/laws.cpp`` (tested against the extension).
+    flags : command-line gain flag → constructor gain where they differ (backstepping: kp → k1).
+    plugin : ``"path.py:Class"`` or ``"module:Class"`` for a law a user brought, else None.
+    """
+
+    cls: type[Controller]
+    description: str
+    kernel: bool = False
+    flags: dict = field(default_factory=dict)
+    plugin: str | None = None
+
+    @property
+    def name(self) -> str:
+        return self.plugin or self.cls.name
+
+    @property
+    def gains(self) -> tuple[str, ...]:
+        """The constructor's gain names, as :meth:`Controller.set_gains` takes them."""
+        return self.cls.gain_names
+
+    @property
+    def gain_flags(self) -> tuple[str, ...]:
+        """The command-line flags that set its gains (``kp``, ``kd``, ``ki``), in its order."""
+        inverse = {gain: flag for flag, gain in self.flags.items()}
+        return tuple(inverse.get(g, g) for g in self.gains)
+
+    @property
+    def batched(self) -> bool:
+        """Whether it has a batched form (``compute_batch``) for :mod:`stack.batch`."""
+        return callable(getattr(self.cls, "compute_batch", None))
+
+    def constructor_gains(self, **flags) -> dict:
+        """Gain flags (kp, kd, ki; None: the law's default) as constructor arguments.
+
+        A gain the law does not take is an error: nothing the user asked for is dropped.
+        """
+        given = {k: v for k, v in flags.items() if v is not None}
+        unused = [k for k in given if k not in self.gain_flags]
+        if unused:
+            takes = ", ".join(self.gain_flags) or "no gains"
+            raise InvalidArgument(
+                f"controller {self.name!r} takes {takes}; {', '.join(unused)} given"
+            )
+        return {self.flags.get(k, k): v for k, v in given.items()}
+
+
+def _rows(*specs: LawSpec) -> dict[str, LawSpec]:
+    return {spec.name: spec for spec in specs}
+
+
+LAWS: dict[str, LawSpec] = _rows(
+    LawSpec(KinematicOpenLoop, "joint velocity = reference velocity (E1)"),
+    LawSpec(KinematicP, "joint velocity with P feedback (E2)", kernel=True),
+    LawSpec(KinematicPI, "joint velocity with PI feedback (E3)", kernel=True),
+    LawSpec(FeedForward, "inverse dynamics of the joint reference, open loop (E5)"),
+    LawSpec(ComputedTorque, "joint-space computed torque (E6)", kernel=True),
+    LawSpec(PDGravity, "joint PD + gravity compensation", kernel=True),
+    LawSpec(PIDGravity, "joint PID + gravity compensation (E7)", kernel=True),
+    LawSpec(ResolvedRate, "task-space resolved-rate kinematic control (E4)", kernel=True),
+    LawSpec(
+        TaskFeedForward,
+        "task-space inverse dynamics of the reference, open loop (E9)",
+        kernel=True,
+    ),
+    LawSpec(
+        OperationalSpace,
+        "task-space computed torque / operational-space control (E10)",
+        kernel=True,
+    ),
+    LawSpec(TaskPDGravity, "task-space PD + gravity compensation (E11)", kernel=True),
+    LawSpec(TaskPIDGravity, "task-space PID + gravity compensation (E12)", kernel=True),
+    LawSpec(
+        Backstepping,
+        "cascade / backstepping on task position and joint velocity (E8)",
+        kernel=True,
+        flags={"kp": "k1", "kd": "k2"},
+    ),
+)
+
+
+def law(name: str) -> LawSpec:
+    """The row of law ``name``: a registered name, or a user's ``file.py:Class`` /
+    ``module:Class`` (loaded now). Raises UnknownName listing the registered laws."""
+    if name in LAWS:
+        return LAWS[name]
+    if is_plugin(name):
+        cls = load_law_class(name)
+        doc = (cls.__doc__ or "").strip().splitlines()
+        return LawSpec(cls, doc[0] if doc else f"{cls.__name__} (a user's law)", plugin=name)
+    raise UnknownName("controller", name, LAWS) from None
+
+
+def make_controller(
+    name: str | LawSpec,
+    robot,
+    task=None,
+    *,
+    kp=None,
+    kd=None,
+    ki=None,
+    backend: str = "auto",
+    **options,
+) -> Controller:
+    """Build law ``name`` for ``robot`` (and ``task`` for a task-space law) on ``backend``.
+
+    Gains are the generic flags (kp, kd, ki; None: the law's default), mapped to the law's
+    own names; ``options`` go to its constructor (None values left out). ``backend`` is
+    ``"auto"`` (the compiled kernel where one applies, else Python), ``"compiled"`` (the
+    kernel, or InvalidArgument saying why there is none) or ``"python"``.
+    """
+    spec = name if isinstance(name, LawSpec) else law(name)
+    if backend not in BACKENDS:
+        raise InvalidArgument(f"unknown backend {backend!r}; valid backends: {', '.join(BACKENDS)}")
+    kwargs = spec.constructor_gains(kp=kp, kd=kd, ki=ki)
+    kwargs.update({k: v for k, v in options.items() if v is not None})
+    cls = spec.cls
+    if cls.space == "task":
+        if task is None:
+            from stack.task_space import TaskSpace
+
+            task = TaskSpace(robot)
+        controller = cls(robot, task, **kwargs)
+    else:
+        controller = cls(robot, **kwargs)
+    if backend != "python":
+        reason = why_no_kernel(spec, controller)
+        if reason is None:
+            controller.kernel = kernels.build(controller, cls)
+        elif backend == "compiled":
+            raise InvalidArgument(f"no compiled kernel for {spec.name!r}: {reason}")
+    return controller
+
+
+def why_no_kernel(spec: LawSpec, controller: Controller) -> str | None:
+    """Why ``controller``, built from row ``spec``, cannot run a compiled kernel (None: it can)."""
+    if not spec.kernel:
+        kind = "a user's law" if spec.plugin else "a law"
+        return f"{spec.name!r} is {kind} without a compiled kernel (its Python body runs)"
+    return kernels.why_not(controller, spec.cls)
+
+
+__all__ = ["GAIN_FLAGS", "LAWS", "LawSpec", "law", "make_controller", "why_no_kernel"]

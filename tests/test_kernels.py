@@ -1,0 +1,365 @@
+"""The compiled kernels (kernels/laws.cpp) against the Python bodies, which are the reference,
+and how a backend is chosen (explicitly, by make_controller's ``backend``)."""
+
+import numpy as np
+import pinocchio as pin
+import pytest
+
+import stack
+from stack.controllers import LAWS, Reference, kernels, make_controller
+from stack.controllers.joint import PIDGravity
+from stack.errors import InvalidArgument
+from stack.presets import preset
+from stack.scenario import build, run
+from stack.task_space import RCOND, TaskSpace, damped_inverse_spd
+
+RTOL = 1e-10  # of max(1, |command|): the two bodies differ only in rounding (seen: ≤ 6e-14)
+KERNEL_LAWS = sorted(name for name, spec in LAWS.items() if spec.kernel)
+
+
+def test_the_kernels_are_the_registry_s(two_link, two_link_task):
+    assert kernels.EXTENSION is not None, kernels.UNAVAILABLE
+    # the extension's kernels are exactly the rows that declare one, with the same gains
+    assert set(kernels.EXTENSION.NAMES) == set(KERNEL_LAWS)
+    for name in KERNEL_LAWS:
+        assert kernels.EXTENSION.GAINS[name] == LAWS[name].gains, name
+    for name, spec in LAWS.items():
+        c = make_controller(name, two_link, two_link_task)  # backend "auto"
+        assert c.backend == ("compiled" if spec.kernel else "python"), name
+        # nothing is rebound: compute is the class's Python body; step runs the backend
+        assert "compute" not in vars(c) and "step" not in vars(c)
+        assert c.step == (c.kernel.compute if spec.kernel else c.compute)
+        p = make_controller(name, two_link, two_link_task, backend="python")
+        assert p.backend == "python" and p.kernel is None and p.step == p.compute
+
+
+def test_shared_helper_has_one_formulation(rng):
+    # damped_inverse_spd is written in both languages: the same numbers, damped or not
+    for n in (2, 3, 6):
+        A = rng.normal(size=(n, n))
+        spd = A @ A.T + 0.1 * np.eye(n)
+        w, V = np.linalg.eigh(spd)
+        w[0] = 1e-6 * w[-1]  # below rcond·w_max: damped
+        near_singular = (V * w) @ V.T
+        rank_one = np.outer(A[:, 0], A[:, 0])  # singular: a stretched arm's J Jᵀ
+        for M in (spd, near_singular, rank_one):
+            expected = damped_inverse_spd(M, RCOND)
+            got = kernels.EXTENSION.damped_inverse_spd(M, RCOND)
+            np.testing.assert_allclose(got, expected, rtol=1e-9, atol=1e-12 * np.abs(expected).max())
+
+
+@pytest.fixture(scope="module")
+def arms(three_link, tmp_path_factory):
+    continuous = tmp_path_factory.mktemp("urdf") / "two_link_continuous.urdf"
+    shipped = stack.catalogue.shipped_urdf_dir() / "two_link.urdf"
+    continuous.write_text(shipped.read_text().replace('type="revolute"', 'type="continuous"'))
+    return {
+        "two_link": stack.load_robot("two_link"),
+        "two_link_continuous": stack.load_robot(continuous),  # nq = 4 ≠ nv = 2
+        "three_link": three_link,
+        "ur5": stack.load_robot("ur5"),
+        "panda": stack.load_robot("panda"),
+    }
+
+
+CASES = [
+    ("two_link", None),
+    ("two_link_continuous", None),  # q as (cos, sin) pairs: difference() on SO(2)
+    ("three_link", "planar"),  # redundant: the null-space posture
+    ("ur5", "position"),
+    ("ur5", "pose"),
+    ("panda", "position"),  # redundant
+    ("panda", "pose"),  # redundant, SO(3) error
+]
+
+
+def _random_steps(robot, task, rng, n):
+    for _ in range(n):
+        q = pin.integrate(robot.model, robot.home, rng.normal(0.0, 0.3, robot.nv))
+        v = rng.normal(0.0, 1.0, robot.nv)
+        q_d = pin.integrate(robot.model, robot.home, rng.normal(0.0, 0.3, robot.nv))
+        x_d = task.x(q_d)
+        yield (
+            q,
+            v,
+            Reference(
+                q_d,
+                rng.normal(0.0, 1.0, robot.nv),
+                rng.normal(0.0, 1.0, robot.nv),
+                x_d,
+                rng.normal(0.0, 0.1, task.m),
+                rng.normal(0.0, 0.1, task.m),
+            ),
+        )
+
+
+def _spd(rng, n, scale):
+    A = rng.normal(size=(n, n))
+    return scale * (np.eye(n) + 0.1 * A @ A.T)
+
+
+@pytest.mark.parametrize("arm, kind", CASES)
+@pytest.mark.parametrize("name", KERNEL_LAWS)
+def test_compiled_equals_python_step_by_step(arms, arm, kind, name, rng):
+    robot = arms[arm]
+    task = TaskSpace(robot, kind)
+    fast = make_controller(name, robot, task, backend="compiled")
+    slow = make_controller(name, robot, task, backend="python")
+    assert fast.backend == "compiled" and slow.backend == "python"
+    for c in (fast, slow):
+        c.reset(2e-3)
+    for k, (q, v, ref) in enumerate(_random_steps(robot, task, rng, 12)):
+        if k == 4:  # matrix gains set after construction reach the kernel
+            gains = {g: _spd(np.random.default_rng(k), fast.gain_size(g), 3.0)
+                     for g in fast.gain_names}
+            for c in (fast, slow):
+                c.set_gains(**gains)
+        if k == 8:  # and so does a new period (the integral carries on: set it as it was)
+            for c in (fast, slow):
+                kept = {key: value.copy() for key, value in c.state.items()}
+                c.reset(5e-3)
+                if kept:
+                    c.integral.value = kept["integral"]
+        u_fast = fast.step(0.0, q, v, ref)
+        u_slow = slow.compute(0.0, q, v, ref)
+        assert u_fast.shape == u_slow.shape == (robot.nv,)
+        np.testing.assert_allclose(u_fast, u_slow, rtol=0, atol=RTOL * max(1, np.abs(u_slow).max()))
+        for key, value in slow.state.items():  # the integral, updated by both
+            np.testing.assert_allclose(fast.state[key], value, rtol=1e-12, atol=1e-15)
+    if name == "backstepping":
+        assert fast.last_lyapunov == pytest.approx(slow.last_lyapunov, rel=1e-10)
+
+
+@pytest.mark.parametrize("name", ["report-e3", "report-e6", "report-e7", "report-e8", "report-e12"])
+def test_closed_loop_runs_are_the_same(name):
+    scenario = preset(name).replace(duration=2.0)
+    log_fast, setup = run(scenario.replace(backend="compiled"))
+    assert setup.controller.backend == "compiled"
+    assert setup.settings["backend"] == "compiled"
+    log_slow, setup_slow = run(scenario.replace(backend="python"))
+    assert setup_slow.controller.backend == setup_slow.settings["backend"] == "python"
+    scale = max(1.0, np.abs(log_slow.q).max())
+    np.testing.assert_allclose(log_fast.q, log_slow.q, rtol=0, atol=1e-9 * scale)
+    if log_slow.tau is not None:
+        np.testing.assert_allclose(
+            log_fast.tau, log_slow.tau, rtol=0, atol=1e-9 * max(1, np.abs(log_slow.tau).max())
+        )
+
+
+@pytest.mark.parametrize("backend", ["compiled", "python"])
+def test_gains_set_later_are_shaped_and_reach_the_kernel(two_link, backend):
+    c = make_controller("pd-gravity", two_link, backend=backend)
+    c.reset(1e-3)
+    c.set_gains(kp=10.0, kd=[2.0, 3.0])  # a scalar and a vector, as at construction
+    np.testing.assert_array_equal(c.kp, 10.0 * np.eye(2))
+    q, v = two_link.home, np.array([0.5, -1.0])
+    ref = Reference(two_link.home + 0.1, np.zeros(2), np.zeros(2))
+    tau = c.step(0.0, q, v, ref)
+    expected = 10.0 * 0.1 + np.array([2.0, 3.0]) * (0.0 - v) + two_link.gravity(q)
+    np.testing.assert_allclose(tau, expected, rtol=1e-13)
+    with pytest.raises(InvalidArgument, match=r"gain kd has 3 values, expected 1 or 2"):
+        c.set_gains(kd=[1.0, 2.0, 3.0])
+    with pytest.raises(InvalidArgument, match="gain kp must be positive"):
+        c.set_gains(kp=-1.0)
+    with pytest.raises(InvalidArgument, match="PDGravity takes kp, kd; ki given"):
+        c.set_gains(ki=1.0)
+    np.testing.assert_allclose(c.step(0.0, q, v, ref), expected, rtol=1e-13)  # unchanged
+    c.set_gains(kp=-1.0, any_sign=True)  # the stability analysis probes unstable gains so
+    np.testing.assert_allclose(
+        c.step(0.0, q, np.zeros(2), ref), -0.1 + two_link.gravity(q), rtol=1e-13
+    )
+
+
+def test_integral_is_shared_with_the_python_state(two_link):
+    c = make_controller("pid-gravity", two_link, ki=2.0, backend="compiled")
+    c.reset(0.01)
+    holder = c.integral.value
+    c.integral.value = [0.3, -0.7]  # set in place: the C++ body sees it
+    assert c.integral.value is holder
+    q, ref = two_link.home, Reference(two_link.home + 0.1, np.zeros(2), np.zeros(2))
+    tau = c.step(0.0, q, np.zeros(2), ref)
+    np.testing.assert_allclose(c.state["integral"], [0.3 + 0.001, -0.7 + 0.001], rtol=1e-14)
+    g = two_link.gravity(q)
+    np.testing.assert_allclose(tau, 4 * 0.1 + 2.0 * c.state["integral"] + g, rtol=1e-13)
+    c.reset(0.01)
+    assert c.integral.value is holder and not holder.any()
+
+
+def test_inputs_other_than_float_arrays_are_converted(two_link):
+    c = make_controller("computed-torque", two_link, backend="compiled")
+    c.reset(1e-3)
+    q, v = np.array([0.2, 0.4]), np.array([0.1, -0.3])
+    ref = Reference(np.array([0.3, 0.1]), np.zeros(2), np.array([1.0, 2.0]))
+    expected = c.step(0.0, q, v, ref)
+    strided = np.zeros((2, 2))
+    strided[:, 0] = q
+    as_lists = Reference([0.3, 0.1], [0, 0], [1, 2])
+    np.testing.assert_array_equal(c.step(0.0, list(q), v.tolist(), as_lists), expected)
+    np.testing.assert_array_equal(c.step(0.0, strided[:, 0], v, ref), expected)
+
+
+def test_bad_inputs_raise_one_clear_error(two_link, two_link_task):
+    c = make_controller("operational-space", two_link, two_link_task, backend="compiled")
+    q, v = two_link.home, np.zeros(2)
+    with pytest.raises(InvalidArgument, match="q must have 2 entries, got 3"):
+        c.step(0.0, np.zeros(3), v, Reference(x=np.zeros(2), dx=np.zeros(2), ddx=np.zeros(2)))
+    with pytest.raises(InvalidArgument, match=r"ref\.x is None"):
+        c.step(0.0, q, v, Reference(dx=np.zeros(2), ddx=np.zeros(2)))
+    with pytest.raises(InvalidArgument, match=r"ref\.ddx must have 2 entries, got 6"):
+        c.step(0.0, q, v, Reference(x=np.zeros(2), dx=np.zeros(2), ddx=np.zeros(6)))
+    with pytest.raises(InvalidArgument, match="ref has no field x; pass a Reference"):
+        c.step(0.0, q, v, (1, 2))
+    with pytest.raises(InvalidArgument, match="law operational-space has no gain ki; its gains: "
+                                              "kp, kd"):
+        c.kernel.set_gain("ki", np.eye(2))
+
+
+def test_backend_compiled_says_why_it_cannot(two_link):
+    with pytest.raises(InvalidArgument, match="anti-windup 'clamp' runs only in the Python body"):
+        make_controller("pid-gravity", two_link, anti_windup="clamp", backend="compiled")
+    with pytest.raises(InvalidArgument, match="'feed-forward' is a law without a compiled kernel"):
+        make_controller("feed-forward", two_link, backend="compiled")
+    with pytest.raises(InvalidArgument, match="unknown backend 'fast'; valid backends: auto, "
+                                              "compiled, python"):
+        make_controller("computed-torque", two_link, backend="fast")
+    # auto: anti-windup runs the Python body, which has it
+    assert make_controller("pid-gravity", two_link, anti_windup="clamp").backend == "python"
+
+
+def test_a_different_pinocchio_or_the_switch_means_python(monkeypatch):
+    monkeypatch.setattr(kernels.pin, "__version__", "0.0.1")
+    extension, why = kernels._load()
+    assert extension is None
+    assert "built for Pinocchio" in why and "0.0.1 is running" in why
+    assert f"pip install pin=={kernels.EXTENSION.PINOCCHIO_VERSION}" in why
+    assert "--no-build-isolation" in why
+    monkeypatch.undo()
+    monkeypatch.setenv("STACK_PURE_PYTHON", "1")
+    assert kernels._load() == (None, "STACK_PURE_PYTHON is set")
+    monkeypatch.delenv("STACK_PURE_PYTHON")
+    assert kernels._load()[0] is kernels.EXTENSION
+
+
+def test_without_the_extension_auto_runs_python_and_compiled_says_why(two_link, monkeypatch):
+    monkeypatch.setattr(kernels, "EXTENSION", None)
+    monkeypatch.setattr(kernels, "UNAVAILABLE", "the compiled kernels are not built (test)")
+    c = make_controller("computed-torque", two_link)
+    assert c.backend == "python" and c.kernel is None
+    with pytest.raises(InvalidArgument, match="not built"):
+        make_controller("computed-torque", two_link, backend="compiled")
+    log, setup = run(preset("report-e6").replace(duration=0.5))
+    assert setup.settings["backend"] == "python"
+    assert "not built" in setup.settings["backend_note"]
+
+
+def test_stability_probe_restores_the_shared_integral():
+    # the sweep's linearisation probes the controller and restores its state; the kernel
+    # must then compute with the restored integral and period, as the Python body does
+    from stack.sweep.stability import linearise
+
+    setup = build(preset("report-e7").replace(duration=2.0))
+    c = setup.controller
+    assert c.backend == "compiled"
+    c.reset(0.01)
+    c.integral.value = [0.5, -0.25]
+    linearise(setup, samples=2)
+    np.testing.assert_array_equal(c.state["integral"], [0.5, -0.25])
+    assert c.dt == 0.01
+    twin = make_controller("pid-gravity", setup.robot, kp=c.kp, ki=c.ki, kd=c.kd,
+                           backend="python")
+    twin.reset(0.01)
+    twin.integral.value = [0.5, -0.25]
+    ref = setup.reference.at(3)
+    np.testing.assert_allclose(
+        c.step(0.03, setup.q0, np.zeros(2), ref),
+        twin.step(0.03, setup.q0, np.zeros(2), ref),
+        rtol=1e-12,
+    )
+
+
+def test_subclasses_and_other_task_spaces_run_their_python_body(two_link, two_link_task):
+    class Mine(PIDGravity):
+        def compute(self, t, q, v, ref):
+            return np.full(2, 123.0)
+
+    c = Mine(two_link)  # built directly: a plain Python controller
+    assert c.backend == "python" and c.kernel is None
+    assert c.step(0.0, two_link.home, np.zeros(2), Reference(two_link.home)) == pytest.approx(
+        [123.0, 123.0]
+    )
+    with pytest.raises(InvalidArgument, match="Mine subclasses 'pid-gravity'"):
+        kernels.build(c, PIDGravity)
+
+    class MyTask(TaskSpace):
+        pass
+
+    assert make_controller("task-pd-gravity", two_link, MyTask(two_link)).backend == "python"
+    with pytest.raises(InvalidArgument, match="the task is a MyTask, not a TaskSpace"):
+        make_controller("task-pd-gravity", two_link, MyTask(two_link), backend="compiled")
+
+
+def test_a_python_controller_copies_and_pickles(two_link):
+    import copy
+    import pickle
+
+    c = make_controller("computed-torque", two_link, kp=9.0, kd=6.0, backend="python")
+    c.reset(1e-3)
+    q, v = np.array([0.2, 0.4]), np.array([0.1, -0.3])
+    ref = Reference(np.array([0.3, 0.1]), np.zeros(2), np.array([1.0, 2.0]))
+    tau = c.step(0.0, q, v, ref)
+    for other in (copy.copy(c), copy.deepcopy(c), pickle.loads(pickle.dumps(c))):
+        np.testing.assert_allclose(other.step(0.0, q, v, ref), tau, rtol=1e-14)
+
+
+def test_inputs_the_python_body_takes_the_kernel_takes(two_link, two_link_task):
+    from types import SimpleNamespace
+
+    c = make_controller("kinematic-p", two_link, backend="compiled")
+    ref = Reference(two_link.home + 0.1, np.array([0.5, 0.0]))
+    np.testing.assert_allclose(c.step(0.0, two_link.home, None, ref), [0.9, 0.4], rtol=1e-14)
+    plain = SimpleNamespace(q=ref.q, v=ref.v)  # any object with the fields
+    np.testing.assert_allclose(c.step(0.0, two_link.home, None, plain), [0.9, 0.4])
+    np.testing.assert_allclose(c.compute(0.0, two_link.home, None, plain), [0.9, 0.4])
+
+
+def test_reentering_the_kernel_while_reading_inputs_is_refused(two_link):
+    c = make_controller("computed-torque", two_link, backend="compiled")
+    zero = np.zeros(2)
+
+    class Sneaky:
+        def __array__(self, dtype=None, copy=None):
+            c.step(0.0, zero, zero, Reference(zero, zero, zero))
+            return np.zeros(2)
+
+    with pytest.raises(InvalidArgument, match="re-entered"):
+        c.step(0.0, Sneaky(), zero, Reference(zero, zero, zero))
+    np.testing.assert_allclose(  # and the kernel is usable afterwards
+        c.step(0.0, zero, zero, Reference(zero, zero, zero)), two_link.gravity(zero)
+    )
+
+
+@pytest.mark.parametrize("name", ["report-e7", "report-e8", "report-e12"])
+def test_linearisation_is_the_same_on_either_backend(name):
+    from stack.sweep.stability import linearise
+
+    scenario = preset(name).replace(duration=2.0)
+    setup = build(scenario)
+    assert setup.controller.backend == "compiled"
+    fast = linearise(setup, samples=3)
+    slow = linearise(build(scenario.replace(backend="python")), samples=3)
+    for A_fast, A_slow in zip(fast.jacobians, slow.jacobians, strict=True):
+        np.testing.assert_allclose(A_fast, A_slow, rtol=0, atol=1e-6 * max(1, np.abs(A_slow).max()))
+
+
+def test_stability_probe_restores_the_kernel_s_lyapunov():
+    from stack.sweep.stability import linearise
+
+    setup = build(preset("report-e8").replace(duration=2.0))
+    c = setup.controller
+    assert c.backend == "compiled"
+    c.reset(0.01)
+    c.step(0.0, setup.q0, np.zeros(2), setup.reference.at(0))
+    before = c.last_lyapunov
+    assert before > 1.0
+    linearise(setup, samples=2)
+    assert c.last_lyapunov == before
