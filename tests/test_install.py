@@ -1,0 +1,112 @@
+"""The install without a working C++ compiler: it succeeds, says the kernels were not built,
+and every law then runs its Python body with the same results.
+
+The package is built as a wheel with CXX set to a compiler that cannot run (``/bin/false``)
+and one that does not exist, installed into a folder of its own and run from there: the main
+job's log equals this checkout's (compiled) run. The build runs without isolation (its one
+build requirement, scikit-build-core, is in the test extra), so no download is needed.
+"""
+
+import os
+import subprocess
+import sys
+import zipfile
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+ROOT = Path(__file__).resolve().parents[1]
+
+
+def _build_wheel(tmp: Path, cxx: str) -> tuple[Path, str]:
+    env = dict(os.environ, CXX=cxx)
+    result = subprocess.run(
+        [sys.executable, "-m", "pip", "wheel", str(ROOT), "--no-deps", "--no-build-isolation",
+         "-v", "-w", str(tmp / "wheel"), "-C", f"build-dir={tmp / 'build'}"],
+        capture_output=True, text=True, env=env, timeout=600,
+    )
+    assert result.returncode == 0, result.stdout[-3000:] + result.stderr[-3000:]
+    wheels = list((tmp / "wheel").glob("pin_urdf_stack-*.whl"))
+    assert len(wheels) == 1
+    return wheels[0], result.stdout + result.stderr
+
+
+@pytest.fixture(scope="module")
+def no_compiler_site(tmp_path_factory):
+    tmp = tmp_path_factory.mktemp("nocxx")
+    wheel, output = _build_wheel(tmp, "/bin/false")  # a compiler that cannot run
+    site = tmp / "site"
+    subprocess.run([sys.executable, "-m", "pip", "install", "--no-deps", "--target", str(site),
+                    str(wheel)], check=True, capture_output=True, timeout=300)
+    return wheel, output, site
+
+
+# runs a script or code with this checkout's editable install out of the way: its redirecting
+# import finder removed and the installed copy first on the path
+_ISOLATE = (
+    "import runpy, sys; "
+    "sys.meta_path[:] = [f for f in sys.meta_path if not type(f).__module__.startswith("
+    "'_editable_skbc_')]; "
+    "sys.path.insert(0, sys.argv.pop(1)); "
+    "[sys.modules.pop(m) for m in list(sys.modules) if m == 'stack' or m.startswith('stack.')]; "
+)
+
+
+def _run_from(site: Path, *args: str) -> subprocess.CompletedProcess:
+    env = dict(os.environ)
+    env.pop("STACK_PURE_PYTHON", None)
+    if args[0] == "-c":
+        launcher = _ISOLATE + "exec(sys.argv.pop(1))"
+    else:
+        launcher = _ISOLATE + "sys.argv.pop(0); runpy.run_path(sys.argv[0], run_name='__main__')"
+    return subprocess.run([sys.executable, "-c", launcher, str(site), *args[args[0] == "-c":]],
+                          capture_output=True, text=True, env=env, cwd=site.parent, timeout=300)
+
+
+def test_the_wheel_builds_without_a_compiler_and_says_so(no_compiler_site):
+    wheel, output, _ = no_compiler_site
+    lines = [line for line in output.splitlines() if "kernels were not built" in line
+             or "compiled control-law" in line]
+    assert lines, output[-2000:]
+    assert "no working C++ compiler" in output
+    names = zipfile.ZipFile(wheel).namelist()
+    assert "stack/controllers/kernels/__init__.py" in names
+    assert "stack/controllers/registry.py" in names
+    assert "stack/urdf/two_link.urdf" in names  # the shipped arms are still installed
+    assert not [n for n in names if n.endswith(".so")]
+
+
+def test_a_missing_compiler_is_the_same(tmp_path):
+    wheel, output = _build_wheel(tmp_path, "/nonexistent/g++")
+    assert "no working C++ compiler" in output
+    assert not [n for n in zipfile.ZipFile(wheel).namelist() if n.endswith(".so")]
+
+
+def test_without_the_kernels_every_law_runs_python_with_the_same_results(no_compiler_site,
+                                                                          tmp_path):
+    _, _, site = no_compiler_site
+    probe = _run_from(site, "-c", (
+        "import stack, stack.controllers.kernels as k; from stack.controllers import LAWS, "
+        "make_controller; r = stack.load_robot('two_link'); "
+        "print(stack.__file__); print(k.EXTENSION, k.UNAVAILABLE); "
+        "print(sorted({make_controller(n, r).backend for n in LAWS}))"))
+    assert probe.returncode == 0, probe.stderr
+    where, extension, backends = probe.stdout.splitlines()
+    assert where.startswith(str(site))  # the installed copy, not this checkout
+    assert extension.startswith("None the compiled kernels are not built")
+    assert backends == "['python']"
+
+    out = tmp_path / "run"
+    result = _run_from(site, str(ROOT / "scripts" / "track.py"), "--space", "task", "--no-plot",
+                       "--out", str(out))
+    assert result.returncode == 0, result.stderr
+    assert "[python: the compiled kernels are not built" in result.stdout.splitlines()[0]
+
+    from stack.scenario import Scenario, run
+
+    log, setup = run(Scenario())  # this checkout, its compiled kernel
+    assert setup.controller.backend == "compiled"
+    python_log = np.load(out / "log.npz")
+    np.testing.assert_allclose(python_log["q"], log.q, rtol=0, atol=1e-9)
+    np.testing.assert_allclose(python_log["tau"], log.tau, rtol=0, atol=1e-9)

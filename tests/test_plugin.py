@@ -1,0 +1,172 @@
+"""A law a user brings (--controller FILE.py:Class or module:Class): the README's example run
+through track.py and sweep.py, equal to the same law run from Python, and every mistake in
+naming one answered by one line and exit status 2."""
+
+import csv
+import importlib.util
+import re
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from stack.cli import main as track_main
+from stack.controllers import Controller, make_controller
+from stack.controllers.registry import law
+from stack.errors import InvalidArgument
+from stack.scenario import Scenario, build, run
+from stack.sim import simulate
+
+ROOT = Path(__file__).resolve().parents[1]
+RUN = ("--space", "joint", "--duration", "3", "--no-plot", "--quiet")
+
+
+def readme_law() -> str:
+    """The example law file of the README's "Bring your own law"."""
+    text = (ROOT / "README.md").read_text()
+    blocks = re.findall(r"```python\n(# my_law\.py.*?)```", text, flags=re.S)
+    assert len(blocks) == 1, "the README shows one my_law.py"
+    code = blocks[0]
+    assert len(code.strip().splitlines()) <= 15
+    return code
+
+
+@pytest.fixture(scope="module")
+def law_file(tmp_path_factory):
+    path = tmp_path_factory.mktemp("laws") / "my_law.py"
+    path.write_text(readme_law())
+    return path
+
+
+def _import(path: Path):
+    spec = importlib.util.spec_from_file_location("readme_my_law", path)
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    return module
+
+
+def test_the_readme_law_runs_through_track_py(law_file, tmp_path):
+    out = tmp_path / "run"
+    result = subprocess.run(
+        [sys.executable, str(ROOT / "scripts" / "track.py"), *RUN[:-1], "--controller",
+         f"{law_file}:JointPD", "--kp", "100", "--kd", "20", "--out", str(out)],
+        capture_output=True, text=True, timeout=120,
+    )
+    assert result.returncode == 0, result.stderr
+    header = result.stdout.splitlines()[0]
+    assert f"JointPD('two_link', kp=100, kd=20) [python] · your law from {law_file}:JointPD" in (
+        header)
+    logged = np.load(out / "log.npz")
+
+    # the same law from Python: the class imported by hand, simulated on the same setup
+    JointPD = _import(law_file).JointPD
+    setup = build(Scenario(space="joint", duration=3.0, controller="pd-gravity", kp=100, kd=20))
+    mine = JointPD(setup.robot, kp=100.0, kd=20.0)
+    log = simulate(mine, setup.plant, setup.reference, setup.t, setup.q0, setup.v0,
+                   integrator="rk4")
+    np.testing.assert_array_equal(logged["q"], log.q)
+    np.testing.assert_array_equal(logged["tau"], log.tau)
+    # and it is the built-in PD + gravity, written the same way
+    builtin, _ = run(Scenario(space="joint", duration=3.0, controller="pd-gravity", kp=100,
+                              kd=20))
+    np.testing.assert_allclose(log.q, builtin.q, rtol=0, atol=1e-12)
+
+    import json
+    summary = json.loads((out / "summary.json").read_text())
+    source = summary["settings"]["controller_source"]
+    assert source["file"] == str(law_file) and len(source["sha256"]) == 64
+    assert summary["settings"]["controller"] == f"{law_file}:JointPD"
+    assert summary["settings"]["backend"] == "python"
+
+
+def test_the_readme_law_runs_through_sweep_py(law_file, tmp_path):
+    out = tmp_path / "sweep"
+    result = subprocess.run(
+        [sys.executable, str(ROOT / "scripts" / "sweep.py"), *RUN, "--controller",
+         f"{law_file}:JointPD", "--kd", "20", "--grid", "kp=50:150:3", "--workers", "2",
+         "--stability-samples", "1", "--out", str(out)],
+        capture_output=True, text=True, timeout=300,
+    )
+    assert result.returncode == 0, result.stderr
+    with (out / "results.csv").open(newline="") as fh:
+        rows = list(csv.DictReader(fh))
+    assert [float(r["kp"]) for r in rows] == [50.0, 100.0, 150.0]
+    for row in rows:
+        log, _ = run(Scenario(space="joint", duration=3.0, controller=f"{law_file}:JointPD",
+                              kp=float(row["kp"]), kd=20.0))
+        assert float(row["joint_rms"]) == pytest.approx(log.metrics()["joint"]["rms"], rel=1e-12)
+        assert row["linear_stable"] == "True" and not row["error"]
+
+
+def test_a_module_path_works_too(law_file, tmp_path, monkeypatch):
+    package = tmp_path / "mylaws"
+    package.mkdir()
+    (package / "__init__.py").write_text("")
+    (package / "pd.py").write_text(law_file.read_text())
+    monkeypatch.syspath_prepend(str(tmp_path))
+    spec = law("mylaws.pd:JointPD")
+    assert spec.plugin == "mylaws.pd:JointPD" and spec.gain_flags == ("kp", "kd")
+    assert not spec.kernel and not spec.batched
+    log, setup = run(Scenario(space="joint", duration=1.0, controller="mylaws.pd:JointPD"))
+    assert setup.controller.backend == "python"
+    assert repr(setup.controller) == "JointPD('two_link', kp=50, kd=10)"
+
+
+def test_a_user_law_has_no_kernel_to_ask_for(law_file, two_link):
+    with pytest.raises(InvalidArgument, match="is a user's law without a compiled kernel"):
+        make_controller(f"{law_file}:JointPD", two_link, backend="compiled")
+    with pytest.raises(InvalidArgument, match="takes kp, kd; ki given"):
+        make_controller(f"{law_file}:JointPD", two_link, ki=1.0)
+
+
+BAD_LAWS = {
+    "syntax.py": "def broken(:\n",
+    "raises.py": "import numpy\nraise RuntimeError('no licence')\n",
+    "plain.py": "class NotALaw:\n    pass\n\ndef function():\n    pass\n",
+    "abstract.py": (
+        "from stack.controllers import Controller\n\n"
+        "class Half(Controller):\n    gain_names = ()\n"
+    ),
+    "badspace.py": (
+        "from stack.controllers import Controller\n\n"
+        "class Odd(Controller):\n    space = 'cartesian'\n\n"
+        "    def compute(self, t, q, v, ref):\n        return q\n"
+    ),
+}
+
+
+@pytest.mark.parametrize(
+    "spec, words",
+    [
+        ("{dir}/missing.py:Law", "file '{dir}/missing.py' does not exist"),
+        ("{dir}:Law", "is a folder"),
+        ("{dir}/syntax.py:Law", "loading '{dir}/syntax.py' failed: SyntaxError"),
+        ("{dir}/raises.py:Law", "RuntimeError: no licence (line 2)"),
+        ("{dir}/plain.py:Missing", "has no 'Missing'; the controllers it defines: none"),
+        ("{dir}/plain.py:NotALaw", "'NotALaw' is a class, not a subclass of"),
+        ("{dir}/plain.py:function", "'function' is a function, not a subclass of"),
+        ("{dir}/abstract.py:Half", "Half does not implement compute"),
+        ("{dir}/badspace.py:Odd", "Odd.space is 'cartesian'; valid: joint, task"),
+        ("{dir}/plain.py:", "names no class"),
+        ("no_such_module_xyz:Law", "no module named 'no_such_module_xyz'"),
+        ("stack.robot:Robot", "'Robot' is a class, not a subclass of"),
+    ],
+)
+def test_naming_a_law_wrongly_is_one_line_and_exit_2(spec, words, tmp_path, capsys):
+    for name, code in BAD_LAWS.items():
+        (tmp_path / name).write_text(code)
+    spec, words = spec.format(dir=tmp_path), words.format(dir=tmp_path)
+    assert track_main([*RUN, "--controller", spec, "--out", str(tmp_path / "o")]) == 2
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and err.startswith("track.py: error: controller "), err
+    assert words in err, err
+    assert "Traceback" not in err
+    assert not (tmp_path / "o").exists()
+
+
+def test_the_interface_a_law_implements():
+    # what the README's example relies on, held here so that a change to it is seen
+    assert Controller.__abstractmethods__ == frozenset({"compute"})
+    assert {"set_gains", "reset", "step", "backend", "state", "gains"} <= set(dir(Controller))
