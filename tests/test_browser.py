@@ -27,7 +27,10 @@ import pinocchio as pin
 import pytest
 
 import stack
-from stack.viz import meshcat_view as mv
+from stack.viz.arm_view import ArmView
+from stack.viz.frames import animation_frames
+from stack.viz.html_page import write_html
+from stack.viz.server import _pid_alive, listening_sockets, start_server
 
 CHROMIUM = "/usr/bin/chromium"
 CHROMIUM_ARGS = [
@@ -150,10 +153,6 @@ def changed_pixels(a: np.ndarray, b: np.ndarray) -> int:
     return int(np.count_nonzero(np.abs(a - b).max(axis=2) > 16))
 
 
-def pid_alive(pid: int) -> bool:
-    return mv._pid_alive(pid)
-
-
 def processes_mentioning(text: str) -> list[int]:
     found = []
     for entry in os.listdir("/proc"):
@@ -163,7 +162,7 @@ def processes_mentioning(text: str) -> list[int]:
             cmdline = Path(f"/proc/{entry}/cmdline").read_bytes()
         except OSError:
             continue
-        if text.encode() in cmdline and pid_alive(int(entry)):
+        if text.encode() in cmdline and _pid_alive(int(entry)):
             found.append(int(entry))
     return found
 
@@ -206,9 +205,9 @@ def browser():
 @pytest.fixture(scope="module")
 def live(browser, two_link):
     """The two_link arm on a live server, with a page connected to it."""
-    server = mv.start_server()
+    server = start_server()
     try:
-        view = mv.ArmView(two_link, server)
+        view = ArmView(two_link, server)
         page = browser.new_page()
         page.goto(server.web_url)
         page.wait_for_function(
@@ -296,7 +295,7 @@ def test_live_animation_replays_to_the_last_configuration(live, two_link):
     )
     errs = matrix_errors(page, two_link, q[-1])
     assert max(errs.values()) < TOL, errs
-    times, qs = mv.animation_frames(two_link, t, q, fps)
+    times, qs = animation_frames(two_link, t, q, fps)
     k = 13
     page.evaluate(f"() => viewer.animator.seek({k / fps!r})")
     errs = matrix_errors(page, two_link, qs[k])
@@ -327,7 +326,7 @@ def open_html(browser, path: Path):
 def test_html_replays_offline_and_ends_on_the_last_configuration(browser, two_link, tmp_path):
     t = np.linspace(0.0, 0.8, 161)
     q = np.column_stack([0.1 + 2.0 * t, 0.3 - 1.5 * t**2])
-    path = mv.write_html(two_link, t, q, tmp_path / "run.html", fps=30)
+    path = write_html(two_link, t, q, tmp_path / "run.html", fps=30)
     page, requests, console = open_html(browser, path)
     try:
         nodes = wait_for_geometry(page, two_link)
@@ -340,7 +339,7 @@ def test_html_replays_offline_and_ends_on_the_last_configuration(browser, two_li
         errs = matrix_errors(page, two_link, q[-1])
         assert max(errs.values()) < TOL, errs
         # seeking (the page's time scrubber) shows the recorded frames
-        times, qs = mv.animation_frames(two_link, t, q, 30)
+        times, qs = animation_frames(two_link, t, q, 30)
         page.evaluate("() => viewer.animator.seek(10 / 30)")
         errs = matrix_errors(page, two_link, qs[10])
         assert max(errs.values()) < TOL, errs
@@ -358,7 +357,7 @@ def test_html_of_a_meshed_arm_shows_its_meshes(browser, tmp_path):
     robot = ur5()
     t = np.linspace(0.0, 0.5, 51)
     q = np.outer(t, np.array([1.0, -1.5, 2.0, -1.0, 1.2, 0.8]))
-    path = mv.write_html(robot, t, q, tmp_path / "ur5.html", fps=20)
+    path = write_html(robot, t, q, tmp_path / "ur5.html", fps=20)
     page, requests, _ = open_html(browser, path)
     try:
         nodes = wait_for_geometry(page, robot, min_vertices=100)
@@ -380,7 +379,7 @@ def test_html_of_a_meshed_arm_shows_its_meshes(browser, tmp_path):
 def test_stopping_the_live_server_leaves_nothing(live):
     server, _, _ = live
     pid, ports = server.pid, {server.web_port, server.zmq_port}
-    assert pid_alive(pid)
+    assert _pid_alive(pid)
     server.stop()
-    assert not pid_alive(pid)
-    assert not ports & {port for _, port in mv.listening_sockets()}
+    assert not _pid_alive(pid)
+    assert not ports & {port for _, port in listening_sockets()}

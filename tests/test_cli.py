@@ -239,7 +239,7 @@ def test_html_replay_is_self_contained(tmp_path):
     assert result.returncode == 0, result.stderr
     text = html.read_text()
     assert len(text) > 100_000 and "<script" in text
-    from stack.viz.meshcat_view import remote_urls
+    from stack.viz.html_page import remote_urls
 
     assert remote_urls(text) == []
 

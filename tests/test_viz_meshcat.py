@@ -1,4 +1,4 @@
-"""stack.viz.meshcat_view without a browser: the loopback-only server, its clean-up, the offline
+"""stack.viz without a browser: the loopback-only server, its clean-up, the offline
 HTML (no remote URL, every geometry embedded), the animation frames and real-time playback."""
 
 from __future__ import annotations
@@ -23,7 +23,11 @@ import pytest
 import umsgpack
 
 import stack
-from stack.viz import meshcat_view as mv
+from stack.viz.arm_view import ArmView
+from stack.viz.frames import animation_frames
+from stack.viz.html_page import OfflineWindow, remote_urls, write_html
+from stack.viz.server import _pid_alive, listening_sockets, start_server
+from stack.viz.window import close_viewer, connect
 
 FETCH = r'fetch\("data:application/octet-binary;base64,([^"]+)"\)'
 REPO = Path(__file__).resolve().parents[1]
@@ -40,7 +44,7 @@ def wait_until(predicate, timeout: float, period: float = 0.05) -> bool:
 
 
 def listening_ports() -> set[int]:
-    return {port for _, port in mv.listening_sockets()}
+    return {port for _, port in listening_sockets()}
 
 
 def free_port() -> int:
@@ -76,11 +80,38 @@ def placements(robot, q) -> dict[str, np.ndarray]:
     }
 
 
+def offline_view(robot) -> tuple[ArmView, OfflineWindow]:
+    """An ArmView whose scene stays in memory (no server)."""
+    import meshcat  # imported by stack.viz already, with its deprecation warning silenced
+
+    window = OfflineWindow()
+    return ArmView(robot, meshcat.Visualizer(window=window)), window
+
+
 @pytest.fixture(scope="module")
 def server():
-    srv = mv.start_server()
+    srv = start_server()
     yield srv
     srv.stop()
+
+
+# ----------------------------------------------------------------- the package
+def test_package_names_are_lazy_and_each_comes_from_its_module():
+    code = textwrap.dedent(
+        """
+        import sys
+        import stack.viz as viz
+        assert not {"meshcat", "zmq", "umsgpack"} & set(sys.modules), "import stack.viz is heavy"
+        for name in viz.__all__:
+            obj = getattr(viz, name)
+            assert obj is getattr(sys.modules[viz._LAZY[name]], name), name
+        print(len(viz.__all__))
+        """
+    )
+    env = dict(os.environ, PYTHONPATH=str(REPO) + os.pathsep + os.environ.get("PYTHONPATH", ""))
+    result = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, env=env)
+    assert result.returncode == 0, result.stderr
+    assert result.stdout.split() == ["12"]
 
 
 # ----------------------------------------------------------------- the server
@@ -93,7 +124,7 @@ def test_server_listens_on_loopback_only(server):
         [("127.0.0.1", server.web_port), ("127.0.0.1", server.zmq_port)]
     )
     # no other process or address family listens on those ports for it (no 0.0.0.0, no ::)
-    others = [(h, p) for h, p in mv.listening_sockets() if p in (server.web_port, server.zmq_port)]
+    others = [(h, p) for h, p in listening_sockets() if p in (server.web_port, server.zmq_port)]
     assert others == server.listening()
     # reachable on 127.0.0.1 and serves meshcat's page …
     with urllib.request.urlopen(server.web_url, timeout=5) as reply:
@@ -112,7 +143,7 @@ def test_busy_port_moves_to_the_next_and_reports_it():
         web_blocker.listen()
         zmq_blocker.bind(("127.0.0.1", zport))
         zmq_blocker.listen()
-        with mv.start_server(port=port, zmq_port=zport) as srv:
+        with start_server(port=port, zmq_port=zport) as srv:
             assert srv.web_port > port and srv.zmq_port > zport
             assert ("127.0.0.1", srv.web_port) in srv.listening()
             with urllib.request.urlopen(srv.web_url, timeout=5) as reply:
@@ -121,11 +152,11 @@ def test_busy_port_moves_to_the_next_and_reports_it():
 
 
 def test_stop_leaves_no_process_and_no_port():
-    srv = mv.start_server()
+    srv = start_server()
     pid, ports = srv.pid, {srv.web_port, srv.zmq_port}
-    assert mv._pid_alive(pid) and ports <= listening_ports()
+    assert _pid_alive(pid) and ports <= listening_ports()
     srv.stop()
-    assert not mv._pid_alive(pid)
+    assert not _pid_alive(pid)
     assert not os.path.exists(f"/proc/{pid}")  # reaped, not a zombie
     assert not ports & listening_ports()
     srv.stop()  # idempotent
@@ -133,10 +164,10 @@ def test_stop_leaves_no_process_and_no_port():
 
 
 def test_context_manager_stops():
-    with mv.start_server() as srv:
+    with start_server() as srv:
         pid = srv.pid
-        assert mv._pid_alive(pid)
-    assert not mv._pid_alive(pid)
+        assert _pid_alive(pid)
+    assert not _pid_alive(pid)
 
 
 @pytest.mark.parametrize("sig", [signal.SIGKILL, signal.SIGTERM])
@@ -144,7 +175,7 @@ def test_killed_parent_leaves_nothing_behind(sig):
     code = textwrap.dedent(
         """
         import time
-        from stack.viz.meshcat_view import start_server
+        from stack.viz.server import start_server
         s = start_server()
         print(s.pid, s.web_port, s.zmq_port, flush=True)
         time.sleep(60)
@@ -156,46 +187,46 @@ def test_killed_parent_leaves_nothing_behind(sig):
     try:
         line = child.stdout.readline().decode()
         pid, web_port, zmq_port = (int(x) for x in line.split())
-        assert mv._pid_alive(pid)
+        assert _pid_alive(pid)
         assert {web_port, zmq_port} <= listening_ports()
         child.send_signal(sig)
         child.wait(5)
-        assert wait_until(lambda: not mv._pid_alive(pid), 3.0), "meshcat server outlived its parent"
+        assert wait_until(lambda: not _pid_alive(pid), 3.0), "meshcat server outlived its parent"
         assert wait_until(lambda: not {web_port, zmq_port} & listening_ports(), 2.0)
     finally:
         if child.poll() is None:
             child.kill()
             child.wait()
         child.stdout.close()
-        if pid is not None and mv._pid_alive(pid):  # the test failed: clean up by pid
+        if pid is not None and _pid_alive(pid):  # the test failed: clean up by pid
             os.kill(pid, signal.SIGKILL)
 
 
 def test_invalid_server_arguments():
     with pytest.raises(stack.InvalidArgument, match="IPv4"):
-        mv.start_server(host="localhost")
+        start_server(host="localhost")
     with pytest.raises(stack.InvalidArgument, match="1..65535"):
-        mv.start_server(port=70000)
+        start_server(port=70000)
 
 
 def test_connect_times_out_instead_of_blocking():
     start = time.monotonic()
-    with pytest.raises(mv.ViewerError, match="no answer"):
-        mv.connect(f"tcp://127.0.0.1:{free_port()}", timeout=0.3)
+    with pytest.raises(stack.ViewerError, match="no answer"):
+        connect(f"tcp://127.0.0.1:{free_port()}", timeout=0.3)
     assert time.monotonic() - start < 2.0
 
 
 def test_get_image_without_a_browser_times_out(server):
-    vis = mv.connect(server.zmq_url, timeout=0.5)
+    vis = connect(server.zmq_url, timeout=0.5)
     start = time.monotonic()
-    with pytest.raises(mv.ViewerError):
+    with pytest.raises(stack.ViewerError):
         vis.get_image()
     assert time.monotonic() - start < 3.0
-    mv.close_viewer(vis)
+    close_viewer(vis)
 
 
 def test_live_view_reaches_the_server(server, two_link):
-    view = mv.ArmView(two_link, server)
+    view = ArmView(two_link, server)
     view.display([0.3, -0.5])
     html = view.viewer.static_html()  # meshcat's own snapshot, built by the server
     assert "arm/visuals/link1_0" in json.dumps(
@@ -215,20 +246,20 @@ def test_live_view_reaches_the_server(server, two_link):
 def test_animation_frames_resample_and_end_on_the_last_sample(two_link):
     t = np.linspace(0.0, 1.0, 11)
     q = np.column_stack([2.0 * t, -t])  # linear in time: interpolation is exact
-    times, qs = mv.animation_frames(two_link, t, q, fps=30)
+    times, qs = animation_frames(two_link, t, q, fps=30)
     assert len(times) == 31
     np.testing.assert_allclose(times, np.arange(31) / 30, atol=1e-15)
     np.testing.assert_allclose(qs, np.column_stack([2.0 * times, -times]), atol=1e-12)
     assert np.array_equal(qs[-1], q[-1])
     # a duration that is not a whole number of frames: one more frame, holding q[-1]
     t2 = np.linspace(0.0, 0.51, 52)
-    times2, qs2 = mv.animation_frames(two_link, t2, np.column_stack([t2, t2]), fps=10)
+    times2, qs2 = animation_frames(two_link, t2, np.column_stack([t2, t2]), fps=10)
     assert len(times2) == 7 and times2[-1] == pytest.approx(0.51)
     assert np.array_equal(qs2[-1], [0.51, 0.51])
 
 
 def test_play_sleeps_to_the_wall_clock(two_link):
-    view = mv.ArmView(two_link, mv.meshcat.Visualizer(window=mv.OfflineWindow()))
+    view, _ = offline_view(two_link)
     t = np.linspace(0.0, 0.6, 61)
     q = np.column_stack([np.sin(t), np.cos(t)])
     wall = view.play(t, q, speed=1.0)
@@ -240,7 +271,7 @@ def test_play_sleeps_to_the_wall_clock(two_link):
 
 
 def test_invalid_run_shapes(two_link):
-    view = mv.ArmView(two_link, mv.meshcat.Visualizer(window=mv.OfflineWindow()))
+    view, _ = offline_view(two_link)
     with pytest.raises(stack.InvalidArgument, match="shape"):
         view.record_animation(np.arange(3.0), np.zeros((3, 3)))
     with pytest.raises(stack.InvalidArgument, match="non-decreasing"):
@@ -250,8 +281,7 @@ def test_invalid_run_shapes(two_link):
 
 
 def test_hide_and_show_are_scene_properties(two_link):
-    window = mv.OfflineWindow()
-    view = mv.ArmView(two_link, mv.meshcat.Visualizer(window=window))
+    view, window = offline_view(two_link)
     view.hide()
     props = [umsgpack.unpackb(p) for p in window.tree["meshcat"]["arm"].properties]
     assert props[-1]["property"] == "visible" and props[-1]["value"] is False
@@ -265,12 +295,12 @@ def test_html_is_offline_and_holds_the_two_link_geometry(two_link, tmp_path):
     t = np.linspace(0.0, 1.0, 101)
     q = np.column_stack([0.3 + t, -0.8 * t])
     x_ref = np.column_stack([0.5 + 0.1 * np.cos(t), np.zeros_like(t), 0.4 + 0.1 * np.sin(t)])
-    path = mv.write_html(two_link, t, q, tmp_path / "run.html", x_ref_world=x_ref)
+    path = write_html(two_link, t, q, tmp_path / "run.html", x_ref_world=x_ref)
     text = path.read_text(encoding="utf-8")
 
     # nothing remote: no URL but main.min.js's two XML namespace names, no external script,
     # stylesheet or frame, and a CSP that forbids every fetch
-    assert mv.remote_urls(text) == []
+    assert remote_urls(text) == []
     assert set(re.findall(r"https?://[^\s\"'<>)]*", text)) <= {"http://www.w3.org/1999/xhtml"}
     assert not re.search(r"<(script|img|iframe|link)[^>]*\b(src|href)\s*=", text, re.I)
     assert "default-src 'none'" in text
@@ -321,8 +351,8 @@ def test_html_embeds_the_ur5_meshes(tmp_path):
     robot = ur5()
     t = np.linspace(0.0, 0.5, 6)
     q = np.outer(t, np.linspace(0.2, 1.2, robot.nq))
-    text = mv.write_html(robot, t, q, tmp_path / "ur5.html").read_text(encoding="utf-8")
-    assert mv.remote_urls(text) == []
+    text = write_html(robot, t, q, tmp_path / "ur5.html").read_text(encoding="utf-8")
+    assert remote_urls(text) == []
     objects = {
         c["path"]: c["object"]["object"] for c in html_commands(text) if c["type"] == "set_object"
     }

@@ -1,33 +1,47 @@
-"""Views of an arm and its runs.
+"""Views of an arm and its runs, in Meshcat.
 
-:mod:`stack.viz.meshcat_view` holds the Meshcat parts: a loopback-only server
-(:func:`start_server`, :func:`connect`), the live :class:`ArmView` and the offline HTML replay
-(:func:`write_html`). They are imported on first use, so ``import stack.viz`` stays cheap.
+One job per submodule:
+
+* :mod:`stack.viz.server`: a loopback-only Meshcat server in a child process
+  (:func:`start_server`, :class:`MeshcatServer`) and the listening sockets read from ``/proc``
+  (:func:`listening_sockets`).
+* :mod:`stack.viz.window`: connections to a running server that time out (:func:`connect`,
+  :func:`close_viewer`).
+* :mod:`stack.viz.frames`: a run's checks and its animation frames (:func:`animation_frames`).
+* :mod:`stack.viz.arm_view`: the arm in a scene (:class:`ArmView`, :func:`default_camera`).
+* :mod:`stack.viz.html_page`: the offline HTML replay (:func:`write_html`, :class:`OfflineWindow`,
+  :func:`remote_urls`).
+* :mod:`stack.viz.replay`: a :class:`stack.log.RunLog` shown live or written as HTML.
+
+The names below are imported from their submodule on first use, so ``import stack.viz`` stays
+cheap (no meshcat, no zmq). The submodules import one another directly, never this package.
 """
 
 from __future__ import annotations
 
-_MESHCAT_NAMES = {
-    "ArmView",
-    "MeshcatServer",
-    "OfflineWindow",
-    "ViewerError",
-    "animation_frames",
-    "close_viewer",
-    "connect",
-    "default_camera",
-    "listening_sockets",
-    "remote_urls",
-    "start_server",
-    "write_html",
+import importlib
+
+# public name → the module that defines it (imported on first use)
+_LAZY = {
+    "ArmView": "stack.viz.arm_view",
+    "MeshcatServer": "stack.viz.server",
+    "OfflineWindow": "stack.viz.html_page",
+    "ViewerError": "stack.errors",
+    "animation_frames": "stack.viz.frames",
+    "close_viewer": "stack.viz.window",
+    "connect": "stack.viz.window",
+    "default_camera": "stack.viz.arm_view",
+    "listening_sockets": "stack.viz.server",
+    "remote_urls": "stack.viz.html_page",
+    "start_server": "stack.viz.server",
+    "write_html": "stack.viz.html_page",
 }
 
-__all__ = sorted(_MESHCAT_NAMES)
+__all__ = sorted(_LAZY)
 
 
 def __getattr__(name: str):
-    if name in _MESHCAT_NAMES:
-        from stack.viz import meshcat_view
-
-        return getattr(meshcat_view, name)
-    raise AttributeError(f"module 'stack.viz' has no attribute {name!r}")
+    module = _LAZY.get(name)
+    if module is None:
+        raise AttributeError(f"module 'stack.viz' has no attribute {name!r}")
+    return getattr(importlib.import_module(module), name)

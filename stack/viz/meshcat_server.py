@@ -1,7 +1,8 @@
 """Child-process launcher of a Meshcat server whose sockets listen on one host only.
 
-Run by :func:`stack.viz.meshcat_view.start_server` as ``python -u meshcat_server.py ...`` (by
-file path, so the child imports meshcat and tornado but not the ``stack`` package).
+Run by :func:`stack.viz.server.start_server` as ``python -u meshcat_server.py ...`` (by
+file path, so the child imports meshcat and tornado but not the ``stack`` package; it drops its
+own directory from ``sys.path`` first, so that no sibling module shadows one they import).
 
 meshcat 0.3.2's own ``meshcat.servers.zmqserver`` binds its ZMQ socket on ``host`` but calls
 ``tornado.web.Application.listen(port)`` without an address, so the HTTP/WebSocket port listens
@@ -28,6 +29,12 @@ import signal
 import sys
 import threading
 import time
+
+# Run by path, Python puts this file's directory first on sys.path, where a sibling module
+# could shadow one that meshcat, tornado or IPython import (and pull in ``stack``). Only the
+# standard modules above precede this line.
+_HERE = os.path.dirname(os.path.abspath(__file__))
+sys.path[:] = [p for p in sys.path if os.path.abspath(p or os.curdir) != _HERE]
 
 PR_SET_PDEATHSIG = 1  # <linux/prctl.h>
 

@@ -33,7 +33,9 @@ def live_view(robot, task, log: RunLog, *, speed: float = 1.0, zmq_url: str | No
     serving the replay until Ctrl-C; otherwise it returns after playing. A server it started
     is stopped in every case (also at exit and when this process is killed).
     """
-    from stack.viz.meshcat_view import ArmView, connect, start_server
+    from stack.viz.arm_view import ArmView
+    from stack.viz.server import start_server
+    from stack.viz.window import connect
 
     if interactive is None:
         interactive = sys.stdin is not None and sys.stdin.isatty()
@@ -63,7 +65,7 @@ def live_view(robot, task, log: RunLog, *, speed: float = 1.0, zmq_url: str | No
 
 def html_replay(robot, task, log: RunLog, path) -> None:
     """Write the run as one self-contained HTML file (no server, no network)."""
-    from stack.viz.meshcat_view import write_html
+    from stack.viz.html_page import write_html
 
     write_html(robot, log.t, log.q, path, x_ref_world=world_points(task, log.x_ref),
                trace_world=world_points(task, log.x))

@@ -1,0 +1,345 @@
+"""An arm in a Meshcat scene: its visual geometry, configurations, paths, playback, animations.
+
+:class:`ArmView` loads the arm's visual geometry (meshes or URDF primitives, through
+``pinocchio.visualize.MeshcatVisualizer``) into a ``meshcat.Visualizer`` (live, from
+:func:`stack.viz.window.connect`, or offline on :class:`stack.viz.html_page.OfflineWindow`) and shows
+configurations, a desired path, the end effector's trace, real-time playback
+(:meth:`ArmView.play`) and a browser-side animation (:meth:`ArmView.record_animation`, with the
+frames of :func:`animation_frames`).
+
+Coordinates
+-----------
+Scene paths: the arm's geometry ``g`` is the node ``/meshcat/<root>/visuals/<g.name>`` (root
+``"arm"`` by default), the desired path ``/meshcat/<root>_desired_path``, the trace
+``/meshcat/<root>_ee_trace``. Each geometry node's transform is Pinocchio's world placement
+``oMg`` (``pin.updateGeometryPlacements``) times ``diag(meshScale, 1)``; the node's child
+``<object>`` holds the mesh with its intrinsic transform (e.g. meshcat's y-axis cylinders
+turned to Pinocchio's z axis). In the browser, three.js's world is y-up: meshcat's scene root is
+rotated by Rx(-90°) (:data:`SCENE_ROOT_ROTATION`), so a node's ``matrixWorld`` is
+``Rx(-pi/2) @ oMg @ diag(meshScale, 1)``. Lengths are in metres, times in seconds, angles in
+radians.
+
+Pinocchio's camera helpers call methods meshcat 0.3.2 lacks: use :meth:`ArmView.set_camera`.
+"""
+
+from __future__ import annotations
+
+import time
+import warnings
+
+import numpy as np
+import pinocchio as pin
+
+with warnings.catch_warnings():  # meshcat 0.3.2 imports zmq.eventloop.ioloop (deprecated)
+    warnings.simplefilter("ignore", DeprecationWarning)
+    import meshcat
+    import meshcat.geometry as mg
+    from meshcat.animation import Animation
+    from pinocchio.visualize import MeshcatVisualizer
+
+from stack.errors import InvalidArgument, ViewerError
+from stack.viz.frames import _check_points, _check_run, animation_frames
+from stack.viz.server import MeshcatServer
+from stack.viz.window import close_viewer, connect
+
+__all__ = ["ArmView", "default_camera"]
+
+SCENE_ROOT_ROTATION = np.array(  # three.js world ← meshcat world: Rx(-pi/2)
+    [[1.0, 0.0, 0.0, 0.0], [0.0, 0.0, 1.0, 0.0], [0.0, -1.0, 0.0, 0.0], [0.0, 0.0, 0.0, 1.0]]
+)
+_LOOP_ONCE = 2200  # THREE.LoopOnce
+_LOOP_REPEAT = 2201  # THREE.LoopRepeat
+
+
+class _SetAnimation:
+    """meshcat's SetAnimation with three.js's loop mode and clamping exposed."""
+
+    def __init__(self, animation: Animation, play: bool, repetitions: int):
+        self.animation, self.play, self.repetitions = animation, play, repetitions
+
+    def lower(self) -> dict:
+        once = self.repetitions == 1
+        return {
+            "type": "set_animation",
+            "animations": self.animation.lower(),
+            "options": {
+                "play": bool(self.play),
+                "repetitions": int(self.repetitions),
+                "loopMode": _LOOP_ONCE if once else _LOOP_REPEAT,
+                "clampWhenFinished": True,
+            },
+            "path": "",
+        }
+
+
+# ===================================================================== the arm
+def default_camera(robot) -> np.ndarray:
+    """A camera position that frames the arm [m]: its reach times (0.8, −1.7, 0.8).
+
+    The reach is the sum of the joint offsets along the chain to the end effector (0.9 m for
+    ``two_link``); the camera looks at the world origin, from −y (the planar arms move in
+    the world x–z plane).
+    """
+    model = robot.model
+    reach = float(np.linalg.norm(model.frames[robot.ee_frame_id].placement.translation))
+    j = model.frames[robot.ee_frame_id].parentJoint
+    while j > 0:
+        reach += float(np.linalg.norm(model.jointPlacements[j].translation))
+        j = model.parents[j]
+    reach = max(reach, 0.3)
+    return reach * np.array([0.8, -1.7, 0.8])
+
+
+class ArmView:
+    """An arm in a Meshcat scene: its visual geometry, a desired path and the end effector's trace.
+
+    Parameters
+    ----------
+    robot : a :class:`stack.Robot`; its ``visual_model`` (meshes or URDF primitives) is loaded.
+    viewer : a ``meshcat.Visualizer`` (from :func:`connect`, or on an :class:`OfflineWindow`),
+        a :class:`MeshcatServer`, or a ZMQ URL.
+    root : the scene node under ``/meshcat`` that holds the arm.
+    color : an RGBA colour (0..1) for every geometry instead of the URDF's materials.
+    camera : ``"auto"`` (a view of the arm's reach from −y, :func:`default_camera`), a world
+        position [m] (see :meth:`set_camera`), or None to leave meshcat's camera.
+
+    Attributes
+    ----------
+    node_paths : geometry name → its full scene path (``/meshcat/<root>/visuals/<name>``).
+    """
+
+    def __init__(self, robot, viewer, *, root: str = "arm", color=None, camera="auto"):
+        if isinstance(viewer, MeshcatServer):
+            viewer = viewer.visualizer()
+        elif isinstance(viewer, str):
+            viewer = connect(viewer)
+        if not isinstance(viewer, meshcat.Visualizer):
+            raise InvalidArgument(
+                f"viewer must be a meshcat.Visualizer, MeshcatServer or ZMQ URL, got {viewer!r}"
+            )
+        if not root or "/" in root:
+            raise InvalidArgument(f"root must be a non-empty name without '/', got {root!r}")
+        self.robot = robot
+        self.viewer = viewer
+        self.root = root
+        self.visual_model = robot.visual_model
+        self._data = robot.model.createData()
+        self._gdata = pin.GeometryData(self.visual_model)
+        self._viz = MeshcatVisualizer(robot.model, None, self.visual_model)
+        self._viz.initViewer(viewer=viewer)
+        self._viz.loadViewerModel(rootNodeName=root, visual_color=color)
+        self._names = {
+            g.name: self._viz.getViewerNodeName(g, pin.GeometryType.VISUAL)
+            for g in self.visual_model.geometryObjects
+        }
+        self.node_paths = {n: viewer[rel].path.lower() for n, rel in self._names.items()}
+        self._trace_points = np.zeros((0, 3))
+        self.q = None
+        self.display(robot.home)
+        if isinstance(camera, str) and camera == "auto":
+            camera = default_camera(robot)
+        if camera is not None:
+            self.set_camera(camera)
+
+    # ------------------------------------------------------------- kinematics
+    def _place_geometry(self, q: np.ndarray) -> None:
+        """Update ``self._gdata.oMg``, every geometry's world placement, at a checked ``q``."""
+        pin.forwardKinematics(self.robot.model, self._data, q)
+        pin.updateGeometryPlacements(self.robot.model, self._data, self.visual_model, self._gdata)
+
+    def node_matrices(self, q) -> dict[str, np.ndarray]:
+        """Each geometry node's 4×4 transform at ``q`` in meshcat's world (z up) [m]:
+        ``oMg @ diag(meshScale, 1)``."""
+        self._place_geometry(self.robot.check_q(q))
+        out = {}
+        for gid, g in enumerate(self.visual_model.geometryObjects):
+            T = self._gdata.oMg[gid].homogeneous @ np.diag(np.append(g.meshScale, 1.0))
+            out[g.name] = T
+        return out
+
+    def ee_positions(self, q) -> np.ndarray:
+        """World positions of the end-effector frame for each row of ``q`` (K, nq) [m]."""
+        q = np.atleast_2d(np.asarray(q, dtype=float))
+        out = np.empty((q.shape[0], 3))
+        fid = self.robot.ee_frame_id
+        for k, qk in enumerate(q):
+            pin.forwardKinematics(self.robot.model, self._data, self.robot.check_q(qk))
+            out[k] = pin.updateFramePlacement(self.robot.model, self._data, fid).translation
+        return out
+
+    # ------------------------------------------------------------- scene
+    def display(self, q) -> None:
+        """Place every geometry at configuration ``q`` [rad]."""
+        q = self.robot.check_q(q)
+        self._viz.display(q)
+        self.q = q
+
+    def set_visible(self, visible: bool) -> None:
+        """Show or hide the whole arm (the paths stay)."""
+        self.viewer[self.root].set_property("visible", bool(visible))
+
+    def hide(self) -> None:
+        """Hide the arm."""
+        self.set_visible(False)
+
+    def show(self) -> None:
+        """Show the arm."""
+        self.set_visible(True)
+
+    def _line(self, name: str, points: np.ndarray, color: int) -> None:
+        pts = points if len(points) > 1 else np.vstack([points, points])
+        geometry = mg.PointsGeometry(np.ascontiguousarray(pts.T, dtype=np.float32))
+        self.viewer[name].set_object(mg.Line(geometry, mg.LineBasicMaterial(color=color)))
+
+    def set_desired_path(self, points, color: int = 0x2CA02C) -> None:
+        """Draw the desired end-effector path: a polyline through world points (K, 3) [m]."""
+        self._line(f"{self.root}_desired_path", _check_points("points", points), color)
+
+    def clear_desired_path(self) -> None:
+        """Remove the desired path."""
+        self.viewer[f"{self.root}_desired_path"].delete()
+
+    def set_trace(self, points, color: int = 0xD62728) -> None:
+        """Draw the end effector's actual trace: a polyline through world points (K, 3) [m]."""
+        pts = _check_points("points", points)
+        self._trace_points = pts
+        self._line(f"{self.root}_ee_trace", pts, color)
+
+    def clear_trace(self) -> None:
+        """Remove the trace."""
+        self._trace_points = np.zeros((0, 3))
+        self.viewer[f"{self.root}_ee_trace"].delete()
+
+    def set_camera(self, position, *, zoom: float | None = None) -> None:
+        """Put the default camera at a world position [m] (it keeps looking at the origin).
+
+        meshcat 0.3.2's camera node is expressed in three.js's y-up frame, so the world point
+        (x, y, z) is set as (x, z, -y).
+        """
+        p = np.asarray(position, dtype=float).reshape(3)
+        cam = self.viewer["/Cameras/default/rotated/<object>"]
+        cam.set_property("position", [float(p[0]), float(p[2]), float(-p[1])])
+        if zoom is not None:
+            cam.set_property("zoom", float(zoom))
+
+    def wait_for_browser(self, timeout: float = 60.0, period: float = 0.1) -> bool:
+        """Wait until a browser page is connected to the server, at most ``timeout`` [s].
+
+        Returns True when one is, False on timeout. Unlike meshcat's ``Visualizer.wait``, the
+        server stays responsive meanwhile. Needs a server from :func:`start_server`; raises
+        ViewerError for an offline window or another server.
+        """
+        browsers = getattr(self.viewer.window, "browsers", None)
+        if browsers is None:
+            raise ViewerError("this viewer has no server that browsers could connect to")
+        deadline = time.monotonic() + timeout
+        while browsers() == 0:
+            if time.monotonic() >= deadline:
+                return False
+            time.sleep(period)
+        return True
+
+    def close(self) -> None:
+        """Close the viewer's connection (the server keeps the scene)."""
+        close_viewer(self.viewer)
+
+    # ------------------------------------------------------------- time
+    def play(
+        self,
+        t,
+        q,
+        speed: float = 1.0,
+        *,
+        trace: bool = True,
+        max_rate: float = 60.0,
+        max_trace_points: int = 2000,
+    ) -> float:
+        """Show the run ``q(t)`` at ``speed`` × real time, sleeping to the wall clock.
+
+        Samples that fall behind the clock are skipped (at most ``max_rate`` frames are sent
+        per wall-clock second); the last sample is always shown.
+
+        Parameters
+        ----------
+        t : (K,) run times [s]; q : (K, nq) configurations [rad].
+        speed : playback speed, 1.0 = real time; 2.0 plays twice as fast.
+        trace : also draw the end effector's trace up to the shown sample.
+        max_rate : most frames sent per wall-clock second [Hz].
+        max_trace_points : the trace is thinned to at most this many points.
+
+        Returns
+        -------
+        The wall-clock time the playback took [s].
+        """
+        t, q = _check_run(self.robot, t, q)
+        if not speed > 0 or not max_rate > 0:
+            raise InvalidArgument(f"speed and max_rate must be positive, got {speed}, {max_rate}")
+        run = t - t[0]
+        ee = self.ee_positions(q) if trace else None
+        start = time.monotonic()
+        shown = -1
+        last_sent = -np.inf
+        while True:
+            now = time.monotonic()
+            i = int(np.searchsorted(run, (now - start) * speed, side="right")) - 1
+            i = min(max(i, 0), t.size - 1)
+            if i > shown:
+                self.display(q[i])
+                if trace:
+                    keep = np.linspace(0, i, min(i + 1, max(2, max_trace_points)))
+                    self.set_trace(ee[np.unique(np.round(keep).astype(int))])
+                shown, last_sent = i, time.monotonic()
+            if shown >= t.size - 1:
+                break
+            due = start + run[shown + 1] / speed
+            wake = max(due, last_sent + 1.0 / max_rate)
+            delay = wake - time.monotonic()
+            if delay > 0:
+                time.sleep(delay)
+        return time.monotonic() - start
+
+    def record_animation(
+        self, t, q, fps: float = 30.0, *, play: bool = True, repetitions: int = 1
+    ) -> Animation:
+        """Send the run to the browser as a ``meshcat.animation.Animation`` of the node transforms.
+
+        The browser's "Animations" controls (play, pause, reset, time scrubber) then replay it
+        without Python. One run-time second is one animation second; frames are those of
+        :func:`animation_frames`. With ``repetitions == 1`` the clip plays once and stays on
+        its last frame (three.js ``LoopOnce``, clamped).
+
+        Parameters
+        ----------
+        t : (K,) run times [s]; q : (K, nq) configurations [rad].
+        fps : animation frames per second [Hz].
+        play : start playing as soon as it is loaded (with False, meshcat's time scrubber
+            acts only once "play" was pressed).
+        repetitions : how many times it plays.
+
+        Returns
+        -------
+        The Animation (clips keyed by scene path; keyframe ``k`` at ``k / fps`` s).
+        """
+        if not isinstance(repetitions, (int, np.integer)) or repetitions < 1:
+            raise InvalidArgument(f"repetitions must be a positive integer, got {repetitions!r}")
+        _, qs = animation_frames(self.robot, t, q, fps)
+        anim = Animation(default_framerate=fps)
+        previous: dict[str, np.ndarray] = {}
+        for k, qk in enumerate(qs):
+            self._place_geometry(qk)
+            with anim.at_frame(self.viewer, k) as frame:
+                for gid, g in enumerate(self.visual_model.geometryObjects):
+                    M = self._gdata.oMg[gid]
+                    quat = pin.Quaternion(M.rotation).coeffs().copy()  # x, y, z, w
+                    prev = previous.get(g.name)
+                    if prev is not None and float(np.dot(prev, quat)) < 0:
+                        quat = -quat  # keep the track continuous
+                    previous[g.name] = quat
+                    node = frame[self._names[g.name]]
+                    node.set_property("position", "vector3", [float(x) for x in M.translation])
+                    node.set_property("quaternion", "quaternion", [float(x) for x in quat])
+                    if k in (0, len(qs) - 1) and not np.allclose(g.meshScale, 1.0):
+                        node.set_property("scale", "vector3", [float(x) for x in g.meshScale])
+        self.viewer.window.send(_SetAnimation(anim, play, int(repetitions)))
+        return anim
+
