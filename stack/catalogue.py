@@ -313,14 +313,15 @@ def package_dirs(spec: ArmSpec) -> list[Path]:
 
 
 def arm_dof(spec: ArmSpec) -> int:
-    """Degrees of freedom after locking: stored in ``extra["dof"]``, else the home's length."""
+    """Degrees of freedom after locking: ``extra["dof"]``, else the length of the home.
+
+    Raises ValueError for an arm with neither (every catalogued arm has a home).
+    """
     if "dof" in spec.extra:
         return int(spec.extra["dof"])
-    if spec.home is not None:
-        return len(spec.home)
-    from stack.robot import load_robot
-
-    return load_robot(spec.name).nv
+    if spec.home is None:
+        raise ValueError(f"arm {spec.name!r} has no home, so its DOF is not in the catalogue")
+    return len(spec.home)
 
 
 def list_arms() -> list[tuple[str, int, str, str]]:

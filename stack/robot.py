@@ -19,7 +19,10 @@ from stack import catalogue
 from stack._checks import as_vector
 from stack._pin import mass_matrix
 from stack.errors import FrameNotFound, MeshNotFound, RobotLoadError, UnknownName
-from stack.model_check import Finding, check_model, unresolved_meshes
+from stack.findings import Finding
+from stack.joint_axes import planar_axis
+from stack.model_check import check_model
+from stack.urdf_meshes import unresolved_meshes
 
 GRAVITY = np.array([0.0, 0.0, -9.81])  # [m/s^2], world frame
 
@@ -253,13 +256,9 @@ def _default_ee_frame(model: pin.Model) -> str:
 
 
 def _task_kind(model: pin.Model) -> str:
-    """``"planar"`` when every revolute axis is parallel (the arm moves in a plane)."""
-    from stack.model_check import revolute_axes_world
-
-    axes = revolute_axes_world(model, pin.neutral(model))
-    if model.nv == len(axes) >= 2 and np.all(
-        np.linalg.norm(np.cross(axes, axes[0]), axis=1) < 1e-9
-    ):
+    """``"planar"`` when all joints are revolute (two or more) with parallel axes, else
+    ``"position"``."""
+    if planar_axis(model, min_revolute=2, revolute_only=True) is not None:
         return "planar"
     return "position"
 

@@ -33,7 +33,7 @@ import pinocchio as pin
 
 from stack._checks import as_vector
 from stack.errors import InvalidArgument
-from stack.model_check import revolute_axes_world
+from stack.joint_axes import planar_axis
 from stack.robot import Robot
 
 KINDS = ("planar", "position", "pose")
@@ -67,13 +67,12 @@ def damped_pinv(J: np.ndarray, rcond: float = RCOND) -> np.ndarray:
 
 def plane_axes(robot: Robot) -> np.ndarray:
     """The (2, 3) world directions (X, Y) of a planar arm's plane; see the module docstring."""
-    axes = revolute_axes_world(robot.model, pin.neutral(robot.model))
-    if len(axes) == 0 or np.any(np.linalg.norm(np.cross(axes, axes[0]), axis=1) > 1e-9):
+    a = planar_axis(robot.model)
+    if a is None:
         raise InvalidArgument(
             f"robot {robot.name!r} is not planar (its joint axes are not all parallel); "
             "use task kind 'position'"
         )
-    a = axes[0] / np.linalg.norm(axes[0])
     world = np.eye(3)
     ex = world[np.argmin(np.abs(world @ a))]
     ex = ex - (ex @ a) * a

@@ -12,7 +12,7 @@
 * mesh files: how many of the ``<mesh>`` URIs resolve (``info`` when all do, ``error`` naming
   the ones that do not; a URDF whose meshes all fail to resolve would otherwise show nothing).
 
-Meshes are resolved with :func:`stack.model_check.resolve_mesh_uri`, never loaded; yourdfpy is
+Meshes are resolved with :func:`stack.urdf_meshes.resolve_mesh_uri`, never loaded; yourdfpy is
 run without a scene graph and with its logging silenced.
 """
 
@@ -31,7 +31,8 @@ from typing import NamedTuple
 import yourdfpy
 
 from stack.errors import RobotLoadError
-from stack.model_check import Finding, resolve_mesh_uri
+from stack.findings import Finding
+from stack.urdf_meshes import resolve_mesh_uri
 
 FIXED_TYPES = ("fixed",)
 MULTI_DOF_TYPES = ("floating", "planar")  # URDF <limit> does not apply to these

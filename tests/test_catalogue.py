@@ -14,8 +14,8 @@ from stack import catalogue
 from stack.catalogue import ARMS, ERD, arm_spec, list_arms, package_dirs, urdf_path
 from stack.errors import MeshNotFound, RobotLoadError, UnknownRobot
 from stack.kinematics import ik_dls
-from stack.model_check import mesh_uris, resolve_mesh_uri
 from stack.task_space import TaskSpace
+from stack.urdf_meshes import mesh_uris, resolve_mesh_uri
 
 DOF = {"ur3": 6, "ur5": 6, "ur10": 6, "panda": 7, "xarm7": 7, "z1": 6, "so101": 5}
 EE = {
@@ -76,6 +76,13 @@ def test_list_arms():
     for name, dof in DOF.items():
         assert rows[name][1:3] == (dof, EE[name])
         assert rows[name][3] == ARMS[name].description != ""
+
+
+@pytest.mark.parametrize("name", list(ARMS))
+def test_list_arms_dof_is_the_loaded_models_nv(name):
+    # list_arms reads the catalogue only (each arm's home after locking), not the models
+    assert ARMS[name].home is not None
+    assert dict((row[0], row[1]) for row in list_arms())[name] == stack.load_robot(name).nv
 
 
 def test_files_come_from_the_installed_distribution():

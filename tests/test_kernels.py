@@ -45,7 +45,8 @@ def test_shared_helper_has_one_formulation(rng):
         for M in (spd, near_singular, rank_one):
             expected = damped_inverse_spd(M, RCOND)
             got = kernels.EXTENSION.damped_inverse_spd(M, RCOND)
-            np.testing.assert_allclose(got, expected, rtol=1e-9, atol=1e-12 * np.abs(expected).max())
+            scale = np.abs(expected).max()
+            np.testing.assert_allclose(got, expected, rtol=1e-9, atol=1e-12 * scale)
 
 
 @pytest.fixture(scope="module")

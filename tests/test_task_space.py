@@ -5,7 +5,10 @@ import numpy as np
 import pinocchio as pin
 import pytest
 import report_model as ref
+from conftest import planar_chain_urdf
 
+import stack
+from stack.joint_axes import planar_axis
 from stack.task_space import TaskSpace, damped_inverse_spd
 
 
@@ -86,6 +89,32 @@ def test_damped_inverse_exact_when_well_conditioned(rng):
     singular = np.diag([1.0, 0.0])
     inv = damped_inverse_spd(singular)
     np.testing.assert_allclose(inv, np.diag([1.0, 1e3]))
+
+
+# ----------------------------------------------------------------------------- planar arms
+def test_planar_axis_of_the_two_link_arm_and_none_for_ur5(two_link, ur5_pose):
+    for options in ({}, {"min_revolute": 2, "revolute_only": True}):
+        np.testing.assert_allclose(planar_axis(two_link.model, **options), [0, -1, 0], atol=1e-15)
+    assert planar_axis(ur5_pose.robot.model) is None  # its joint axes are not parallel
+    one_joint = pin.buildModelFromXML(planar_chain_urdf([0.5], [1.0]))
+    assert planar_axis(one_joint) is not None and planar_axis(one_joint, min_revolute=2) is None
+
+
+def test_planar_axis_with_a_prismatic_joint(tmp_path):
+    # revolute, prismatic (along the revolute axes), revolute: the prismatic joint is ignored
+    # unless revolute_only, so the task plane exists but the default task kind is 'position'
+    xml = planar_chain_urdf([0.5, 0.4, 0.3], [1.0, 1.0, 1.0]).replace(
+        '<joint name="joint2" type="revolute">', '<joint name="joint2" type="prismatic">'
+    )
+    model = pin.buildModelFromXML(xml)
+    np.testing.assert_allclose(planar_axis(model), [0, -1, 0], atol=1e-15)
+    np.testing.assert_allclose(planar_axis(model, min_revolute=2), [0, -1, 0], atol=1e-15)
+    assert planar_axis(model, min_revolute=3) is None
+    assert planar_axis(model, revolute_only=True) is None
+    (tmp_path / "slider.urdf").write_text(xml)
+    robot = stack.load_robot(tmp_path / "slider.urdf")
+    assert robot.task_kind == "position"
+    np.testing.assert_array_equal(TaskSpace(robot, "planar").S, [[1, 0, 0], [0, 0, 1]])
 
 
 def test_unknown_task_kind(two_link):

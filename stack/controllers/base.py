@@ -95,7 +95,8 @@ class Controller(ABC):
         unknown = [g for g in gains if g not in self.gain_names]
         if unknown:
             takes = ", ".join(self.gain_names) or "no gains"
-            raise InvalidArgument(f"{type(self).__name__} takes {takes}; {', '.join(unknown)} given")
+            given = ", ".join(unknown)
+            raise InvalidArgument(f"{type(self).__name__} takes {takes}; {given} given")
         for name, value in gains.items():
             K = as_gain(name, value, self.gain_size(name), any_sign=any_sign)
             setattr(self, name, K)

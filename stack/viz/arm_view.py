@@ -2,10 +2,10 @@
 
 :class:`ArmView` loads the arm's visual geometry (meshes or URDF primitives, through
 ``pinocchio.visualize.MeshcatVisualizer``) into a ``meshcat.Visualizer`` (live, from
-:func:`stack.viz.window.connect`, or offline on :class:`stack.viz.html_page.OfflineWindow`) and shows
-configurations, a desired path, the end effector's trace, real-time playback
-(:meth:`ArmView.play`) and a browser-side animation (:meth:`ArmView.record_animation`, with the
-frames of :func:`animation_frames`).
+:func:`stack.viz.window.connect`, or offline on :class:`stack.viz.html_page.OfflineWindow`)
+and shows configurations, a desired path, the end effector's trace, real-time playback
+(:meth:`ArmView.play`) and a browser-side animation (:meth:`ArmView.record_animation`, with
+the frames of :func:`animation_frames`).
 
 Coordinates
 -----------
