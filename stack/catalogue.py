@@ -4,14 +4,15 @@ Shipped arms live in the project's ``urdf/`` folder (installed as ``stack/urdf``
 Arms with ``source="example-robot-data"`` come from the installed example-robot-data
 distribution, located through its file list (``importlib.metadata``), never a fixed path.
 
-Per-arm defaults for the command line are in ``ArmSpec.extra`` (see :data:`EXTRA_KEYS`).
+What a run uses for an arm where the user gives nothing (its default references, start,
+circle, sine and gains) is its :class:`ArmDefaults`.
 """
 
 from __future__ import annotations
 
 import functools
 import importlib.metadata
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
@@ -21,25 +22,39 @@ from stack.errors import RobotLoadError, UnknownRobot
 ERD = "example-robot-data"
 SOURCES = ("shipped", ERD)
 
-#: What ``ArmSpec.extra`` holds for the example-robot-data arms (units in brackets):
-#: ``dof`` the number of joints after locking; ``circle_radius`` [m] and ``circle_normal`` (3,)
-#: a task-space circle centred on the end effector's home position, in the plane normal to
-#: ``circle_normal`` (world frame); ``sine_amplitude`` (nv,) [rad] a joint sine about home that
-#: stays inside the limits; ``joint_kp`` [1/s²], ``joint_kd`` [1/s] joint-space computed-torque
-#: gains, ``task_kp``, ``task_kd`` the task-space ones, ``null_kp``, ``null_kd`` the null-space
-#: posture gains; every kd = 2·sqrt(kp) (critically damped error dynamics).
-EXTRA_KEYS = (
-    "dof",
-    "circle_radius",
-    "circle_normal",
-    "sine_amplitude",
-    "joint_kp",
-    "joint_kd",
-    "task_kp",
-    "task_kd",
-    "null_kp",
-    "null_kd",
-)
+@dataclass(frozen=True)
+class ArmDefaults:
+    """What a run uses for an arm where the user gives nothing (units in brackets).
+
+    task_trajectory, joint_trajectory : the default reference of each space (names of the
+        trajectory registry, :mod:`stack.trajectories.registry`).
+    starts : ((trajectory name, q0 [rad]), ...): where a run of that reference starts; any
+        other starts at home.
+    circle_radius [m], circle_normal (3,) : the ``circle`` through the home pose's end
+        effector, in the world plane normal to ``circle_normal``.
+    sine_amplitude [rad] : the ``sine`` about home, one value for every joint or one per joint.
+    joint_gains, task_gains, posture_gains : (kp [1/s²], kd [1/s]) of joint-space computed
+        torque, of operational-space control and of the null-space posture of the task laws;
+        None: the laws' own defaults.
+    """
+
+    task_trajectory: str = "circle"
+    joint_trajectory: str = "sine"
+    starts: tuple[tuple[str, tuple[float, ...]], ...] = ()
+    circle_radius: float = 0.1
+    circle_normal: tuple[float, float, float] = (1.0, 0.0, 0.0)
+    sine_amplitude: float | tuple[float, ...] = 0.3
+    joint_gains: tuple[float, float] | None = None
+    task_gains: tuple[float, float] | None = None
+    posture_gains: tuple[float, float] | None = None
+
+    def start(self, trajectory: str) -> np.ndarray | None:
+        """q0 [rad] of a run of ``trajectory``, or None (home)."""
+        starts = dict(self.starts)
+        return np.array(starts[trajectory]) if trajectory in starts else None
+
+
+GENERIC = ArmDefaults()  # an arm the catalogue does not know (a user's URDF)
 
 
 @dataclass(frozen=True)
@@ -60,7 +75,7 @@ class ArmSpec:
         [rad], or None for the middle of the limits.
     locked_joints : joints removed from the model with ``pin.buildReducedModel``, held at
         ``locked_values`` (one per locked joint; empty: 0).
-    extra : per-arm defaults for the command line (:data:`EXTRA_KEYS`).
+    defaults : what a run uses for it where the user gives nothing.
     """
 
     name: str
@@ -72,7 +87,7 @@ class ArmSpec:
     home: tuple[float, ...] | None = None
     locked_joints: tuple[str, ...] = ()
     locked_values: tuple[float, ...] = ()
-    extra: dict = field(default_factory=dict)
+    defaults: ArmDefaults = GENERIC
 
 
 def shipped_urdf_dir() -> Path:
@@ -107,21 +122,14 @@ def _erd_arm(
 ) -> ArmSpec:
     if len(sine_amplitude) != len(home):
         raise ValueError(f"{name}: one sine amplitude per joint")
-    joint_kp, joint_kd = _gains(joint_kp)
-    task_kp, task_kd = _gains(task_kp)
-    null_kp, null_kd = _gains(null_kp)
-    extra = {
-        "dof": len(home),
-        "circle_radius": float(circle_radius),
-        "circle_normal": tuple(float(c) for c in circle_normal),
-        "sine_amplitude": tuple(float(a) for a in sine_amplitude),
-        "joint_kp": joint_kp,
-        "joint_kd": joint_kd,
-        "task_kp": task_kp,
-        "task_kd": task_kd,
-        "null_kp": null_kp,
-        "null_kd": null_kd,
-    }
+    defaults = ArmDefaults(
+        circle_radius=float(circle_radius),
+        circle_normal=tuple(float(c) for c in circle_normal),
+        sine_amplitude=tuple(float(a) for a in sine_amplitude),
+        joint_gains=_gains(joint_kp),
+        task_gains=_gains(task_kp),
+        posture_gains=_gains(null_kp),
+    )
     return ArmSpec(
         name,
         description,
@@ -132,7 +140,7 @@ def _erd_arm(
         home=tuple(float(q) for q in home),
         locked_joints=locked_joints,
         locked_values=locked_values,
-        extra=extra,
+        defaults=defaults,
     )
 
 
@@ -235,6 +243,14 @@ ARMS: dict[str, ArmSpec] = {
             ee_frame="tip",
             task="planar",
             home=(-np.pi / 4, np.pi / 3),
+            defaults=ArmDefaults(  # the report's references and starts (E10's, E6's)
+                task_trajectory="report-circle",
+                joint_trajectory="report-sine",
+                starts=(
+                    ("report-circle", (-np.pi / 4, np.pi / 3)),  # 0.49 m off the circle
+                    ("report-sine", (0.0, np.pi / 12)),
+                ),
+            ),
         ),
         ArmSpec(
             "two_link_unit",
@@ -243,6 +259,7 @@ ARMS: dict[str, ArmSpec] = {
             ee_frame="tip",
             task="planar",
             home=(np.pi / 4, np.pi / 2),
+            defaults=ArmDefaults(task_trajectory="report-circle", joint_trajectory="report-sine"),
         ),
         *ERD_ARMS,
     )
@@ -312,13 +329,17 @@ def package_dirs(spec: ArmSpec) -> list[Path]:
     return []
 
 
-def arm_dof(spec: ArmSpec) -> int:
-    """Degrees of freedom after locking: ``extra["dof"]``, else the length of the home.
+def defaults(name: str) -> ArmDefaults:
+    """The run defaults of catalogued arm ``name``; :data:`GENERIC` for any other (a path)."""
+    spec = ARMS.get(name)
+    return spec.defaults if spec is not None else GENERIC
 
-    Raises ValueError for an arm with neither (every catalogued arm has a home).
+
+def arm_dof(spec: ArmSpec) -> int:
+    """Degrees of freedom after locking: the length of the home.
+
+    Raises ValueError for an arm without one (every catalogued arm has a home).
     """
-    if "dof" in spec.extra:
-        return int(spec.extra["dof"])
     if spec.home is None:
         raise ValueError(f"arm {spec.name!r} has no home, so its DOF is not in the catalogue")
     return len(spec.home)

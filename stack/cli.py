@@ -19,8 +19,9 @@ from stack.controllers.base import BACKENDS
 from stack.controllers.registry import LAWS, law
 from stack.errors import InvalidArgument, StackError
 from stack.presets import PRESET_HELP, PRESETS, preset
-from stack.scenario import TRAJECTORIES, TRAJECTORY_HELP, Scenario, run
+from stack.scenario import Scenario, run
 from stack.sim.integrators import INTEGRATORS
+from stack.trajectories.registry import TRAJECTORIES
 
 EXIT_OK, EXIT_DIVERGED, EXIT_USAGE = 0, 1, 2
 
@@ -269,9 +270,9 @@ def _listing(args) -> str | None:
         return "\n".join(f"{name:11s} {PRESET_HELP[name]}" for name in PRESETS)
     if args.list_trajectories:
         lines = []
-        for name, (space, params) in TRAJECTORIES.items():
-            keys = ", ".join(params) or "no parameters"
-            lines.append(f"{name:14s} [{space}] {TRAJECTORY_HELP[name]} ({keys})")
+        for name, spec in TRAJECTORIES.items():
+            keys = ", ".join(spec.params) or "no parameters"
+            lines.append(f"{name:14s} [{spec.space}] {spec.help} ({keys})")
         return "\n".join(lines)
     if args.list_robots:
         return "\n".join(

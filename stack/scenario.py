@@ -8,7 +8,8 @@ Defaults (``--space task``): the report's circle μ_d = [0.4 + 0.3 sin 0.2t, 0.4
 Kp = Kd = 4, from q0 = [−π/4, π/3] rad (E10's start, 0.49 m off the circle), g = 9.81 m/s²,
 dt = 0.01 s, 30 s, RK4. ``--space joint``: the report's joint sine with computed torque,
 Kp = Kd = 4, from q0 = [0, π/12] rad (E6's start). Other arms: a circle through the home
-pose's end-effector position and a sine about home (see :func:`default_trajectory`).
+pose's end-effector position and a sine about home, with the arm's tuned gains (each arm's
+:class:`~stack.catalogue.ArmDefaults`; the references are :mod:`stack.trajectories.registry`'s).
 """
 
 from __future__ import annotations
@@ -17,58 +18,23 @@ import dataclasses
 from dataclasses import dataclass, field
 
 import numpy as np
-import pinocchio as pin
 
 from stack import catalogue
 from stack._checks import as_vector
+from stack.catalogue import ArmDefaults
 from stack.controllers.base import BACKENDS
 from stack.controllers.integral import WithIntegral
-from stack.controllers.registry import law, make_controller, why_no_kernel
+from stack.controllers.registry import GAIN_FLAGS, law, make_controller, why_no_kernel
 from stack.controllers.task import TaskController
-from stack.errors import InvalidArgument, UnknownName, UnknownRobot
-from stack.kinematics import TwoLinkGeometry
+from stack.errors import InvalidArgument
 from stack.log import RunLog
 from stack.reference import sample_reference
 from stack.robot import Robot, load_robot
 from stack.sim import Friction, Mismatch, Plant, simulate, time_grid
 from stack.task_space import TaskSpace
-from stack.trajectories import (
-    Circle,
-    Cubic,
-    FixedOrientation,
-    Line,
-    MinimumJerk,
-    Sine,
-    report_circle,
-    report_joint_sine,
-)
+from stack.trajectories.registry import SPACES, build_trajectory, trajectory_spec
 
-SPACES = ("joint", "task")
 DEFAULT_CONTROLLER = {"joint": "computed-torque", "task": "operational-space"}
-
-# trajectory name → (space, parameters with their defaults (None: derived from the arm))
-TRAJECTORIES: dict[str, tuple[str, dict]] = {
-    "report-sine": ("joint", {}),
-    "sine": ("joint", {"amplitude": None, "omega": 0.5, "offset": None}),
-    "cubic": ("joint", {"start": None, "goal": None, "tf": 8.0}),
-    "min-jerk": ("joint", {"start": None, "goal": None, "tf": 8.0}),
-    "report-cubic": ("joint", {}),
-    "report-circle": ("task", {}),
-    "circle": ("task", {"centre": None, "radius": None, "omega": 0.2, "normal": None}),
-    "line": ("task", {"start": None, "goal": None, "tf": 8.0}),
-}
-TRAJECTORY_HELP = {
-    "report-sine": "the report's q_d = [π/2 sin 0.2t, π/3 − π/4 cos 0.5t] [rad]",
-    "sine": "q_d = offset + amplitude·sin(omega t) [rad, rad/s]; offset = home by default",
-    "cubic": "cubic from start (default home) to goal [rad] in tf [s], zero end velocities",
-    "min-jerk": "minimum-jerk from start (default home) to goal [rad] in tf [s]",
-    "report-cubic": "the report's kinematic reference: cubic from IK(1, 1) to IK(−1, 1.5), 8 s",
-    "report-circle": "the report's μ_d = [0.4 + 0.3 sin 0.2t, 0.4 − 0.3 cos 0.2t] [m]",
-    "circle": "circle of radius [m] about centre [m] at omega [rad/s] in the plane normal to "
-    "normal; default: through the home pose's end effector",
-    "line": "straight line from start (default: home's end effector) to goal [m] in tf [s], "
-    "minimum-jerk timing",
-}
 
 
 @dataclass
@@ -126,116 +92,16 @@ class Setup:
     settings: dict
 
 
-def _arm_extra(robot_name: str) -> dict:
-    try:
-        return catalogue.arm_spec(robot_name).extra
-    except UnknownRobot:
-        return {}
-
-
-def default_trajectory(name: str, robot: Robot, task: TaskSpace | None, params: dict):
-    """Build trajectory ``name`` with ``params`` (unknown parameters raise)."""
-    if name not in TRAJECTORIES:
-        raise UnknownName("trajectory", name, TRAJECTORIES)
-    space, defaults = TRAJECTORIES[name]
-    unknown = sorted(set(params) - set(defaults))
-    if unknown:
-        valid = ", ".join(defaults) or "none"
-        raise InvalidArgument(
-            f"trajectory {name!r} has no parameter {', '.join(unknown)}; its parameters: {valid}"
-        )
-    p = {**defaults, **params}
-    for key in ("omega", "tf", "radius"):
-        if key in p and p[key] is not None:
-            p[key] = _param_scalar(name, key, p[key])
-    extra = _arm_extra(robot.name)
-    home = robot.home
-    if name == "report-sine":
-        return report_joint_sine()
-    if name == "report-circle":
-        return report_circle()
-    if name == "report-cubic":
-        geometry = TwoLinkGeometry.from_task(task or TaskSpace(robot))
-        q_start, q_goal = geometry.ik([1.0, 1.0]), geometry.ik([-1.0, 1.5])
-        zero = np.zeros(2)
-        return Cubic(q_start, zero, q_goal, zero, 8.0)
-    if name == "sine":
-        nv = robot.nv
-        amplitude = (
-            p["amplitude"] if p["amplitude"] is not None else extra.get("sine_amplitude", 0.3)
-        )
-        amplitude = _param_per_joint(name, "amplitude", amplitude, nv)
-        offset = home if p["offset"] is None else as_vector("offset", p["offset"], robot.nq)
-        omega = np.full(nv, p["omega"])
-        return Sine(offset, amplitude, omega, np.zeros(nv))
-    if name in ("cubic", "min-jerk"):
-        start = home if p["start"] is None else as_vector("start", p["start"], robot.nq)
-        if p["goal"] is None:
-            raise InvalidArgument(f"trajectory {name!r} needs a goal (--param goal=...) [rad]")
-        goal = as_vector("goal", p["goal"], robot.nq)
-        if name == "cubic":
-            return Cubic(start, np.zeros(robot.nv), goal, np.zeros(robot.nv), p["tf"])
-        return MinimumJerk(start, goal, p["tf"])
-    task = task or TaskSpace(robot)
-    x_home = task.x(home)
-    if task.kind == "pose":  # the position moves, the orientation stays the home pose's
-        position_task = TaskSpace(robot, "position", task.frame)
-        path = default_trajectory(name, robot, position_task, params)
-        return FixedOrientation(path, pin.exp3(x_home[3:]))
-    if name == "line":
-        start = x_home if p["start"] is None else task.check_x(p["start"], "start")
-        if p["goal"] is None:
-            raise InvalidArgument("trajectory 'line' needs a goal (--param goal=...) [m]")
-        return Line(start, task.check_x(p["goal"], "goal"), p["tf"])
-    # circle: through x(home) at t = 0 unless a centre is given
-    radius = p["radius"] if p["radius"] is not None else extra.get("circle_radius", 0.1)
-    if task.m == 2:
-        if p["normal"] is not None:
-            raise InvalidArgument("a planar arm's circle lies in its plane: drop --param normal")
-        u, w = np.array([1.0, 0.0]), np.array([0.0, 1.0])
-    else:
-        normal = as_vector(
-            "circle normal",
-            p["normal"] if p["normal"] is not None else extra.get("circle_normal", (1.0, 0.0, 0.0)),
-            3,
-        )
-        if np.linalg.norm(normal) < 1e-9:
-            raise InvalidArgument("circle normal must be a non-zero 3-vector")
-        normal = normal / np.linalg.norm(normal)
-        u = np.cross(normal, [0.0, 0.0, 1.0])
-        u = u if np.linalg.norm(u) > 1e-6 else np.cross(normal, [0.0, 1.0, 0.0])
-        u /= np.linalg.norm(u)
-        w = np.cross(normal, u)
-    centre = x_home - radius * u if p["centre"] is None else task.check_x(p["centre"], "centre")
-    return Circle(centre, radius, p["omega"], u, w)
-
-
-def _param_scalar(trajectory: str, key: str, value) -> float:
-    if isinstance(value, (list, tuple, np.ndarray)) or isinstance(value, str):
-        raise InvalidArgument(f"trajectory {trajectory!r}: {key} takes one number, got {value!r}")
-    return float(value)
-
-
-def _param_per_joint(trajectory: str, key: str, value, nv: int) -> np.ndarray:
-    values = np.atleast_1d(np.asarray(value, dtype=float))
-    if values.shape == (1,):
-        return np.full(nv, values[0])
-    return as_vector(f"trajectory {trajectory!r}: {key}", values, nv)
-
-
-# the catalogue's per-arm gains are tuned for these laws (acceleration-level, so unit-free)
-ARM_GAINS = {"computed-torque": "joint", "operational-space": "task"}
-
-
-def _default_gains(scenario: Scenario, robot: Robot, controller: str) -> dict:
-    """The scenario's gains; where it gives none, the arm's tuned ones for the default laws."""
-    gains = {k: getattr(scenario, k) for k in ("kp", "kd", "ki")}
-    space = ARM_GAINS.get(controller)
-    if space is not None:
-        extra = _arm_extra(robot.name)
-        for key in ("kp", "kd"):
-            if gains[key] is None and f"{space}_{key}" in extra:
-                gains[key] = extra[f"{space}_{key}"]
+def _default_gains(scenario: Scenario, defaults: ArmDefaults, controller: str) -> dict:
+    """The scenario's gains; where it gives none, the arm's tuned ones for the default laws
+    (acceleration-level gains, so unit-free across arms)."""
+    gains = {k: getattr(scenario, k) for k in GAIN_FLAGS}
+    tuned = {"computed-torque": defaults.joint_gains,
+             "operational-space": defaults.task_gains}.get(controller)
+    if tuned is not None:
+        for key, value in zip(("kp", "kd"), tuned):
+            if gains[key] is None:
+                gains[key] = value
     return gains
 
 
@@ -258,11 +124,14 @@ def build(scenario: Scenario) -> Setup:
     controller_name = s.controller or DEFAULT_CONTROLLER[s.space]
     spec = law(controller_name)
     cls = spec.cls
-    trajectory_name = s.trajectory or _default_trajectory_name(robot, s.space)
-    traj_space = TRAJECTORIES.get(trajectory_name, (s.space,))[0]
+    defaults = catalogue.defaults(s.robot)  # a path (a user's URDF): the generic ones
+    trajectory_name = s.trajectory or (
+        defaults.task_trajectory if s.space == "task" else defaults.joint_trajectory
+    )
+    traj_space = trajectory_spec(trajectory_name).space
     uses_task = cls.space == "task" or traj_space == "task" or s.space == "task"
     task = TaskSpace(robot, s.task) if uses_task or s.task else None
-    trajectory = default_trajectory(trajectory_name, robot, task, dict(s.params))
+    trajectory = build_trajectory(trajectory_name, robot, task, dict(s.params), defaults)
     t = time_grid(s.duration, s.dt)
     if s.elbow is not None and traj_space != "task":
         raise InvalidArgument(
@@ -296,16 +165,14 @@ def build(scenario: Scenario) -> Setup:
                 "has none: give --torque-limit urdf or numbers [N·m]"
             )
         options["torque_limit"] = plant.torque_limit
-    extra = _arm_extra(robot.name)
-    if issubclass(cls, TaskController) and "null_kp" in extra:  # the arm's posture gains
-        options.update(kp_posture=extra["null_kp"], kd_posture=extra.get("null_kd"))
+    if issubclass(cls, TaskController) and defaults.posture_gains is not None:
+        options.update(zip(("kp_posture", "kd_posture"), defaults.posture_gains))
     controller = make_controller(
-        spec, robot, task, **_default_gains(s, robot, controller_name), backend=s.backend,
+        spec, robot, task, **_default_gains(s, defaults, controller_name), backend=s.backend,
         **options,
     )
-    q0 = _initial(
-        s.q0, reference.q[0], _default_q0(robot, s.space, trajectory_name), robot.nq, "q0"
-    )
+    start = defaults.start(trajectory_name)
+    q0 = _initial(s.q0, reference.q[0], robot.home if start is None else start, robot.nq, "q0")
     offset = np.atleast_1d(np.asarray(s.q0_offset, dtype=float))
     q0 = q0 + (offset[0] if offset.shape == (1,) else as_vector("q0_offset", offset, robot.nq))
     v0 = _initial(s.v0, reference.v[0], np.zeros(robot.nv), robot.nv, "v0")
@@ -390,21 +257,6 @@ def _refuse_plant_options(s: Scenario, controller: str) -> None:
             f"controller {controller!r} commands joint velocities (a kinematic plant, no "
             f"dynamics): {', '.join(given)} would have no effect; drop them or pick a torque law"
         )
-
-
-def _default_trajectory_name(robot: Robot, space: str) -> str:
-    if robot.name in ("two_link", "two_link_unit") and robot.task_kind == "planar":
-        return "report-circle" if space == "task" else "report-sine"
-    return "circle" if space == "task" else "sine"
-
-
-def _default_q0(robot: Robot, space: str, trajectory: str) -> np.ndarray:
-    if robot.name == "two_link":
-        if trajectory == "report-circle":
-            return np.array([-np.pi / 4, np.pi / 3])  # E10's start, off the circle
-        if trajectory == "report-sine":
-            return np.array([0.0, np.pi / 12])  # E6's start
-    return robot.home.copy()
 
 
 def _initial(value, ref_value, default, size, name):

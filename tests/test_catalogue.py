@@ -62,7 +62,7 @@ def test_the_catalogue_holds_the_seven_arms_and_the_shipped_ones():
     for name in DOF:
         spec = arm_spec(name)
         assert spec.source == ERD and spec.task == "position"
-        assert spec.extra["dof"] == DOF[name] == len(spec.home)
+        assert DOF[name] == len(spec.home)
         assert spec.ee_frame == EE[name]
         assert spec.locked_joints == LOCKED.get(name, ())
     with pytest.raises(UnknownRobot, match="ur5"):
@@ -157,16 +157,15 @@ def test_home_is_inside_the_limits_and_not_singular(arm):
 
 
 def test_default_gains_are_critically_damped(arm):
-    extra = ARMS[arm.name].extra
-    for kind in ("joint", "task", "null"):
-        kp, kd = extra[f"{kind}_kp"], extra[f"{kind}_kd"]
+    defaults = ARMS[arm.name].defaults
+    for kp, kd in (defaults.joint_gains, defaults.task_gains, defaults.posture_gains):
         assert kp > 0
         assert kd == pytest.approx(2 * np.sqrt(kp), rel=1e-12)  # s² + kd s + kp: double root
-    assert extra["null_kp"] < extra["joint_kp"]
+    assert defaults.posture_gains[0] < defaults.joint_gains[0]
 
 
 def test_default_sine_stays_inside_the_limits(arm):
-    amp = np.asarray(ARMS[arm.name].extra["sine_amplitude"])
+    amp = np.asarray(ARMS[arm.name].defaults.sine_amplitude)
     lo, hi = _lo_hi(arm)
     assert amp.shape == (arm.nv,) and np.all(amp > 0)
     assert np.all(arm.home - amp - lo >= SINE_MARGIN) and np.all(hi - arm.home - amp >= SINE_MARGIN)
@@ -174,8 +173,8 @@ def test_default_sine_stays_inside_the_limits(arm):
 
 def test_default_circle_is_reachable_inside_the_limits(arm):
     """The circle centred on the home end-effector position, normal to circle_normal."""
-    extra = ARMS[arm.name].extra
-    radius, normal = extra["circle_radius"], np.asarray(extra["circle_normal"])
+    defaults = ARMS[arm.name].defaults
+    radius, normal = defaults.circle_radius, np.asarray(defaults.circle_normal)
     assert normal.shape == (3,) and np.linalg.norm(normal) == pytest.approx(1.0)
     assert radius > 0
     task = TaskSpace(arm, "position")

@@ -1,0 +1,191 @@
+"""The registry of named references (``--trajectory NAME --param KEY=VALUE``): one row each.
+
+A row (:class:`TrajectorySpec`) says the space the reference lives in, its parameters with
+their defaults (None: taken from the arm, :class:`~stack.catalogue.ArmDefaults`, or from its
+home pose), one line of help, and how it is built. :func:`build_trajectory` checks the
+parameters and builds it for an arm; a task reference on a pose task moves the position and
+keeps the home pose's orientation.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from dataclasses import dataclass
+from typing import NamedTuple
+
+import numpy as np
+import pinocchio as pin
+
+from stack._checks import as_vector
+from stack.catalogue import GENERIC, ArmDefaults
+from stack.errors import InvalidArgument, UnknownName
+from stack.kinematics import TwoLinkGeometry
+from stack.robot import Robot
+from stack.task_space import TaskSpace
+from stack.trajectories.base import Trajectory
+from stack.trajectories.joint import Cubic, MinimumJerk, Sine, report_joint_sine
+from stack.trajectories.task import Circle, FixedOrientation, Line, report_circle
+
+SPACES = ("joint", "task")
+_SCALARS = ("omega", "tf", "radius")  # parameters that take one number
+
+
+class Arm(NamedTuple):
+    """What a builder reads of the arm: the robot, its task space (task references, or None)
+    and its run defaults."""
+
+    robot: Robot
+    task: TaskSpace | None
+    defaults: ArmDefaults
+
+
+@dataclass(frozen=True)
+class TrajectorySpec:
+    """One named reference: ``build(arm, params)`` with every parameter present."""
+
+    name: str
+    space: str
+    params: dict
+    help: str
+    build: Callable[[Arm, dict], Trajectory]
+
+
+def _report_cubic(arm: Arm, p: dict) -> Trajectory:
+    geometry = TwoLinkGeometry.from_task(arm.task or TaskSpace(arm.robot))
+    zero = np.zeros(2)
+    return Cubic(geometry.ik([1.0, 1.0]), zero, geometry.ik([-1.0, 1.5]), zero, 8.0)
+
+
+def _sine(arm: Arm, p: dict) -> Trajectory:
+    robot, nv = arm.robot, arm.robot.nv
+    amplitude = arm.defaults.sine_amplitude if p["amplitude"] is None else p["amplitude"]
+    amplitude = _per_joint("sine", "amplitude", amplitude, nv)
+    offset = robot.home if p["offset"] is None else as_vector("offset", p["offset"], robot.nq)
+    return Sine(offset, amplitude, np.full(nv, p["omega"]), np.zeros(nv))
+
+
+def _start_goal(arm: Arm, p: dict, name: str) -> tuple[np.ndarray, np.ndarray]:
+    robot = arm.robot
+    start = robot.home if p["start"] is None else as_vector("start", p["start"], robot.nq)
+    if p["goal"] is None:
+        raise InvalidArgument(f"trajectory {name!r} needs a goal (--param goal=...) [rad]")
+    return start, as_vector("goal", p["goal"], robot.nq)
+
+
+def _cubic(arm: Arm, p: dict) -> Trajectory:
+    start, goal = _start_goal(arm, p, "cubic")
+    zero = np.zeros(arm.robot.nv)
+    return Cubic(start, zero, goal, zero, p["tf"])
+
+
+def _min_jerk(arm: Arm, p: dict) -> Trajectory:
+    return MinimumJerk(*_start_goal(arm, p, "min-jerk"), p["tf"])
+
+
+def _line(arm: Arm, p: dict) -> Trajectory:
+    task = arm.task
+    start = task.x(arm.robot.home) if p["start"] is None else task.check_x(p["start"], "start")
+    if p["goal"] is None:
+        raise InvalidArgument("trajectory 'line' needs a goal (--param goal=...) [m]")
+    return Line(start, task.check_x(p["goal"], "goal"), p["tf"])
+
+
+def _circle(arm: Arm, p: dict) -> Trajectory:
+    """Through x(home) at t = 0 unless a centre is given."""
+    task, d = arm.task, arm.defaults
+    radius = d.circle_radius if p["radius"] is None else p["radius"]
+    if task.m == 2:
+        if p["normal"] is not None:
+            raise InvalidArgument("a planar arm's circle lies in its plane: drop --param normal")
+        u, w = np.array([1.0, 0.0]), np.array([0.0, 1.0])
+    else:
+        normal = as_vector("circle normal", d.circle_normal if p["normal"] is None
+                           else p["normal"], 3)
+        if np.linalg.norm(normal) < 1e-9:
+            raise InvalidArgument("circle normal must be a non-zero 3-vector")
+        normal = normal / np.linalg.norm(normal)
+        u = np.cross(normal, [0.0, 0.0, 1.0])
+        u = u if np.linalg.norm(u) > 1e-6 else np.cross(normal, [0.0, 1.0, 0.0])
+        u /= np.linalg.norm(u)
+        w = np.cross(normal, u)
+    x_home = task.x(arm.robot.home)
+    centre = x_home - radius * u if p["centre"] is None else task.check_x(p["centre"], "centre")
+    return Circle(centre, radius, p["omega"], u, w)
+
+
+def _rows(*specs: TrajectorySpec) -> dict[str, TrajectorySpec]:
+    return {spec.name: spec for spec in specs}
+
+
+TRAJECTORIES: dict[str, TrajectorySpec] = _rows(
+    TrajectorySpec("report-sine", "joint", {},
+                   "the report's q_d = [π/2 sin 0.2t, π/3 − π/4 cos 0.5t] [rad]",
+                   lambda arm, p: report_joint_sine()),
+    TrajectorySpec("sine", "joint", {"amplitude": None, "omega": 0.5, "offset": None},
+                   "q_d = offset + amplitude·sin(omega t) [rad, rad/s]; offset = home by default",
+                   _sine),
+    TrajectorySpec("cubic", "joint", {"start": None, "goal": None, "tf": 8.0},
+                   "cubic from start (default home) to goal [rad] in tf [s], zero end velocities",
+                   _cubic),
+    TrajectorySpec("min-jerk", "joint", {"start": None, "goal": None, "tf": 8.0},
+                   "minimum-jerk from start (default home) to goal [rad] in tf [s]", _min_jerk),
+    TrajectorySpec("report-cubic", "joint", {},
+                   "the report's kinematic reference: cubic from IK(1, 1) to IK(−1, 1.5), 8 s",
+                   _report_cubic),
+    TrajectorySpec("report-circle", "task", {},
+                   "the report's μ_d = [0.4 + 0.3 sin 0.2t, 0.4 − 0.3 cos 0.2t] [m]",
+                   lambda arm, p: report_circle()),
+    TrajectorySpec("circle", "task",
+                   {"centre": None, "radius": None, "omega": 0.2, "normal": None},
+                   "circle of radius [m] about centre [m] at omega [rad/s] in the plane normal "
+                   "to normal; default: through the home pose's end effector", _circle),
+    TrajectorySpec("line", "task", {"start": None, "goal": None, "tf": 8.0},
+                   "straight line from start (default: home's end effector) to goal [m] in tf "
+                   "[s], minimum-jerk timing", _line),
+)
+
+
+def trajectory_spec(name: str) -> TrajectorySpec:
+    """The row of reference ``name``; raises UnknownName listing the valid names."""
+    try:
+        return TRAJECTORIES[name]
+    except KeyError:
+        raise UnknownName("trajectory", name, TRAJECTORIES) from None
+
+
+def build_trajectory(name: str, robot: Robot, task: TaskSpace | None, params: dict,
+                     defaults: ArmDefaults = GENERIC) -> Trajectory:
+    """Build reference ``name`` for ``robot`` with ``params`` (unknown parameters raise)."""
+    spec = trajectory_spec(name)
+    unknown = sorted(set(params) - set(spec.params))
+    if unknown:
+        valid = ", ".join(spec.params) or "none"
+        raise InvalidArgument(
+            f"trajectory {name!r} has no parameter {', '.join(unknown)}; its parameters: {valid}"
+        )
+    p = {**spec.params, **params}
+    for key in _SCALARS:
+        if p.get(key) is not None:
+            p[key] = _scalar(name, key, p[key])
+    if spec.space == "task":
+        task = task or TaskSpace(robot)
+        if task.kind == "pose":  # the position moves, the orientation stays the home pose's
+            position = TaskSpace(robot, "position", task.frame)
+            path = spec.build(Arm(robot, position, defaults), p)
+            if path.dim != 3:  # the report's planar circle: its sampling names the mismatch
+                return path
+            return FixedOrientation(path, pin.exp3(task.x(robot.home)[3:]))
+    return spec.build(Arm(robot, task, defaults), p)
+
+
+def _scalar(trajectory: str, key: str, value) -> float:
+    if isinstance(value, (list, tuple, np.ndarray, str)):
+        raise InvalidArgument(f"trajectory {trajectory!r}: {key} takes one number, got {value!r}")
+    return float(value)
+
+
+def _per_joint(trajectory: str, key: str, value, nv: int) -> np.ndarray:
+    values = np.atleast_1d(np.asarray(value, dtype=float))
+    if values.shape == (1,):
+        return np.full(nv, values[0])
+    return as_vector(f"trajectory {trajectory!r}: {key}", values, nv)
