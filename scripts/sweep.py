@@ -3,7 +3,7 @@
 
 import sys
 
-from stack.sweep.cli import main
+from stack.cli.sweep import main
 
 if __name__ == "__main__":
     sys.exit(main(sys.argv[1:], prog="sweep.py"))

@@ -3,7 +3,7 @@
 
 import sys
 
-from stack.cli import main
+from stack.cli.track import main
 
 if __name__ == "__main__":
     sys.exit(main(sys.argv[1:], prog="track.py"))

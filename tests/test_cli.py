@@ -8,7 +8,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from stack.cli import main
+from stack.cli.track import main
 from stack.log import load_csv
 from stack.presets import PRESETS
 

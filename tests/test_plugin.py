@@ -12,7 +12,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from stack.cli import main as track_main
+from stack.cli.track import main as track_main
 from stack.controllers import Controller, make_controller
 from stack.controllers.registry import law
 from stack.errors import InvalidArgument

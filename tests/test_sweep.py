@@ -11,6 +11,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from stack.cli.sweep import main
 from stack.scenario import Scenario
 from stack.sweep import (
     SweepSpec,
@@ -22,7 +23,6 @@ from stack.sweep import (
     read_results,
     run_sweep,
 )
-from stack.sweep.cli import main
 
 ROOT = Path(__file__).resolve().parents[1]
 SCRIPT = ROOT / "scripts" / "sweep.py"

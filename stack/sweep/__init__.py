@@ -1,7 +1,7 @@
 """Parameter sweeps: many rollouts of one scenario over gains, model mismatch, initial offsets
 and dt, with a linear stability verdict beside each simulated outcome.
 
-``scripts/sweep.py`` is the command line (see :mod:`stack.sweep.cli`); the library:
+``scripts/sweep.py`` is the command line (see :mod:`stack.cli.sweep`); the library:
 
     from stack.scenario import Scenario
     from stack.sweep import SweepSpec, parse_grid, run_sweep

@@ -1,29 +1,34 @@
-"""Argument parsing and the main job of ``scripts/track.py``.
+"""The flags both scripts take, and what they become: one module for track.py and sweep.py.
 
-Exit status: 0 on success, 2 for a user's mistake (one line on stderr naming the problem and
-the valid choices, no traceback), 1 when the run diverges (time and cause printed, the partial
-log saved).
+:func:`add_run_arguments` adds the flags that describe one run (arm, control, reference,
+simulation, ``--preset`` and the listings), each choice list built from the constant that
+defines it (the registries of laws and references, the task kinds, integrators, backends,
+anti-windup modes); :func:`scenario_from_args` turns them into a
+:class:`~stack.scenario.Scenario`; :func:`listing` answers the ``--list-*`` flags. Mistakes
+raise :class:`~stack.errors.StackError` (the scripts print one line and exit 2).
 """
 
 from __future__ import annotations
 
 import argparse
 import datetime as _dt
-import sys
 from pathlib import Path
 
 import numpy as np
 
 from stack import catalogue
 from stack.controllers.base import BACKENDS
+from stack.controllers.integral import ANTI_WINDUP
 from stack.controllers.registry import LAWS, law
-from stack.errors import InvalidArgument, StackError
+from stack.errors import InvalidArgument
 from stack.presets import PRESET_HELP, PRESETS, preset
-from stack.scenario import Scenario, run
+from stack.scenario import DEFAULT_CONTROLLER, Scenario
 from stack.sim.integrators import INTEGRATORS
-from stack.trajectories.registry import TRAJECTORIES
+from stack.task_space import KINDS
+from stack.trajectories.registry import SPACES, TRAJECTORIES
 
 EXIT_OK, EXIT_DIVERGED, EXIT_USAGE = 0, 1, 2
+_DEFAULT = Scenario()  # what a flag left out means (its help says so)
 
 
 class OneLineParser(argparse.ArgumentParser):
@@ -54,54 +59,6 @@ def parse_param(text: str) -> tuple[str, object]:
     return key.strip(), parse_numbers(value)
 
 
-def build_parser(prog: str = "track.py") -> argparse.ArgumentParser:
-    p = OneLineParser(
-        prog=prog,
-        description="Track a joint-space or task-space trajectory with one controller of the "
-        "ladder, print a summary and write log.csv, summary.json and plots.",
-        formatter_class=argparse.ArgumentDefaultsHelpFormatter,
-        argument_default=None,
-    )
-    out = add_run_arguments(p)["output"]
-    out.add_argument(
-        "--out", metavar="DIR", help="output folder (default: a new folder under runs/)"
-    )
-    out.add_argument("--no-plot", action="store_true", help="write no PNG plots")
-    out.add_argument("--quiet", action="store_true", help="print nothing but errors")
-
-    viz = p.add_argument_group("browser view (Meshcat)")
-    viz.add_argument(
-        "--viz",
-        action="store_true",
-        help="show the run live in a browser: prints the URL to open; at a terminal keeps serving the replay until Ctrl-C",
-    )
-    viz.add_argument(
-        "--html",
-        metavar="FILE",
-        help="write the run as one self-contained HTML replay (no server, no network)",
-    )
-    viz.add_argument(
-        "--speed", type=float, metavar="X", help="playback speed for --viz, × real time (default 1)"
-    )
-    viz.add_argument(
-        "--zmq-url",
-        metavar="URL",
-        help="use a running Meshcat server at this ZMQ URL instead of starting one",
-    )
-    viz.add_argument(
-        "--viz-host",
-        metavar="ADDR",
-        help="address the started server listens on (default 127.0.0.1: this machine only)",
-    )
-    viz.add_argument(
-        "--viz-port",
-        type=int,
-        metavar="PORT",
-        help="first web port to try (default 7000; a busy port moves to the next)",
-    )
-    return p
-
-
 def add_run_arguments(p: argparse.ArgumentParser) -> dict:
     """Add the flags that describe one run (arm, control, reference, simulation, --preset and
     the listings) to ``p``; returns its argument groups by name so a caller can add to them
@@ -110,7 +67,7 @@ def add_run_arguments(p: argparse.ArgumentParser) -> dict:
     arm = p.add_argument_group("arm")
     which = arm.add_mutually_exclusive_group()
     which.add_argument(
-        "--robot", metavar="NAME", help="catalogued arm (default two_link; see --list-robots)"
+        "--robot", metavar="NAME", help=f"catalogued arm (default {_DEFAULT.robot}; see --list-robots)"
     )
     which.add_argument("--urdf", metavar="PATH", help="any URDF file instead of a catalogued arm")
     arm.add_argument(
@@ -129,19 +86,19 @@ def add_run_arguments(p: argparse.ArgumentParser) -> dict:
     arm.add_argument("--list-robots", action="store_true", help="list the catalogued arms and exit")
     arm.add_argument(
         "--task",
-        choices=("planar", "position", "pose"),
+        choices=KINDS,
         help="tracked coordinates: planar X-Y (the 2-link arms' default), 3-D position (the "
         "other arms' default) or 6-D pose, position and orientation [m, rad]",
     )
 
     ctrl = p.add_argument_group("control")
     ctrl.add_argument(
-        "--space", choices=("joint", "task"), help="track in joint or task space (default task)"
+        "--space", choices=SPACES, help=f"track in joint or task space (default {_DEFAULT.space})"
     )
     ctrl.add_argument(
         "--controller",
         metavar="NAME",
-        help="control law (default: operational-space for task, computed-torque for joint; see --list-controllers), or your own: FILE.py:Class or package.module:Class",
+        help=f"control law (default: {DEFAULT_CONTROLLER['task']} for task, {DEFAULT_CONTROLLER['joint']} for joint; see --list-controllers), or your own: FILE.py:Class or package.module:Class",
     )
     ctrl.add_argument(
         "--list-controllers", action="store_true", help="list the controllers and exit"
@@ -167,7 +124,7 @@ def add_run_arguments(p: argparse.ArgumentParser) -> dict:
     )
     ctrl.add_argument(
         "--anti-windup",
-        choices=("none", "clamp", "back-calculation"),
+        choices=ANTI_WINDUP,
         help="integral anti-windup for the PID laws (default none, as in the report)",
     )
 
@@ -204,14 +161,14 @@ def add_run_arguments(p: argparse.ArgumentParser) -> dict:
     sim.add_argument(
         "--v0", metavar="V", help="initial joint velocities [rad/s], comma list, or 'ref'"
     )
-    sim.add_argument("--duration", type=float, metavar="S", help="run length [s] (default 30)")
+    sim.add_argument("--duration", type=float, metavar="S", help=f"run length [s] (default {_DEFAULT.duration:g})")
     sim.add_argument(
-        "--dt", type=float, metavar="S", help="control and integration step [s] (default 0.01)"
+        "--dt", type=float, metavar="S", help=f"control and integration step [s] (default {_DEFAULT.dt:g})"
     )
     sim.add_argument(
         "--integrator",
         choices=INTEGRATORS,
-        help="integration scheme (default rk4; 'report' is the report's own)",
+        help=f"integration scheme (default {_DEFAULT.integrator}; 'report' is the report's own)",
     )
     sim.add_argument(
         "--gravity",
@@ -257,7 +214,8 @@ def add_run_arguments(p: argparse.ArgumentParser) -> dict:
     return {"arm": arm, "control": ctrl, "reference": ref, "simulation": sim, "output": out}
 
 
-def _listing(args) -> str | None:
+def listing(args) -> str | None:
+    """The text a ``--list-*`` flag asks for, or None when none is given."""
     if args.list_controllers:
         lines = [
             f"{name:18s} {spec.description}; gains: {', '.join(spec.gain_flags) or 'none'}"
@@ -346,16 +304,6 @@ def scenario_from_args(args) -> Scenario:
     return base.replace(**changes)
 
 
-def check_output_paths(args) -> None:
-    """Refuse, before running, outputs that could not be written."""
-    if args.out and Path(args.out).exists() and not Path(args.out).is_dir():
-        raise InvalidArgument(f"--out {args.out!r} is a file; give a folder")
-    if args.html:
-        parent = Path(args.html).expanduser().resolve().parent
-        if not parent.is_dir():
-            raise InvalidArgument(f"--html {args.html!r}: folder {str(parent)!r} does not exist")
-
-
 def default_out_dir(scenario: Scenario, root: Path = Path("runs")) -> Path:
     """A new folder per run under ``runs/``: never an earlier run's."""
     stamp = _dt.datetime.now().strftime("%Y%m%d-%H%M%S")
@@ -371,123 +319,3 @@ def default_out_dir(scenario: Scenario, root: Path = Path("runs")) -> Path:
     return candidate
 
 
-class Progress:
-    """A one-line progress bar on stderr, only when it is a terminal and the run is long."""
-
-    def __init__(self, enabled: bool):
-        self.enabled = enabled and sys.stderr.isatty()
-
-    def __call__(self, k: int, n: int) -> None:
-        if self.enabled and n > 20000:
-            width = 30
-            done = int(width * k / n)
-            sys.stderr.write(f"\r[{'#' * done}{'.' * (width - done)}] {100 * k / n:5.1f} %")
-            sys.stderr.flush()
-
-    def close(self) -> None:
-        if self.enabled:
-            sys.stderr.write("\r" + " " * 45 + "\r")
-
-
-def format_summary(log, setup, out_dir: Path) -> str:
-    m = log.metrics()
-    s = setup.scenario
-    settings = setup.settings
-    source = settings.get("controller_source")
-    backend = settings["backend"]
-    note = settings.get("backend_note")
-    if backend == "python" and s.backend == "auto" and note and "without a compiled" not in note:
-        backend += f": {note}"  # a kernel exists but does not run: say why
-    law_text = f"{settings['controller_repr']} [{backend}]" + (
-        f" · your law from {source['spec']}" if source else ""
-    )
-    lines = [
-        f"{setup.robot.name} · {law_text} · {settings['trajectory']} · "
-        f"{s.integrator}, dt = {s.dt:g} s, {log.t[-1] if len(log.t) else 0:g} s, "
-        f"g {'on' if s.gravity else 'off'}"
-    ]
-    if "task" in m:
-        e = m["task"]
-        lines.append(
-            f"task error  [mm]:  rms {e['rms'] * 1e3:.4g}  max {e['max'] * 1e3:.4g}  "
-            f"final {e['final'] * 1e3:.4g}"
-        )
-    e = m["joint"]
-    lines.append(
-        f"joint error [rad]: rms {e['rms']:.4g}  max {e['max']:.4g}  final {e['final']:.4g}"
-    )
-    sim_time = float(log.t[-1]) if len(log.t) else 0.0
-    rtf = sim_time / log.wall_time if log.wall_time > 0 else float("inf")
-    lines.append(
-        f"steps {len(log.t)} · wall {log.wall_time:.3g} s · real-time factor {rtf:.3g}× · "
-        f"saturated {m['saturated_time']:g} s"
-    )
-    lines.append(f"outputs: {out_dir}")
-    return "\n".join(lines)
-
-
-def _browser(args, log, setup) -> None:
-    if not (args.viz or args.html) or len(log.t) == 0:
-        return
-    from stack.viz.replay import html_replay, live_view
-
-    if args.html:
-        html_replay(setup.robot, setup.task, log, args.html)
-        if not args.quiet:
-            print(f"html replay: {args.html}")
-    if args.viz:
-        live_view(
-            setup.robot,
-            setup.task,
-            log,
-            speed=args.speed or 1.0,
-            zmq_url=args.zmq_url,
-            host=args.viz_host or "127.0.0.1",
-            port=args.viz_port,
-            out=(lambda *a: None) if args.quiet else print,
-        )
-
-
-def main(argv: list[str] | None = None, prog: str = "track.py") -> int:
-    parser = build_parser(prog)
-    args = parser.parse_args(argv)
-    try:
-        listing = _listing(args)
-        if listing is not None:
-            print(listing)
-            return EXIT_OK
-        scenario = scenario_from_args(args)
-        if args.speed is not None and not args.speed > 0:
-            raise InvalidArgument(f"--speed must be positive, got {args.speed}")
-        check_output_paths(args)
-        progress = Progress(not args.quiet)
-        log, setup = run(scenario, progress=progress)
-        progress.close()
-    except StackError as exc:
-        print(f"{prog}: error: {exc}", file=sys.stderr)
-        return EXIT_USAGE
-    out_dir = Path(args.out) if args.out else default_out_dir(scenario)
-    try:
-        log.save(out_dir)
-        if not args.no_plot and len(log.t) > 1:
-            from stack.plots import plot_run
-
-            plot_run(log, out_dir)
-    except OSError as exc:
-        print(
-            f"{prog}: error: cannot write the outputs to {out_dir}: {exc.strerror}", file=sys.stderr
-        )
-        return EXIT_USAGE
-    if not args.quiet:
-        for finding in setup.robot.findings:
-            print(f"model check: {finding}")
-        print(format_summary(log, setup, out_dir))
-    try:
-        _browser(args, log, setup)
-    except StackError as exc:
-        print(f"{prog}: error: {exc}", file=sys.stderr)
-        return EXIT_USAGE
-    if log.diverged:
-        print(f"{prog}: {log.divergence_error()}; partial log in {out_dir}", file=sys.stderr)
-        return EXIT_DIVERGED
-    return EXIT_OK

@@ -1,6 +1,6 @@
 """Argument parsing and the main job of ``scripts/sweep.py``.
 
-The flags that describe a run are track.py's own (:func:`stack.cli.add_run_arguments`): they
+The flags that describe a run are track.py's own (:func:`stack.cli.args.add_run_arguments`): they
 fix the quantities that are not swept. Exit status: 0 when every point is recorded (diverged
 or failed points included: they are results), 2 for a user's mistake (one line on stderr, no
 traceback), 1 when worker processes died (finished points kept), 130 on Ctrl-C (finished
@@ -15,13 +15,13 @@ import sys
 import time
 from pathlib import Path
 
-from stack.cli import (
+from stack.cli.args import (
     EXIT_OK,
     EXIT_USAGE,
     OneLineParser,
-    _listing,
     add_run_arguments,
     default_out_dir,
+    listing,
     scenario_from_args,
 )
 from stack.errors import InvalidArgument, StackError
@@ -185,9 +185,9 @@ def main(argv: list[str] | None = None, prog: str = "sweep.py", on_row=None) -> 
     args = parser.parse_args(argv)
     out = None
     try:
-        listing = _listing(args)
-        if listing is not None:
-            print(listing)
+        text = listing(args)
+        if text is not None:
+            print(text)
             return EXIT_OK
         spec = spec_from_args(args)
         _check_fixed(args, spec)
