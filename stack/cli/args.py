@@ -19,7 +19,7 @@ import numpy as np
 from stack import catalogue
 from stack.controllers.base import BACKENDS
 from stack.controllers.integral import ANTI_WINDUP
-from stack.controllers.registry import LAWS, law
+from stack.controllers.registry import GAIN_FLAGS, LAWS, law
 from stack.errors import InvalidArgument
 from stack.presets import PRESET_HELP, PRESETS, preset
 from stack.scenario import DEFAULT_CONTROLLER, Scenario
@@ -28,6 +28,11 @@ from stack.task_space import KINDS
 from stack.trajectories.registry import SPACES, TRAJECTORIES
 
 EXIT_OK, EXIT_DIVERGED, EXIT_USAGE = 0, 1, 2
+GAIN_HELP = {  # one per generic gain flag (the registry's GAIN_FLAGS)
+    "kp": "proportional gain: a scalar or one value per axis, e.g. 4 or 4,8 [1/s² for computed torque, N/m or N·m/rad for PD laws, 1/s for kinematic]",
+    "kd": "derivative gain, scalar or per axis [1/s, N·s/m or N·m·s/rad]",
+    "ki": "integral gain, scalar or per axis [N/(m·s) or N·m/(rad·s) for the PID laws, 1/s² for kinematic PI]",
+}
 _DEFAULT = Scenario()  # what a flag left out means (its help says so)
 
 
@@ -108,20 +113,8 @@ def add_run_arguments(p: argparse.ArgumentParser) -> dict:
         choices=BACKENDS,
         help="where the law runs: its compiled kernel where one applies (auto, the default), the kernel or an error (compiled), or its Python body (python)",
     )
-    ctrl.add_argument(
-        "--kp",
-        metavar="K",
-        help="proportional gain: a scalar or one value per axis, e.g. 4 or 4,8 [1/s² for computed torque, N/m or N·m/rad for PD laws, 1/s for kinematic]",
-    )
-    ctrl.add_argument(
-        "--kd", metavar="K", help="derivative gain, scalar or per axis [1/s, N·s/m or N·m·s/rad]"
-    )
-    ctrl.add_argument(
-        "--ki",
-        metavar="K",
-        help="integral gain, scalar or per axis [N/(m·s) or N·m/(rad·s) for the PID laws, 1/s² "
-        "for kinematic PI]",
-    )
+    for flag in GAIN_FLAGS:
+        ctrl.add_argument(f"--{flag}", metavar="K", help=GAIN_HELP[flag])
     ctrl.add_argument(
         "--anti-windup",
         choices=ANTI_WINDUP,
@@ -269,7 +262,7 @@ def scenario_from_args(args) -> Scenario:
         value = getattr(args, name)
         if value is not None:
             changes[name] = value
-    for name in ("kp", "kd", "ki"):
+    for name in GAIN_FLAGS:
         if getattr(args, name) is not None:
             changes[name] = parse_numbers(getattr(args, name))
     if args.param:
@@ -298,7 +291,7 @@ def scenario_from_args(args) -> Scenario:
             changes["params"] = user_params
         if args.controller and args.controller != base.controller:
             accepted = law(args.controller).gain_flags
-            for gain in ("kp", "kd", "ki"):
+            for gain in GAIN_FLAGS:
                 if gain not in changes and gain not in accepted:
                     changes[gain] = None
     return base.replace(**changes)

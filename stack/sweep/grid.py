@@ -20,14 +20,19 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from stack.controllers.registry import GAIN_FLAGS
 from stack.errors import InvalidArgument, UnknownName
 from stack.scenario import Scenario
 
+GAINS = GAIN_FLAGS  # the generic gain flags: each law maps them to its own gains (registry)
+_GAIN_HELP = {"kp": "proportional", "kd": "derivative", "ki": "integral"}
+# the scenario fields a point sets directly (the friction ones set one half of a pair)
+_FIELDS = (*GAINS, "mass_scale", "payload", "q0_offset", "dt")
+
 # name → what it sets (units), for --help and the docs
 PARAMETERS: dict[str, str] = {
-    "kp": "proportional gain, scalar (every axis) [the controller's units]",
-    "kd": "derivative gain, scalar",
-    "ki": "integral gain, scalar",
+    **{g: f"{_GAIN_HELP.get(g, g)} gain, scalar (every axis) [the controller's units]"
+       for g in GAINS},
     "mass_scale": "plant-only scale of every link's mass and inertia (the controller's model "
     "is unchanged) [-]",
     "payload": "plant-only point mass at the end effector [kg]",
@@ -36,7 +41,6 @@ PARAMETERS: dict[str, str] = {
     "q0_offset": "offset added to every joint of the initial position [rad]",
     "dt": "control and integration step [s]",
 }
-GAINS = ("kp", "kd", "ki")
 
 
 @dataclass(frozen=True)
@@ -203,7 +207,7 @@ def apply_point(base: Scenario, values: dict, seed: int) -> Scenario:
     changes: dict = {"seed": seed}
     b, c = base.friction
     for name, value in values.items():
-        if name in ("kp", "kd", "ki", "mass_scale", "payload", "q0_offset", "dt"):
+        if name in _FIELDS:
             changes[name] = value
         elif name == "friction_b":
             b = value
