@@ -172,6 +172,11 @@ def test_default_out_dir_never_overwrites(tmp_path):
         (["--urdf", "/tmp"], ["is a folder"]),
         (["--html", "/nonexistent/d/x.html"], ["does not exist"]),
         (["--task", "pose"], ["has 2 coordinates", "'pose' has 6"]),
+        (["--space", "joint", "--controller", "feed-forward", "--backend", "compiled"],
+         ["no compiled kernel for 'feed-forward'", "without a compiled kernel"]),
+        (["--space", "joint", "--controller", "pid-gravity", "--anti-windup", "clamp",
+          "--torque-limit", "5", "--backend", "compiled"], ["runs only in the Python body"]),
+        (["--backend", "fast"], ["invalid choice: 'fast'", "auto", "compiled", "python"]),
     ],
 )
 def test_user_mistakes_exit_2_with_one_line(args, words, tmp_path):

@@ -49,12 +49,16 @@ def _import(path: Path):
 
 def test_the_readme_law_runs_through_track_py(law_file, tmp_path):
     out = tmp_path / "run"
-    result = subprocess.run(
-        [sys.executable, str(ROOT / "scripts" / "track.py"), *RUN[:-1], "--controller",
-         f"{law_file}:JointPD", "--kp", "100", "--kd", "20", "--out", str(out)],
+    result = subprocess.run(  # with its plots and its HTML replay, as a built-in law's
+        [sys.executable, str(ROOT / "scripts" / "track.py"), "--space", "joint", "--duration",
+         "3", "--controller", f"{law_file}:JointPD", "--kp", "100", "--kd", "20", "--out",
+         str(out), "--html", str(tmp_path / "replay.html")],
         capture_output=True, text=True, timeout=120,
     )
     assert result.returncode == 0, result.stderr
+    for name in ("joints.png", "joint_errors.png", "torques.png"):
+        assert (out / name).read_bytes()[:8] == b"\x89PNG\r\n\x1a\n", name
+    assert (tmp_path / "replay.html").stat().st_size > 100_000
     header = result.stdout.splitlines()[0]
     assert f"JointPD('two_link', kp=100, kd=20) [python] · your law from {law_file}:JointPD" in (
         header)
