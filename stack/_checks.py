@@ -46,8 +46,7 @@ def as_gain(
 
     Scalars and vectors must be positive (non-negative with ``allow_zero``); a matrix must be
     symmetric positive (semi-)definite. ``any_sign`` skips the sign, symmetry and definiteness
-    checks (any finite linear map of the right shape: the stability analysis probes unstable
-    gains this way).
+    checks (any finite linear map of the right shape, to probe unstable gains).
     """
     array = _numbers(f"gain {name}", value)
     if not np.all(np.isfinite(array)):

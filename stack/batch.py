@@ -71,7 +71,6 @@ class BatchController:
 
     def __init__(self, name: str, pool: Pool, body: Callable, gains: dict[str, np.ndarray]):
         self.name, self.pool, self.body = name, pool, body
-        self.gain_names = tuple(gains)
         for gain, value in gains.items():
             setattr(self, gain, value)
         self.dt = 0.0
@@ -101,6 +100,10 @@ def make_batch_controller(name, robot: Robot, batch: int, *, kp=4.0, kd=4.0, ki=
         )
     nv = robot.nv
     flags = {"kp": kp, "kd": kd, "ki": ki}
+    other = [flag for flag in spec.gain_flags if flag not in flags]
+    if other:
+        raise InvalidArgument(f"controller {name!r}: batched gains are kp, kd, ki; it takes "
+                              f"{', '.join(other)}")
     gains = {}
     for flag, gain in zip(spec.gain_flags, spec.gains):
         value = _per_rollout(gain, flags[flag], nv, batch)

@@ -28,7 +28,9 @@ class UnknownName(InvalidArgument):
 
     def __init__(self, kind: str, name: str, valid: Iterable[str]):
         self.kind, self.name, self.valid = kind, name, sorted(valid)
-        super().__init__(f"unknown {kind} {name!r}; valid {kind}s: {_choices(self.valid)}")
+        plural = kind[:-1] + "ies" if kind.endswith("y") and kind[-2:-1] not in "aeiou" else (
+            kind + "s")
+        super().__init__(f"unknown {kind} {name!r}; valid {plural}: {_choices(self.valid)}")
 
 
 class UnknownRobot(UnknownName):

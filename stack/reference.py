@@ -19,6 +19,8 @@ from stack.kinematics import TwoLinkGeometry, ik_dls
 from stack.task_space import TaskSpace, damped_pinv
 from stack.trajectories import Trajectory
 
+SPACES = ("joint", "task")  # the two parts of a reference, and the spaces laws work in
+
 
 class Reference(NamedTuple):
     """The reference at one control step, what a controller reads; unused fields may be None.

@@ -22,9 +22,15 @@ import numpy as np
 from stack import catalogue
 from stack._checks import as_vector
 from stack.catalogue import ArmDefaults
-from stack.controllers.base import BACKENDS
 from stack.controllers.integral import WithIntegral
-from stack.controllers.registry import GAIN_FLAGS, law, make_controller, why_no_kernel
+from stack.controllers.registry import (
+    GAIN_FLAGS,
+    LawSpec,
+    law,
+    make_controller,
+    run_users_law,
+    why_no_kernel,
+)
 from stack.controllers.task import TaskController
 from stack.errors import InvalidArgument
 from stack.log import RunLog
@@ -83,6 +89,7 @@ class Setup:
     robot: Robot
     task: TaskSpace | None
     controller: object
+    law: LawSpec
     plant: Plant
     reference: object
     t: np.ndarray
@@ -92,12 +99,11 @@ class Setup:
     settings: dict
 
 
-def _default_gains(scenario: Scenario, defaults: ArmDefaults, controller: str) -> dict:
-    """The scenario's gains; where it gives none, the arm's tuned ones for the default laws
-    (acceleration-level gains, so unit-free across arms)."""
+def _default_gains(scenario: Scenario, defaults: ArmDefaults, spec: LawSpec) -> dict:
+    """The scenario's gains; where it gives none, the arm's tuned ones for the laws that take
+    them (``LawSpec.tuned``: acceleration-level gains, so unit-free across arms)."""
     gains = {k: getattr(scenario, k) for k in GAIN_FLAGS}
-    tuned = {"computed-torque": defaults.joint_gains,
-             "operational-space": defaults.task_gains}.get(controller)
+    tuned = {"joint": defaults.joint_gains, "task": defaults.task_gains}.get(spec.tuned)
     if tuned is not None:
         for key, value in zip(("kp", "kd"), tuned):
             if gains[key] is None:
@@ -117,10 +123,6 @@ def build(scenario: Scenario) -> Setup:
         gravity=s.gravity,
         locked_joints=list(s.lock),
     )
-    if s.backend not in BACKENDS:
-        raise InvalidArgument(
-            f"unknown backend {s.backend!r}; valid backends: {', '.join(BACKENDS)}"
-        )
     controller_name = s.controller or DEFAULT_CONTROLLER[s.space]
     spec = law(controller_name)
     cls = spec.cls
@@ -168,7 +170,7 @@ def build(scenario: Scenario) -> Setup:
     if issubclass(cls, TaskController) and defaults.posture_gains is not None:
         options.update(zip(("kp_posture", "kd_posture"), defaults.posture_gains))
     controller = make_controller(
-        spec, robot, task, **_default_gains(s, defaults, controller_name), backend=s.backend,
+        spec, robot, task, **_default_gains(s, defaults, spec), backend=s.backend,
         **options,
     )
     start = defaults.start(trajectory_name)
@@ -184,9 +186,11 @@ def build(scenario: Scenario) -> Setup:
         "task_frame": task.frame if task else None,
         "controller": controller_name,
         "controller_repr": repr(controller),
-        "controller_source": _law_source(spec),
+        "controller_source": spec.source(),
         "backend": controller.backend,
-        "backend_note": None if controller.kernel is not None else why_no_kernel(spec, controller),
+        # why a law with a kernel runs in Python (None: the kernel runs, or the law has none)
+        "backend_note": (why_no_kernel(spec, controller)
+                         if spec.kernel and controller.kernel is None else None),
         "gains": controller.gains,
         "anti_windup": s.anti_windup,
         "trajectory": trajectory_name,
@@ -200,13 +204,14 @@ def build(scenario: Scenario) -> Setup:
         "seed": s.seed,
         "preset": s.preset,
     }
-    return Setup(s, robot, task, controller, plant, reference, t, q0, v0, trajectory, settings)
+    return Setup(s, robot, task, controller, spec, plant, reference, t, q0, v0, trajectory,
+                 settings)
 
 
 def run(scenario: Scenario, progress=None) -> tuple[RunLog, Setup]:
     """Build and simulate ``scenario``; the log's ``settings`` record every choice."""
     setup = build(scenario)
-    log = simulate(
+    log = run_users_law(setup.law, lambda: simulate(
         setup.controller,
         setup.plant,
         setup.reference,
@@ -217,26 +222,8 @@ def run(scenario: Scenario, progress=None) -> tuple[RunLog, Setup]:
         task=setup.task,
         settings=setup.settings,
         progress=progress,
-    )
+    ))
     return log, setup
-
-
-def _law_source(spec) -> dict | None:
-    """Where a user's law came from (its file and the file's SHA-256), for the run's record."""
-    if spec.plugin is None:
-        return None
-    import hashlib
-    import inspect
-
-    try:
-        path = inspect.getsourcefile(spec.cls)
-    except TypeError:
-        path = None
-    out = {"spec": spec.plugin, "class": spec.cls.__qualname__, "file": path}
-    if path:
-        with open(path, "rb") as f:
-            out["sha256"] = hashlib.sha256(f.read()).hexdigest()
-    return out
 
 
 def _refuse_plant_options(s: Scenario, controller: str) -> None:

@@ -83,6 +83,21 @@ def test_batched_divergence_is_per_rollout(setup):
     assert np.all(np.isfinite(batch.q[:, :, 0]))
 
 
+def test_the_batched_laws_are_the_registry_s():
+    from stack.controllers import LAWS, PDGravity
+    from stack.controllers.registry import LawSpec
+
+    # the four joint laws whose Pinocchio work is RNEA, each with its own compute_batch
+    assert set(BATCHED) == {"feed-forward", "computed-torque", "pd-gravity", "pid-gravity"}
+    assert all(LAWS[name].batched for name in BATCHED)
+
+    class Mine(PDGravity):  # changes compute: PDGravity's batched arithmetic is not its own
+        def compute(self, t, q, v, ref):
+            return np.zeros(2)
+
+    assert not LawSpec(Mine, "a user's PD", plugin="mine.py:Mine").batched
+
+
 def test_bad_batched_input(setup):
     with pytest.raises(InvalidArgument, match="no batched form"):
         make_batch_controller("operational-space", setup.robot, B)

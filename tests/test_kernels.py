@@ -171,6 +171,25 @@ def test_gains_set_later_are_shaped_and_reach_the_kernel(two_link, backend):
     )
 
 
+@pytest.mark.parametrize("backend", ["compiled", "python"])
+def test_gains_and_the_period_cannot_be_assigned_past_the_kernel(two_link, backend):
+    c = make_controller("pid-gravity", two_link, backend=backend)
+    c.reset(0.01)
+    with pytest.raises(InvalidArgument, match=r"PIDGravity.kp is set with set_gains\(kp=...\)"):
+        c.kp = 9.0 * np.eye(2)
+    with pytest.raises(InvalidArgument, match=r"the control period is set by reset\(dt\)"):
+        c.dt = 0.5
+    # all or nothing: a bad kd leaves kp (and the kernel's kp) as they were
+    with pytest.raises(InvalidArgument, match="gain kd must be positive"):
+        c.set_gains(kp=10.0, kd=-1.0)
+    np.testing.assert_array_equal(c.kp, 4.0 * np.eye(2))
+    assert c.dt == 0.01
+    q, ref = two_link.home, Reference(two_link.home + 0.1, np.zeros(2), np.zeros(2))
+    tau = c.step(0.0, q, np.zeros(2), ref)
+    expected = 4 * 0.1 + 4 * (0.1 * 0.01) + two_link.gravity(q)  # kp e + ki ∫e + g, dt 0.01
+    np.testing.assert_allclose(tau, expected, rtol=1e-13)
+
+
 def test_integral_is_shared_with_the_python_state(two_link):
     c = make_controller("pid-gravity", two_link, ki=2.0, backend="compiled")
     c.reset(0.01)

@@ -13,7 +13,7 @@ import numpy as np
 import pytest
 
 from stack.cli.track import main as track_main
-from stack.controllers import Controller, make_controller
+from stack.controllers import make_controller
 from stack.controllers.registry import law
 from stack.errors import InvalidArgument
 from stack.scenario import Scenario, build, run
@@ -170,7 +170,99 @@ def test_naming_a_law_wrongly_is_one_line_and_exit_2(spec, words, tmp_path, caps
     assert not (tmp_path / "o").exists()
 
 
-def test_the_interface_a_law_implements():
-    # what the README's example relies on, held here so that a change to it is seen
-    assert Controller.__abstractmethods__ == frozenset({"compute"})
-    assert {"set_gains", "reset", "step", "backend", "state", "gains"} <= set(dir(Controller))
+# laws that load but go wrong when built or run: each is one line naming the file's line
+HEADER = "import numpy as np\nfrom stack.controllers import Controller\n\n"
+BROKEN_LAWS = {
+    "ctor_raises": ("class Law(Controller):\n    def __init__(self, robot):\n"
+                    "        super().__init__(robot)\n        raise KeyError('tip')\n\n"
+                    "    def compute(self, t, q, v, ref):\n        return q\n",
+                    "building Law failed: KeyError: 'tip' (line 7)"),
+    "no_super": ("class Law(Controller):\n    def __init__(self, robot):\n"
+                 "        self.robot = robot\n\n"
+                 "    def compute(self, t, q, v, ref):\n        return q\n",
+                 "Law.__init__ must call super().__init__(robot)"),
+    "assigns_gain": ("class Law(Controller):\n    gain_names = ('kp',)\n\n"
+                     "    def __init__(self, robot, kp=1.0):\n        super().__init__(robot)\n"
+                     "        self.kp = kp\n\n"
+                     "    def compute(self, t, q, v, ref):\n        return q\n",
+                     "Law.kp is set with set_gains(kp=...)"),
+    "unset_gain": ("class Law(Controller):\n    gain_names = ('kp',)\n\n"
+                   "    def __init__(self, robot, kp=1.0):\n        super().__init__(robot)\n\n"
+                   "    def compute(self, t, q, v, ref):\n        return q\n",
+                   "must set its gains with set_gains(kp=...)"),
+    "task_without_task": ("class Law(Controller):\n    space = 'task'\n"
+                          "    gain_names = ('kp',)\n\n"
+                          "    def __init__(self, robot, kp=1.0):\n"
+                          "        super().__init__(robot)\n        self.set_gains(kp=kp)\n\n"
+                          "    def compute(self, t, q, v, ref):\n        return q\n",
+                          "built as Law(robot, task, gains...), but its __init__ takes "
+                          "(robot, kp)"),
+    "wrong_shape": ("class Law(Controller):\n    def compute(self, t, q, v, ref):\n"
+                    "        return np.zeros(3)\n",
+                    "command at t = 0 s is of shape (3,); expected 2 joint torques"),
+    "returns_none": ("class Law(Controller):\n    def compute(self, t, q, v, ref):\n"
+                     "        np.zeros(2)\n",
+                     "command at t = 0 s is None; expected 2 joint torques"),
+    "compute_raises": ("class Law(Controller):\n    def compute(self, t, q, v, ref):\n"
+                       "        return q * undefined_gain\n",
+                       "running Law failed: NameError: name 'undefined_gain' is not defined "
+                       "(line 6)"),
+    "exits": ("raise SystemExit(3)\n", "called exit(3)"),
+}
+
+
+@pytest.mark.parametrize("name", sorted(BROKEN_LAWS))
+def test_a_law_that_fails_to_build_or_run_is_one_line_and_exit_2(name, tmp_path, capsys):
+    code, words = BROKEN_LAWS[name]
+    path = tmp_path / f"{name}.py"
+    path.write_text(HEADER + code)
+    out = tmp_path / "o"
+    status = track_main([*RUN, "--controller", f"{path}:Law", "--out", str(out)])
+    err = capsys.readouterr().err
+    assert status == 2, err
+    assert err.count("\n") == 1 and "Traceback" not in err, err
+    assert words in err, err
+    assert not out.exists()
+
+
+def test_a_file_without_a_class_and_an_unknown_name_say_what_to_give(capsys):
+    assert track_main([*RUN, "--controller", "my_law.py"]) == 2
+    assert "names a file but no class: give my_law.py:ClassName" in capsys.readouterr().err
+    assert track_main([*RUN, "--controller", "pd-gravty"]) == 2
+    err = capsys.readouterr().err
+    assert "unknown controller 'pd-gravty'; valid controllers: backstepping" in err
+    assert err.rstrip().endswith("or a law of your own: FILE.py:Class")
+
+
+def test_a_user_law_s_default_output_folder_is_a_plain_name(law_file, tmp_path):
+    from stack.cli.args import default_out_dir
+
+    out = default_out_dir(Scenario(controller=f"{law_file}:JointPD"), root=tmp_path)
+    assert out.parent == tmp_path and out.name.endswith("-two_link-my_law.JointPD")
+    out = default_out_dir(Scenario(controller="mylaws.pd:JointPD"), root=tmp_path)
+    assert out.name.endswith("-two_link-mylaws.pd.JointPD")
+
+
+def test_a_relative_law_path_is_made_absolute(law_file, monkeypatch):
+    from stack.cli.args import scenario_from_args
+    from stack.cli.track import build_parser
+
+    monkeypatch.chdir(law_file.parent)
+    args = build_parser().parse_args(["--controller", "my_law.py:JointPD"])
+    assert scenario_from_args(args).controller == f"{law_file}:JointPD"
+
+
+def test_a_sweep_does_not_resume_over_an_edited_law(law_file, tmp_path, capsys):
+    from stack.cli.sweep import main as sweep_main
+
+    path = tmp_path / "law.py"
+    path.write_text(law_file.read_text())
+    out = tmp_path / "sweep"
+    argv = [*RUN, "--duration", "0.5", "--controller", f"{path}:JointPD", "--grid",
+            "kp=50:60:2", "--workers", "1", "--stability-samples", "0", "--out", str(out)]
+    assert sweep_main(argv) == 0
+    assert sweep_main(argv) == 0  # unchanged: resumes (nothing left to run)
+    path.write_text(path.read_text().replace("kp=50.0", "kp=51.0"))
+    capsys.readouterr()
+    assert sweep_main(argv) == 2
+    assert "holds a different sweep" in capsys.readouterr().err

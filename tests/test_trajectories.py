@@ -423,3 +423,35 @@ Z2 = [0.0, 0.0]
 def test_bad_input_raises_invalid_argument(make, match):
     with pytest.raises(InvalidArgument, match=match):
         make()
+
+
+# ---------------------------------------------------------------- the registry and the arms
+
+
+def test_every_arm_s_defaults_name_references_of_the_right_space():
+    from stack.catalogue import ARMS
+    from stack.trajectories.registry import TRAJECTORIES
+
+    for name, spec in ARMS.items():
+        d = spec.defaults
+        assert TRAJECTORIES[d.task_trajectory].space == "task", name
+        assert TRAJECTORIES[d.joint_trajectory].space == "joint", name
+        for trajectory, q0 in d.starts:
+            assert trajectory in TRAJECTORIES and len(q0) == len(spec.home), name
+            np.testing.assert_array_equal(d.start(trajectory), q0)
+        assert d.start("no-such-reference") is None
+
+
+def test_the_registry_builds_what_the_scenario_runs(two_link):
+    from stack.errors import InvalidArgument, UnknownName
+    from stack.trajectories.registry import build_trajectory
+
+    circle = build_trajectory("circle", two_link, None, {"radius": 0.2})
+    s = circle.sample_many(np.array([0.0]))
+    from stack.task_space import TaskSpace
+
+    np.testing.assert_allclose(s.value[0], TaskSpace(two_link).x(two_link.home), atol=1e-12)
+    with pytest.raises(UnknownName, match="unknown trajectory 'spiral'; valid trajectories: "):
+        build_trajectory("spiral", two_link, None, {})
+    with pytest.raises(InvalidArgument, match="has no parameter size; its parameters: centre"):
+        build_trajectory("circle", two_link, None, {"size": 1.0})

@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import argparse
 import datetime as _dt
+import re
 from pathlib import Path
 
 import numpy as np
@@ -19,6 +20,7 @@ import numpy as np
 from stack import catalogue
 from stack.controllers.base import BACKENDS
 from stack.controllers.integral import ANTI_WINDUP
+from stack.controllers.plugin import is_plugin, resolve_path
 from stack.controllers.registry import GAIN_FLAGS, LAWS, law
 from stack.errors import InvalidArgument
 from stack.presets import PRESET_HELP, PRESETS, preset
@@ -215,7 +217,8 @@ def listing(args) -> str | None:
             f"{'; compiled kernel' if spec.kernel else ''}"
             for name, spec in LAWS.items()
         ]
-        lines.append("FILE.py:Class    a law of your own (a subclass of stack.controllers.Controller)")
+        lines.append(f"{'FILE.py:Class':18s} a law of your own (a subclass of "
+                     "stack.controllers.Controller), or package.module:Class")
         return "\n".join(lines)
     if args.list_presets:
         return "\n".join(f"{name:11s} {PRESET_HELP[name]}" for name in PRESETS)
@@ -243,11 +246,12 @@ def scenario_from_args(args) -> Scenario:
         changes["package_dirs"] = tuple(args.package_dir)
     if args.lock:
         changes["lock"] = tuple(args.lock)
+    if args.controller is not None:
+        changes["controller"] = resolve_path(args.controller)
     for name in (
         "ee",
         "task",
         "space",
-        "controller",
         "backend",
         "trajectory",
         "anti_windup",
@@ -298,12 +302,18 @@ def scenario_from_args(args) -> Scenario:
 
 
 def default_out_dir(scenario: Scenario, root: Path = Path("runs")) -> Path:
-    """A new folder per run under ``runs/``: never an earlier run's."""
+    """A new folder per run under ``runs/``: never an earlier run's.
+
+    Its name is the time, then the preset or the arm and the law (a user's law by its file's
+    stem and class), in characters any file system takes.
+    """
     stamp = _dt.datetime.now().strftime("%Y%m%d-%H%M%S")
-    label = (
-        scenario.preset
-        or f"{Path(str(scenario.robot)).stem}-{scenario.controller or scenario.space}"
-    )
+    controller = scenario.controller or scenario.space
+    if is_plugin(controller):
+        target, _, cls = controller.rpartition(":")
+        controller = f"{Path(target).stem if target.endswith('.py') else target}.{cls}"
+    label = scenario.preset or f"{Path(str(scenario.robot)).stem}-{controller}"
+    label = re.sub(r"[^A-Za-z0-9._-]+", "_", label)
     candidate = root / f"{stamp}-{label}"
     n = 1
     while candidate.exists():

@@ -108,8 +108,8 @@ def format_summary(log, setup, out_dir: Path) -> str:
     source = settings.get("controller_source")
     backend = settings["backend"]
     note = settings.get("backend_note")
-    if backend == "python" and s.backend == "auto" and note and "without a compiled" not in note:
-        backend += f": {note}"  # a kernel exists but does not run: say why
+    if note and s.backend == "auto":
+        backend += f": {note}"  # the law has a kernel, but it does not run: say why
     law_text = f"{settings['controller_repr']} [{backend}]" + (
         f" · your law from {source['spec']}" if source else ""
     )

@@ -13,8 +13,10 @@ Backends. ``step`` is ``compute`` itself unless the controller holds a compiled 
 ``"compiled"``; see :mod:`stack.controllers.kernels`): then ``step`` is the kernel's
 ``compute``, the same law in C++. :attr:`Controller.backend` says which runs. The kernel copies
 the model, the task and the posture when it is built and follows the gains and the period
-through :meth:`Controller.set_gains` and :meth:`Controller.reset`; change anything else by
-building a new controller.
+through :meth:`Controller.set_gains` and :meth:`Controller.reset`, the only ways to change
+them: each name in ``gain_names`` is a read-only attribute (a :class:`Gain`), and so is
+``dt``, so an assignment cannot leave the two bodies apart. Change anything else by building a
+new controller.
 """
 
 from __future__ import annotations
@@ -30,6 +32,34 @@ from stack.reference import Reference
 from stack.robot import Robot
 
 BACKENDS = ("auto", "compiled", "python")
+COMMANDS = ("torque", "velocity")
+
+
+class Gain:
+    """A gain of a law, read as its (n, n) matrix; it is set with ``set_gains`` only.
+
+    :class:`Controller` puts one on the class for each name in ``gain_names``.
+    """
+
+    def __set_name__(self, owner, name: str) -> None:
+        self.name = name
+
+    def __get__(self, controller, owner=None):
+        if controller is None:
+            return self
+        try:
+            return controller._gain_matrices[self.name]
+        except (AttributeError, KeyError):
+            raise AttributeError(
+                f"gain {self.name} of {type(controller).__name__} is not set: its __init__ "
+                f"calls super().__init__(robot), then set_gains({self.name}=...)"
+            ) from None
+
+    def __set__(self, controller, value) -> None:
+        raise InvalidArgument(
+            f"{type(controller).__name__}.{self.name} is set with set_gains({self.name}=...), "
+            "which checks it and keeps a compiled kernel in step"
+        )
 
 
 class Controller(ABC):
@@ -50,11 +80,20 @@ class Controller(ABC):
     needs: tuple[str, ...] = ("q", "v", "a")
     gain_names: tuple[str, ...] = ()
 
+    def __init_subclass__(cls, **kwargs):
+        super().__init_subclass__(**kwargs)
+        for name in cls.gain_names:  # read-only gain attributes (set_gains sets them)
+            if not isinstance(getattr(cls, name, None), Gain):
+                gain = Gain()
+                gain.__set_name__(cls, name)
+                setattr(cls, name, gain)
+
     def __init__(self, robot: Robot):
         self.robot = robot
         self.model = robot.model
         self.data = robot.model.createData()  # the controller's own work buffer
-        self.dt = 0.0
+        self._dt = 0.0
+        self._gain_matrices: dict[str, np.ndarray] = {}
         self.kernel = None  # a compiled kernel of this law, or None: compute runs in Python
 
     # ------------------------------------------------------------------ the law
@@ -74,11 +113,20 @@ class Controller(ABC):
         """``"compiled"`` when a compiled kernel runs the law, ``"python"`` otherwise."""
         return "python" if self.kernel is None else "compiled"
 
+    @property
+    def dt(self) -> float:
+        """The control period [s], set by :meth:`reset`."""
+        return self._dt
+
+    @dt.setter
+    def dt(self, value) -> None:
+        raise InvalidArgument("the control period is set by reset(dt), which starts a run")
+
     def reset(self, dt: float) -> None:
         """Start a run with control period ``dt`` [s]: clears internal state."""
-        self.dt = float(dt)
+        self._dt = float(dt)
         if self.kernel is not None:
-            self.kernel.set_dt(self.dt)
+            self.kernel.set_dt(self._dt)
 
     # ------------------------------------------------------------------ gains
     def gain_size(self, name: str) -> int:
@@ -89,17 +137,19 @@ class Controller(ABC):
         """Set gains by name, each a scalar, a per-axis vector or a matrix (kept as a matrix).
 
         Validated as at construction: positive (a matrix symmetric positive definite), unless
-        ``any_sign`` (any finite matrix: the stability analysis probes unstable gains so). A
-        compiled kernel follows. Raises InvalidArgument for an unknown name or a wrong shape.
+        ``any_sign`` (any finite matrix of the right shape, to probe unstable gains as
+        ``tests/test_stability.py`` does). All or none are set; a compiled kernel follows.
+        Raises InvalidArgument for an unknown name, a wrong shape or sign.
         """
         unknown = [g for g in gains if g not in self.gain_names]
         if unknown:
             takes = ", ".join(self.gain_names) or "no gains"
             given = ", ".join(unknown)
             raise InvalidArgument(f"{type(self).__name__} takes {takes}; {given} given")
-        for name, value in gains.items():
-            K = as_gain(name, value, self.gain_size(name), any_sign=any_sign)
-            setattr(self, name, K)
+        checked = {name: as_gain(name, value, self.gain_size(name), any_sign=any_sign)
+                   for name, value in gains.items()}
+        for name, K in checked.items():
+            self._gain_matrices[name] = K
             setattr(self, "_" + name, linear_map(K))  # x ↦ K·x at the least cost
             if self.kernel is not None:
                 self.kernel.set_gain(name, K)

@@ -45,7 +45,7 @@ class ErrorIntegral:
 
     @property
     def value(self) -> np.ndarray:
-        """∫e dt; one array for the life of the integral (a compiled body updates it in place)."""
+        """∫e dt; one array for the life of the integral (a compiled kernel updates it in place)."""
         return self._value
 
     @value.setter

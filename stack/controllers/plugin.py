@@ -17,11 +17,10 @@ import sys
 import traceback
 from pathlib import Path
 
-from stack.controllers.base import Controller
+from stack.controllers.base import COMMANDS, Controller
 from stack.errors import InvalidArgument
+from stack.reference import SPACES
 
-COMMANDS = ("torque", "velocity")
-SPACES = ("joint", "task")
 _FORM = "give FILE.py:Class or package.module:Class"
 _loaded: dict[tuple, object] = {}  # (path, mtime, size) → module
 
@@ -35,6 +34,17 @@ def _is_path(target: str) -> bool:
     return target.endswith(".py") or "/" in target or "\\" in target
 
 
+def resolve_path(name: str) -> str:
+    """``name`` with a user's law file made absolute (a sweep's workers and a resumed sweep
+    then find the same file wherever they run); any other name as it is."""
+    if not is_plugin(name):
+        return name
+    target, _, class_name = name.rpartition(":")
+    if not _is_path(target.strip()):
+        return name
+    return f"{Path(target.strip()).expanduser().resolve()}:{class_name}"
+
+
 def _where(exc: BaseException, path: Path | None) -> str:
     """' (line N)' of the innermost frame in the user's file, if any."""
     if isinstance(exc, SyntaxError) and exc.lineno:
@@ -46,10 +56,23 @@ def _where(exc: BaseException, path: Path | None) -> str:
     return ""
 
 
-def _failure(spec: str, what: str, exc: Exception, path: Path | None = None) -> InvalidArgument:
-    text = " ".join(str(exc).split())
+def failure(spec: str, what: str, exc: BaseException, path: Path | None = None) -> InvalidArgument:
+    """One line for an exception raised by a user's code: its type, message and the line of
+    ``path`` (the user's file) it came from."""
+    if isinstance(exc, SystemExit):
+        return InvalidArgument(f"controller {spec!r}: {what} called exit({exc.code})")
+    text = exc.msg if isinstance(exc, SyntaxError) else str(exc)
+    text = " ".join(str(text).split())
     detail = f"{type(exc).__name__}: {text}" if text else type(exc).__name__
     return InvalidArgument(f"controller {spec!r}: {what} failed: {detail}{_where(exc, path)}")
+
+
+def source_file(cls: type) -> Path | None:
+    """The file a class was defined in, if it has one."""
+    try:
+        return Path(inspect.getsourcefile(cls)).resolve()
+    except (TypeError, OSError):
+        return None
 
 
 def _load_file(spec: str, target: str):
@@ -70,9 +93,9 @@ def _load_file(spec: str, target: str):
     sys.modules[module_name] = module  # dataclasses and pickling look the module up by name
     try:
         module_spec.loader.exec_module(module)
-    except Exception as exc:
+    except (Exception, SystemExit) as exc:
         del sys.modules[module_name]
-        raise _failure(spec, f"loading {target!r}", exc, path) from None
+        raise failure(spec, f"loading {target!r}", exc, path) from None
     _loaded[key] = module
     return module
 
@@ -86,9 +109,9 @@ def _load_module(spec: str, target: str):
                 f"controller {spec!r}: no module named {target!r} (nor a file: a path ends in "
                 f".py); {_FORM}"
             ) from None
-        raise _failure(spec, f"importing {target!r}", exc) from None
-    except Exception as exc:
-        raise _failure(spec, f"importing {target!r}", exc) from None
+        raise failure(spec, f"importing {target!r}", exc) from None
+    except (Exception, SystemExit) as exc:
+        raise failure(spec, f"importing {target!r}", exc) from None
 
 
 def load_law_class(spec: str) -> type[Controller]:
@@ -126,4 +149,23 @@ def load_law_class(spec: str) -> type[Controller]:
                 f"controller {spec!r}: {class_name}.{attr} is {getattr(cls, attr)!r}; valid: "
                 f"{', '.join(valid)}"
             )
+    _check_signature(spec, cls)
     return cls
+
+
+def _check_signature(spec: str, cls: type) -> None:
+    """A law is built as Class(robot, **gains), a task law as Class(robot, task, **gains)."""
+    expected = ("robot", "task") if cls.space == "task" else ("robot",)
+    try:
+        params = list(inspect.signature(cls).parameters.values())
+    except (TypeError, ValueError):
+        return  # no signature to read: its construction speaks for itself
+    positional = [p.name for p in params if p.kind in (p.POSITIONAL_ONLY,
+                                                         p.POSITIONAL_OR_KEYWORD)]
+    taken = positional[: len(expected)]
+    if len(taken) < len(expected) or set(taken) & set(cls.gain_names):
+        raise InvalidArgument(
+            f"controller {spec!r}: a {cls.space}-space law is built as {cls.__name__}"
+            f"({', '.join(expected)}, gains...), but its __init__ takes "
+            f"({', '.join(positional) or 'no positional arguments'})"
+        )

@@ -2,10 +2,11 @@
 
 A row (:class:`LawSpec`) declares a law once: its class (which carries its name, command,
 space and gains), a one-line description, the command-line gain flags where they differ from
-the constructor's names, and whether it has a compiled kernel (:mod:`stack.controllers.kernels`)
-and a batched form (a ``compute_batch`` beside its Python body, :mod:`stack.batch`). Every list
-reads it: ``--controller`` and ``--list-controllers``, the sweep's gain names, the bench rows,
-the batched laws; a test holds the compiled kernels' names to it.
+the constructor's names, whether it has a compiled kernel (:mod:`stack.controllers.kernels`),
+whether it takes an arm's tuned gains by default, and a batched form where its class defines
+a ``compute_batch`` beside its Python body (:mod:`stack.batch`). Every list reads it:
+``--controller`` and ``--list-controllers``, the sweep's gain names, the bench rows, the
+batched laws; a test holds the compiled kernels' names to it.
 
 A law a user brings (``path/to/my_law.py:MyLaw`` or ``package.module:MyLaw``) gets a row of its
 own when it is named (:func:`law`), so it is built and run like a registered one.
@@ -13,21 +14,22 @@ own when it is named (:func:`law`), so it is built and run like a registered one
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+import hashlib
+from dataclasses import dataclass
 
 from stack.controllers import kernels
 from stack.controllers.base import BACKENDS, Controller
 from stack.controllers.cascade import Backstepping
 from stack.controllers.joint import ComputedTorque, FeedForward, PDGravity, PIDGravity
 from stack.controllers.kinematic import KinematicOpenLoop, KinematicP, KinematicPI, ResolvedRate
-from stack.controllers.plugin import is_plugin, load_law_class
+from stack.controllers.plugin import failure, is_plugin, load_law_class, source_file
 from stack.controllers.task import (
     OperationalSpace,
     TaskFeedForward,
     TaskPDGravity,
     TaskPIDGravity,
 )
-from stack.errors import InvalidArgument, UnknownName
+from stack.errors import InvalidArgument, StackError, UnknownName
 
 GAIN_FLAGS = ("kp", "kd", "ki")  # the generic gain flags of the command line and the sweeps
 
@@ -39,14 +41,18 @@ class LawSpec:
     cls : the Controller subclass; its ``name`` is the registry name.
     description : one line for ``--list-controllers``.
     kernel : it has a compiled kernel in ``kernels/laws.cpp`` (tested against the extension).
-    flags : command-line gain flag → constructor gain where they differ (backstepping: kp → k1).
+    flags : (command-line gain flag, constructor gain) pairs where they differ (backstepping:
+        kp → k1, kd → k2).
+    tuned : ``"joint"`` or ``"task"``: where the user gives no kp or kd, it takes the arm's
+        tuned ``joint_gains`` or ``task_gains`` (:class:`~stack.catalogue.ArmDefaults`).
     plugin : ``"path.py:Class"`` or ``"module:Class"`` for a law a user brought, else None.
     """
 
     cls: type[Controller]
     description: str
     kernel: bool = False
-    flags: dict = field(default_factory=dict)
+    flags: tuple[tuple[str, str], ...] = ()
+    tuned: str | None = None
     plugin: str | None = None
 
     @property
@@ -61,13 +67,26 @@ class LawSpec:
     @property
     def gain_flags(self) -> tuple[str, ...]:
         """The command-line flags that set its gains (``kp``, ``kd``, ``ki``), in its order."""
-        inverse = {gain: flag for flag, gain in self.flags.items()}
+        inverse = {gain: flag for flag, gain in self.flags}
         return tuple(inverse.get(g, g) for g in self.gains)
 
     @property
     def batched(self) -> bool:
-        """Whether it has a batched form (``compute_batch``) for :mod:`stack.batch`."""
-        return callable(getattr(self.cls, "compute_batch", None))
+        """Whether it has a batched form for :mod:`stack.batch`: a ``compute_batch`` defined
+        by its class itself (a subclass that changes ``compute`` does not inherit one)."""
+        return callable(vars(self.cls).get("compute_batch"))
+
+    def source(self) -> dict | None:
+        """Where a user's law came from, for the run's record: its spec, class, file and the
+        file's SHA-256 (None for a registered law)."""
+        if self.plugin is None:
+            return None
+        path = source_file(self.cls)
+        out = {"spec": self.plugin, "class": self.cls.__qualname__,
+               "file": None if path is None else str(path)}
+        if path is not None:
+            out["sha256"] = hashlib.sha256(path.read_bytes()).hexdigest()
+        return out
 
     def constructor_gains(self, **flags) -> dict:
         """Gain flags (kp, kd, ki; None: the law's default) as constructor arguments.
@@ -81,7 +100,8 @@ class LawSpec:
             raise InvalidArgument(
                 f"controller {self.name!r} takes {takes}; {', '.join(unused)} given"
             )
-        return {self.flags.get(k, k): v for k, v in given.items()}
+        mapping = dict(self.flags)
+        return {mapping.get(k, k): v for k, v in given.items()}
 
 
 def _rows(*specs: LawSpec) -> dict[str, LawSpec]:
@@ -93,7 +113,7 @@ LAWS: dict[str, LawSpec] = _rows(
     LawSpec(KinematicP, "joint velocity with P feedback (E2)", kernel=True),
     LawSpec(KinematicPI, "joint velocity with PI feedback (E3)", kernel=True),
     LawSpec(FeedForward, "inverse dynamics of the joint reference, open loop (E5)"),
-    LawSpec(ComputedTorque, "joint-space computed torque (E6)", kernel=True),
+    LawSpec(ComputedTorque, "joint-space computed torque (E6)", kernel=True, tuned="joint"),
     LawSpec(PDGravity, "joint PD + gravity compensation", kernel=True),
     LawSpec(PIDGravity, "joint PID + gravity compensation (E7)", kernel=True),
     LawSpec(ResolvedRate, "task-space resolved-rate kinematic control (E4)", kernel=True),
@@ -106,6 +126,7 @@ LAWS: dict[str, LawSpec] = _rows(
         OperationalSpace,
         "task-space computed torque / operational-space control (E10)",
         kernel=True,
+        tuned="task",
     ),
     LawSpec(TaskPDGravity, "task-space PD + gravity compensation (E11)", kernel=True),
     LawSpec(TaskPIDGravity, "task-space PID + gravity compensation (E12)", kernel=True),
@@ -113,7 +134,7 @@ LAWS: dict[str, LawSpec] = _rows(
         Backstepping,
         "cascade / backstepping on task position and joint velocity (E8)",
         kernel=True,
-        flags={"kp": "k1", "kd": "k2"},
+        flags=(("kp", "k1"), ("kd", "k2")),
     ),
 )
 
@@ -127,7 +148,13 @@ def law(name: str) -> LawSpec:
         cls = load_law_class(name)
         doc = (cls.__doc__ or "").strip().splitlines()
         return LawSpec(cls, doc[0] if doc else f"{cls.__name__} (a user's law)", plugin=name)
-    raise UnknownName("controller", name, LAWS) from None
+    if name.endswith(".py") or "/" in name:
+        raise InvalidArgument(
+            f"controller {name!r} names a file but no class: give {name}:ClassName"
+        )
+    error = UnknownName("controller", name, LAWS)
+    error.args = (f"{error.args[0]}; or a law of your own: FILE.py:Class",)
+    raise error
 
 
 def make_controller(
@@ -152,16 +179,21 @@ def make_controller(
     if backend not in BACKENDS:
         raise InvalidArgument(f"unknown backend {backend!r}; valid backends: {', '.join(BACKENDS)}")
     kwargs = spec.constructor_gains(kp=kp, kd=kd, ki=ki)
-    kwargs.update({k: v for k, v in options.items() if v is not None})
+    options = {k: v for k, v in options.items() if v is not None}
+    twice = sorted(set(options) & set(kwargs))
+    if twice:
+        raise InvalidArgument(f"gain {', '.join(twice)} of {spec.name!r} given twice")
+    kwargs.update(options)
     cls = spec.cls
-    if cls.space == "task":
-        if task is None:
-            from stack.task_space import TaskSpace
+    if cls.space == "task" and task is None:
+        from stack.task_space import TaskSpace
 
-            task = TaskSpace(robot)
-        controller = cls(robot, task, **kwargs)
+        task = TaskSpace(robot)
+    args = (robot, task) if cls.space == "task" else (robot,)
+    if spec.plugin is None:
+        controller = cls(*args, **kwargs)
     else:
-        controller = cls(robot, **kwargs)
+        controller = _build_users_law(spec, args, kwargs)
     if backend != "python":
         reason = why_no_kernel(spec, controller)
         if reason is None:
@@ -171,12 +203,50 @@ def make_controller(
     return controller
 
 
+def _build_users_law(spec: LawSpec, args: tuple, kwargs: dict) -> Controller:
+    """A user's law, built; what goes wrong in its __init__ is one line naming it."""
+    cls = spec.cls
+    try:
+        controller = cls(*args, **kwargs)
+    except (StackError, KeyboardInterrupt):
+        raise
+    except (Exception, SystemExit) as exc:
+        raise failure(spec.plugin, f"building {cls.__name__}", exc, source_file(cls)) from None
+    missing = [a for a in ("robot", "model", "data", "kernel") if not hasattr(controller, a)]
+    if missing:
+        raise InvalidArgument(
+            f"controller {spec.plugin!r}: {cls.__name__}.__init__ must call "
+            f"super().__init__(robot) (no {', '.join(missing)})"
+        )
+    unset = [g for g in cls.gain_names if g not in controller._gain_matrices]
+    if unset:
+        raise InvalidArgument(
+            f"controller {spec.plugin!r}: {cls.__name__}.__init__ must set its gains with "
+            f"set_gains({', '.join(f'{g}=...' for g in unset)})"
+        )
+    return controller
+
+
 def why_no_kernel(spec: LawSpec, controller: Controller) -> str | None:
     """Why ``controller``, built from row ``spec``, cannot run a compiled kernel (None: it can)."""
     if not spec.kernel:
         kind = "a user's law" if spec.plugin else "a law"
         return f"{spec.name!r} is {kind} without a compiled kernel (its Python body runs)"
     return kernels.why_not(controller, spec.cls)
+
+
+def run_users_law(spec: LawSpec, run):
+    """``run()`` (a simulation with ``spec``'s law); what goes wrong in a user's law's code
+    while it runs is one line naming it (a registered law's bug keeps its traceback)."""
+    if spec.plugin is None:
+        return run()
+    try:
+        return run()
+    except (StackError, KeyboardInterrupt):
+        raise
+    except (Exception, SystemExit) as exc:
+        raise failure(spec.plugin, f"running {spec.cls.__name__}", exc,
+                      source_file(spec.cls)) from None
 
 
 __all__ = ["GAIN_FLAGS", "LAWS", "LawSpec", "law", "make_controller", "why_no_kernel"]

@@ -27,6 +27,7 @@ from stack.sim.plant import Plant
 from stack.task_space import TaskSpace
 
 STATE_BOUND = 1e3  # [rad/s]: a joint velocity norm beyond this means the run diverged
+_NONE_YET = object()  # no command computed yet
 
 
 def time_grid(duration: float, dt: float) -> np.ndarray:
@@ -97,50 +98,61 @@ def simulate(
     last = n - 1
     rows = n
     start = time.perf_counter()
-    if kinematic:
-        for k, row in enumerate(rows_ref):
-            u = compute(t[k], q, v, make_ref(row))
-            Q[k] = q
-            V[k] = u
-            if not u @ u < bound2:
-                rows = _diverged(log, k + 1, t[k], u, "joint velocity command", state_bound)
-                break
-            if k == last:
-                break
-            q = step_kinematic(model, q, u, dt)
-            if progress is not None and k % 256 == 0:
-                progress(k, n)
-    else:
-        if saturate is None:  # applied = commanded: one array serves both columns
-            log.tau = TAU = TAU_CMD
-        for k, row in enumerate(rows_ref):
-            u = compute(t[k], q, v, make_ref(row))
-            Q[k] = q
-            V[k] = v
-            TAU_CMD[k] = u
-            if saturate is None:
-                tau = u
-            else:
-                tau = saturate(u)
-                TAU[k] = tau
-            if k == last:
-                if not u @ u < np.inf:
-                    rows = _diverged(log, k + 1, t[k], u, "torque command", state_bound)
-                break
-            q, v = step(plant, q, v, tau, dt)
-            if limits is not None:
-                limits(q, v)
-            # one check per step: a NaN/inf command or position shows up in the next velocity
-            if not v @ v < bound2:
-                if not np.all(np.isfinite(u)):
-                    rows = _diverged(log, k + 1, t[k], u, "torque command", state_bound)
+    u = _NONE_YET
+    k = 0
+    try:  # (free while nothing raises: the command's shape is checked only if it fails)
+        if kinematic:
+            for k, row in enumerate(rows_ref):
+                u = compute(t[k], q, v, make_ref(row))
+                Q[k] = q
+                V[k] = u
+                if not u @ u < bound2:
+                    rows = _diverged(log, k + 1, t[k], u, "joint velocity command", state_bound)
+                    break
+                if k == last:
+                    break
+                q = step_kinematic(model, q, u, dt)
+                if progress is not None and k % 256 == 0:
+                    progress(k, n)
+        else:
+            if saturate is None:  # applied = commanded: one array serves both columns
+                log.tau = TAU = TAU_CMD
+            for k, row in enumerate(rows_ref):
+                u = compute(t[k], q, v, make_ref(row))
+                Q[k] = q
+                V[k] = v
+                TAU_CMD[k] = u
+                if saturate is None:
+                    tau = u
                 else:
-                    rows = _diverged(
-                        log, k + 1, t[k + 1], v, "state (joint velocity)", state_bound
-                    )
-                break
-            if progress is not None and k % 256 == 0:
-                progress(k, n)
+                    tau = saturate(u)
+                    TAU[k] = tau
+                if k == last:
+                    if not u @ u < np.inf:
+                        rows = _diverged(log, k + 1, t[k], u, "torque command", state_bound)
+                    break
+                q, v = step(plant, q, v, tau, dt)
+                if limits is not None:
+                    limits(q, v)
+                # one check per step: a NaN/inf command or position shows up in the next velocity
+                if not v @ v < bound2:
+                    if not np.all(np.isfinite(u)):
+                        rows = _diverged(log, k + 1, t[k], u, "torque command", state_bound)
+                    else:
+                        rows = _diverged(
+                            log, k + 1, t[k + 1], v, "state (joint velocity)", state_bound
+                        )
+                    break
+                if progress is not None and k % 256 == 0:
+                    progress(k, n)
+    except (ValueError, TypeError):
+        if u is not _NONE_YET and np.shape(u) != (robot.nv,):
+            raise InvalidArgument(
+                f"the controller's command at t = {t[k]:.6g} s is "
+                f"{'None' if u is None else f'of shape {np.shape(u)}'}; expected {robot.nv} "
+                f"joint {'velocities' if kinematic else 'torques'}, shape ({robot.nv},)"
+            ) from None
+        raise
     log.wall_time = time.perf_counter() - start
     if rows < n:
         log.truncate(rows)

@@ -57,8 +57,10 @@ def validate(base: Scenario, spec: SweepSpec):
 
 def describe(base: Scenario, spec: SweepSpec, stability_samples: int) -> dict:
     """The identity of a sweep: what must match for a folder to be resumed."""
+    name = base.controller or DEFAULT_CONTROLLER.get(base.space, "")
     return {
         "scenario": dataclasses.asdict(base),
+        "law_source": law(name).source() if name else None,  # a user's law: its file's hash
         "sweep": spec.describe(),
         "stability": {
             "samples": stability_samples,

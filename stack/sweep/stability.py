@@ -82,7 +82,7 @@ def _integral_set(controller, value: np.ndarray) -> None:
 def _snapshot(controller) -> dict:
     """What probing changes: the period, the integral and the law's scalar attributes."""
     scalars = {k: v for k, v in vars(controller).items()
-               if isinstance(v, (int, float)) and k != "dt"}
+               if isinstance(v, (int, float)) and k != "_dt"}  # (the period: by reset)
     if hasattr(controller, "last_lyapunov"):  # a property: a compiled kernel keeps it
         scalars["last_lyapunov"] = controller.last_lyapunov
     return {"dt": controller.dt, "scalars": scalars, "integral": _integral_get(controller)}

@@ -20,13 +20,14 @@ from stack._checks import as_vector
 from stack.catalogue import GENERIC, ArmDefaults
 from stack.errors import InvalidArgument, UnknownName
 from stack.kinematics import TwoLinkGeometry
+from stack.reference import SPACES
 from stack.robot import Robot
 from stack.task_space import TaskSpace
 from stack.trajectories.base import Trajectory
 from stack.trajectories.joint import Cubic, MinimumJerk, Sine, report_joint_sine
 from stack.trajectories.task import Circle, FixedOrientation, Line, report_circle
 
-SPACES = ("joint", "task")
+__all__ = ["SPACES", "TRAJECTORIES", "TrajectorySpec", "build_trajectory", "trajectory_spec"]
 _SCALARS = ("omega", "tf", "radius")  # parameters that take one number
 
 

@@ -273,7 +273,9 @@ class Law {
     if (name == "kd") return kd_;
     if (name == "ki") return ki_;
     if (name == "k1") return k1_;
-    return k2_;
+    if (name == "k2") return k2_;
+    raise(PyExc_RuntimeError, "law " + std::string(spec_.name) + ": gain " + name +
+                                  " has no member here (laws.cpp)");
   }
 
   static const KernelSpec & spec_of(const std::string & name) {
