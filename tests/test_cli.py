@@ -35,7 +35,7 @@ def test_main_job_prints_summary_and_writes_outputs(task_run):
     assert "task error  [mm]" in result.stdout and "real-time factor" in result.stdout
     from stack.controllers import kernels
 
-    backend = "[compiled]" if kernels.EXTENSION is not None else "[python: "
+    backend = "[compiled]" if kernels.EXTENSION is not None else "[python]"
     assert f"two_link · OperationalSpace('two_link', kp=4, kd=4) {backend}" in result.stdout
     for name in ("log.csv", "log.npz", "summary.json", "joints.png", "joint_errors.png",
                  "torques.png", "task_path.png", "task_errors.png"):

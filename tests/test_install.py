@@ -101,7 +101,11 @@ def test_without_the_kernels_every_law_runs_python_with_the_same_results(no_comp
     result = _run_from(site, str(ROOT / "scripts" / "track.py"), "--space", "task", "--no-plot",
                        "--out", str(out))
     assert result.returncode == 0, result.stderr
-    assert "[python: the compiled kernels are not built" in result.stdout.splitlines()[0]
+    header = result.stdout.splitlines()
+    assert "OperationalSpace('two_link', kp=4, kd=4) [python]" in header[0]
+    assert header[1] == ("backend: python, as the compiled kernels are not built (the install "
+                         "found no working C++ compiler); with g++, reinstall to build them: "
+                         "pip install -e .")
 
     from stack.scenario import Scenario, run
 

@@ -106,11 +106,7 @@ def format_summary(log, setup, out_dir: Path) -> str:
     s = setup.scenario
     settings = setup.settings
     source = settings.get("controller_source")
-    backend = settings["backend"]
-    note = settings.get("backend_note")
-    if note and s.backend == "auto":
-        backend += f": {note}"  # the law has a kernel, but it does not run: say why
-    law_text = f"{settings['controller_repr']} [{backend}]" + (
+    law_text = f"{settings['controller_repr']} [{settings['backend']}]" + (
         f" · your law from {source['spec']}" if source else ""
     )
     lines = [
@@ -118,6 +114,9 @@ def format_summary(log, setup, out_dir: Path) -> str:
         f"{s.integrator}, dt = {s.dt:g} s, {log.t[-1] if len(log.t) else 0:g} s, "
         f"g {'on' if s.gravity else 'off'}"
     ]
+    note = settings.get("backend_note")
+    if note and s.backend == "auto":  # the law has a kernel, but it does not run: say why
+        lines.append(f"backend: python, as {note}")
     if "task" in m:
         e = m["task"]
         lines.append(

@@ -28,6 +28,7 @@ scenarios to its workers, never built controllers.
 
 from __future__ import annotations
 
+import importlib.util
 import os
 
 import numpy as np
@@ -41,13 +42,15 @@ def _load():
     """(the extension module, None) or (None, why it is not used)."""
     if os.environ.get("STACK_PURE_PYTHON"):
         return None, "STACK_PURE_PYTHON is set"
+    if importlib.util.find_spec(f"{__name__}._laws") is None:
+        return None, (
+            "the compiled kernels are not built (the install found no working C++ compiler); "
+            "with g++, reinstall to build them: pip install -e ."
+        )
     try:
         from stack.controllers.kernels import _laws
     except ImportError as exc:
-        return None, (
-            f"the compiled kernels are not built ({exc}); install with a working C++ compiler "
-            "(g++) to build them: pip install -e ."
-        )
+        return None, f"the compiled kernels do not load ({exc}); reinstall: pip install -e ."
     if _laws.PINOCCHIO_VERSION != pin.__version__:
         return None, (
             f"the compiled kernels were built for Pinocchio {_laws.PINOCCHIO_VERSION} but "
@@ -64,12 +67,12 @@ NAMES = frozenset(EXTENSION.NAMES if EXTENSION is not None else ())
 
 
 def why_not(controller, law_class: type) -> str | None:
-    """Why ``controller`` (built as ``law_class``) cannot run a kernel; None if it can."""
-    if EXTENSION is None:
-        return UNAVAILABLE
+    """Why ``controller`` (built as ``law_class``) cannot run a kernel; None if it can.
+
+    What the controller asks for is checked first, so that its reason is the same on every
+    machine; then whether the kernels are there.
+    """
     name = law_class.name
-    if name not in NAMES:
-        return f"controller {name!r} has no compiled kernel"
     if type(controller) is not law_class:
         return f"{type(controller).__name__} subclasses {name!r}: only its Python body is known"
     task = getattr(controller, "task", None)
@@ -78,6 +81,10 @@ def why_not(controller, law_class: type) -> str | None:
     integral = getattr(controller, "integral", None)
     if integral is not None and integral.mode != "none":
         return f"anti-windup {integral.mode!r} runs only in the Python body"
+    if EXTENSION is None:
+        return UNAVAILABLE
+    if name not in NAMES:
+        return f"the built kernels have none for {name!r} (built from an older laws.cpp?)"
     return None
 
 
