@@ -109,8 +109,11 @@ def test_without_the_kernels_every_law_runs_python_with_the_same_results(no_comp
 
     from stack.scenario import Scenario, run
 
-    log, setup = run(Scenario())  # this checkout, its compiled kernel
-    assert setup.controller.backend == "compiled"
+    from stack.controllers import kernels
+
+    log, setup = run(Scenario())  # this checkout: its compiled kernel, where it has one
+    assert setup.controller.backend == ("compiled" if kernels.EXTENSION is not None
+                                        else "python")
     python_log = np.load(out / "log.npz")
     np.testing.assert_allclose(python_log["q"], log.q, rtol=0, atol=1e-9)
     np.testing.assert_allclose(python_log["tau"], log.tau, rtol=0, atol=1e-9)
