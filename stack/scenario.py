@@ -23,14 +23,8 @@ from stack import catalogue
 from stack._checks import as_vector
 from stack.catalogue import ArmDefaults
 from stack.controllers.integral import WithIntegral
-from stack.controllers.registry import (
-    GAIN_FLAGS,
-    LawSpec,
-    law,
-    make_controller,
-    run_users_law,
-    why_no_kernel,
-)
+from stack.controllers.plugin import run_users_law
+from stack.controllers.registry import GAIN_FLAGS, LawSpec, law, make_controller, why_no_kernel
 from stack.controllers.task import TaskController
 from stack.errors import InvalidArgument
 from stack.log import RunLog
@@ -211,7 +205,7 @@ def build(scenario: Scenario) -> Setup:
 def run(scenario: Scenario, progress=None) -> tuple[RunLog, Setup]:
     """Build and simulate ``scenario``; the log's ``settings`` record every choice."""
     setup = build(scenario)
-    log = run_users_law(setup.law, lambda: simulate(
+    log = run_users_law(setup.law.plugin, setup.law.cls, lambda: simulate(
         setup.controller,
         setup.plant,
         setup.reference,

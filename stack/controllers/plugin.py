@@ -18,7 +18,7 @@ import traceback
 from pathlib import Path
 
 from stack.controllers.base import COMMANDS, Controller
-from stack.errors import InvalidArgument
+from stack.errors import InvalidArgument, StackError
 from stack.reference import SPACES
 
 _FORM = "give FILE.py:Class or package.module:Class"
@@ -169,3 +169,41 @@ def _check_signature(spec: str, cls: type) -> None:
             f"({', '.join(expected)}, gains...), but its __init__ takes "
             f"({', '.join(positional) or 'no positional arguments'})"
         )
+
+
+def build_users_law(spec: str, cls: type, args: tuple, kwargs: dict) -> Controller:
+    """``cls(*args, **kwargs)``, a user's law; what goes wrong in its __init__, or what it
+    leaves undone (the base's __init__, its gains), is one line naming it."""
+    try:
+        controller = cls(*args, **kwargs)
+    except (StackError, KeyboardInterrupt):
+        raise
+    except (Exception, SystemExit) as exc:
+        raise failure(spec, f"building {cls.__name__}", exc, source_file(cls)) from None
+    missing = [a for a in ("robot", "model", "data", "kernel") if not hasattr(controller, a)]
+    if missing:
+        raise InvalidArgument(
+            f"controller {spec!r}: {cls.__name__}.__init__ must call super().__init__(robot) "
+            f"(no {', '.join(missing)})"
+        )
+    unset = [g for g in cls.gain_names if g not in controller._gain_matrices]
+    if unset:
+        raise InvalidArgument(
+            f"controller {spec!r}: {cls.__name__}.__init__ must set its gains with "
+            f"set_gains({', '.join(f'{g}=...' for g in unset)})"
+        )
+    return controller
+
+
+def run_users_law(spec: str | None, cls: type, run):
+    """``run()``, a simulation with a user's law (``spec``; None: a registered law, run as
+    it is); what goes wrong in the law's code while it runs is one line naming it (a
+    registered law's bug keeps its traceback)."""
+    if spec is None:
+        return run()
+    try:
+        return run()
+    except (StackError, KeyboardInterrupt):
+        raise
+    except (Exception, SystemExit) as exc:
+        raise failure(spec, f"running {cls.__name__}", exc, source_file(cls)) from None

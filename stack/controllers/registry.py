@@ -22,14 +22,14 @@ from stack.controllers.base import BACKENDS, Controller
 from stack.controllers.cascade import Backstepping
 from stack.controllers.joint import ComputedTorque, FeedForward, PDGravity, PIDGravity
 from stack.controllers.kinematic import KinematicOpenLoop, KinematicP, KinematicPI, ResolvedRate
-from stack.controllers.plugin import failure, is_plugin, load_law_class, source_file
+from stack.controllers.plugin import build_users_law, is_plugin, load_law_class, source_file
 from stack.controllers.task import (
     OperationalSpace,
     TaskFeedForward,
     TaskPDGravity,
     TaskPIDGravity,
 )
-from stack.errors import InvalidArgument, StackError, UnknownName
+from stack.errors import InvalidArgument, UnknownName
 
 GAIN_FLAGS = ("kp", "kd", "ki")  # the generic gain flags of the command line and the sweeps
 
@@ -192,8 +192,8 @@ def make_controller(
     args = (robot, task) if cls.space == "task" else (robot,)
     if spec.plugin is None:
         controller = cls(*args, **kwargs)
-    else:
-        controller = _build_users_law(spec, args, kwargs)
+    else:  # a user's law: what goes wrong in its __init__ is one line naming it
+        controller = build_users_law(spec.plugin, cls, args, kwargs)
     if backend != "python":
         reason = why_no_kernel(spec, controller)
         if reason is None:
@@ -203,50 +203,12 @@ def make_controller(
     return controller
 
 
-def _build_users_law(spec: LawSpec, args: tuple, kwargs: dict) -> Controller:
-    """A user's law, built; what goes wrong in its __init__ is one line naming it."""
-    cls = spec.cls
-    try:
-        controller = cls(*args, **kwargs)
-    except (StackError, KeyboardInterrupt):
-        raise
-    except (Exception, SystemExit) as exc:
-        raise failure(spec.plugin, f"building {cls.__name__}", exc, source_file(cls)) from None
-    missing = [a for a in ("robot", "model", "data", "kernel") if not hasattr(controller, a)]
-    if missing:
-        raise InvalidArgument(
-            f"controller {spec.plugin!r}: {cls.__name__}.__init__ must call "
-            f"super().__init__(robot) (no {', '.join(missing)})"
-        )
-    unset = [g for g in cls.gain_names if g not in controller._gain_matrices]
-    if unset:
-        raise InvalidArgument(
-            f"controller {spec.plugin!r}: {cls.__name__}.__init__ must set its gains with "
-            f"set_gains({', '.join(f'{g}=...' for g in unset)})"
-        )
-    return controller
-
-
 def why_no_kernel(spec: LawSpec, controller: Controller) -> str | None:
     """Why ``controller``, built from row ``spec``, cannot run a compiled kernel (None: it can)."""
     if not spec.kernel:
         kind = "a user's law" if spec.plugin else "a law"
         return f"{spec.name!r} is {kind} without a compiled kernel (its Python body runs)"
     return kernels.why_not(controller, spec.cls)
-
-
-def run_users_law(spec: LawSpec, run):
-    """``run()`` (a simulation with ``spec``'s law); what goes wrong in a user's law's code
-    while it runs is one line naming it (a registered law's bug keeps its traceback)."""
-    if spec.plugin is None:
-        return run()
-    try:
-        return run()
-    except (StackError, KeyboardInterrupt):
-        raise
-    except (Exception, SystemExit) as exc:
-        raise failure(spec.plugin, f"running {spec.cls.__name__}", exc,
-                      source_file(spec.cls)) from None
 
 
 __all__ = ["GAIN_FLAGS", "LAWS", "LawSpec", "law", "make_controller", "why_no_kernel"]
