@@ -109,7 +109,7 @@ def build(scenario: Scenario) -> Setup:
     """Load the arm and build the task space, controller, plant, reference and initial state."""
     s = scenario
     if s.space not in SPACES:
-        raise InvalidArgument(f"unknown space {s.space!r}; valid spaces: joint, task")
+        raise InvalidArgument(f"unknown space {s.space!r}; valid spaces: {', '.join(SPACES)}")
     robot = load_robot(
         s.robot,
         package_dirs=list(s.package_dirs),

@@ -107,9 +107,8 @@ def test_without_the_kernels_every_law_runs_python_with_the_same_results(no_comp
                          "found no working C++ compiler); with g++, reinstall to build them: "
                          "pip install -e .")
 
-    from stack.scenario import Scenario, run
-
     from stack.controllers import kernels
+    from stack.scenario import Scenario, run
 
     log, setup = run(Scenario())  # this checkout: its compiled kernel, where it has one
     assert setup.controller.backend == ("compiled" if kernels.EXTENSION is not None
