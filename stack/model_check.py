@@ -20,6 +20,7 @@ import pinocchio as pin
 
 from stack.findings import Finding
 from stack.joint_axes import PARALLEL_TOL, planar_axis
+from stack.urdf_inspect import inspect_items
 
 
 def _subtree_mass(model: pin.Model) -> np.ndarray:
@@ -33,8 +34,6 @@ def check_model(
     model: pin.Model, urdf_xml: str, urdf_dir: Path, package_dirs: list[Path]
 ) -> list[Finding]:
     """Run every check on a built model and its URDF text; return the warnings and errors."""
-    from stack.urdf_inspect import inspect_items  # here, not at the top: yourdfpy takes ~0.7 s
-
     findings: list[Finding] = []
     subtree = _subtree_mass(model)
     massless_joints = set()

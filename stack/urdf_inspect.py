@@ -1,4 +1,4 @@
-"""A URDF-level inspection with yourdfpy: what the XML says, before any model is built.
+"""A URDF-level inspection: what the XML says, before any model is built.
 
 :func:`inspect_urdf` reports, in plain words,
 
@@ -12,23 +12,20 @@
 * mesh files: how many of the ``<mesh>`` URIs resolve (``info`` when all do, ``error`` naming
   the ones that do not; a URDF whose meshes all fail to resolve would otherwise show nothing).
 
-Meshes are resolved with :func:`stack.urdf_meshes.resolve_mesh_uri`, never loaded; yourdfpy is
-run without a scene graph and with its logging silenced.
+The URDF is read with the standard library's XML parser (the few elements these rules need:
+joints with their type, parent, child, mimic and limit; links with their mass and mesh files),
+so a load pays no mesh library's import. Meshes are resolved with
+:func:`stack.urdf_meshes.resolve_mesh_uri`, never loaded.
 """
 
 from __future__ import annotations
 
-import io
-import logging
 import math
-import warnings
+import xml.etree.ElementTree as ET
 from collections import Counter
 from collections.abc import Iterable
-from contextlib import contextmanager
 from pathlib import Path
 from typing import NamedTuple
-
-import yourdfpy
 
 from stack.errors import RobotLoadError
 from stack.findings import Finding
@@ -54,20 +51,6 @@ class Item(NamedTuple):
     finding: Finding
 
 
-@contextmanager
-def _quiet():
-    """Silence yourdfpy's logger and Python warnings while parsing."""
-    logger = logging.getLogger("yourdfpy")
-    disabled = logger.disabled
-    logger.disabled = True
-    try:
-        with warnings.catch_warnings():
-            warnings.simplefilter("ignore")
-            yield
-    finally:
-        logger.disabled = disabled
-
-
 def _listed(names: Iterable[str]) -> str:
     names = list(names)
     shown = ", ".join(repr(n) for n in names[:MAX_LISTED])
@@ -84,26 +67,83 @@ def _read(path_or_xml: str | Path) -> tuple[str, Path]:
     return path.read_text(encoding="utf-8", errors="replace"), path.parent
 
 
-def parse_urdf(urdf_xml: str) -> yourdfpy.URDF:
-    """The yourdfpy model of a URDF text: no scene graph, no meshes loaded, nothing printed."""
-    with _quiet():
-        return yourdfpy.URDF.load(
-            io.BytesIO(urdf_xml.encode("utf-8")),
-            build_scene_graph=False,
-            build_collision_scene_graph=False,
-            load_meshes=False,
-            load_collision_meshes=False,
-        )
+class Mimic(NamedTuple):
+    joint: str
+    multiplier: float
+    offset: float
 
 
-def _has_mass(link) -> bool:
-    inertial = link.inertial
-    return inertial is not None and inertial.mass is not None and inertial.mass > 0
+class Joint(NamedTuple):
+    name: str
+    type: str
+    parent: str
+    child: str
+    mimic: Mimic | None
+    effort: float | None  # None: no <limit>; nan: a <limit> without a usable effort
 
 
-def _joint_items(urdf: yourdfpy.URDF) -> list[Item]:
-    robot = urdf.robot
-    joints = robot.joints
+class Link(NamedTuple):
+    name: str
+    has_inertial: bool
+    mass: float | None
+    meshes: dict  # "visual" / "collision" → the filenames of its <mesh> elements
+
+
+class Urdf(NamedTuple):
+    joints: list
+    links: list
+
+
+class UnreadableUrdf(ValueError):
+    """A URDF whose structure these rules cannot read (the message says what is missing)."""
+
+
+def _number(element, attribute: str, default: float | None) -> float | None:
+    text = None if element is None else element.get(attribute)
+    if text is None:
+        return default
+    try:
+        return float(text)
+    except ValueError:
+        return math.nan
+
+
+def parse_urdf(urdf_xml: str) -> Urdf:
+    """The joints and links of a URDF text, as far as these rules need them."""
+    try:
+        root = ET.fromstring(urdf_xml)
+    except ET.ParseError as exc:
+        raise UnreadableUrdf(f"not well-formed XML: {exc}") from None
+    joints = []
+    for j in root.findall("joint"):
+        name = j.get("name", "")
+        parent, child = j.find("parent"), j.find("child")
+        if parent is None or child is None or not parent.get("link") or not child.get("link"):
+            raise UnreadableUrdf(f"joint {name!r} has no <parent link> or <child link>")
+        mimic, limit = j.find("mimic"), j.find("limit")
+        joints.append(Joint(
+            name, j.get("type", "unknown"), parent.get("link"), child.get("link"),
+            None if mimic is None else Mimic(mimic.get("joint", ""),
+                                             _number(mimic, "multiplier", 1.0),
+                                             _number(mimic, "offset", 0.0)),
+            None if limit is None else _number(limit, "effort", math.nan),
+        ))
+    links = []
+    for link in root.findall("link"):
+        inertial = link.find("inertial")
+        mass = None if inertial is None else _number(inertial.find("mass"), "value", None)
+        meshes = {kind: [m.get("filename", "") for element in link.findall(kind)
+                         for m in element.iter("mesh")] for kind in ("visual", "collision")}
+        links.append(Link(link.get("name", ""), inertial is not None, mass, meshes))
+    return Urdf(joints, links)
+
+
+def _has_mass(link: Link) -> bool:
+    return link.mass is not None and link.mass > 0
+
+
+def _joint_items(urdf: Urdf) -> list[Item]:
+    joints = urdf.joints
     items: list[Item] = []
     types = Counter(j.type or "unknown" for j in joints)
     movable = sum(n for t, n in types.items() if t not in FIXED_TYPES)
@@ -139,14 +179,13 @@ def _joint_items(urdf: yourdfpy.URDF) -> list[Item]:
     for j in joints:
         if j.type in FIXED_TYPES or j.type in MULTI_DOF_TYPES:
             continue
-        limit = j.limit
-        effort = None if limit is None else limit.effort
-        if limit is None:
+        effort = j.effort
+        if effort is None:
             message = (
                 f"joint {j.name!r} has no <limit> element, so no effort limit: torques will "
                 "not saturate"
             )
-        elif effort is None or not effort > 0 or not math.isfinite(effort):
+        elif not effort > 0 or not math.isfinite(effort):
             message = f"joint {j.name!r} has no effort limit: torques will not saturate"
         else:
             continue
@@ -154,12 +193,11 @@ def _joint_items(urdf: yourdfpy.URDF) -> list[Item]:
     return items
 
 
-def _inertial_items(urdf: yourdfpy.URDF) -> list[Item]:
+def _inertial_items(urdf: Urdf) -> list[Item]:
     """Moved links without mass: a warning per rigid body that has none, a count of frames."""
-    robot = urdf.robot
-    links = {link.name: link for link in robot.links}
+    links = {link.name: link for link in urdf.links}
     children: dict[str, list] = {}
-    for j in robot.joints:
+    for j in urdf.joints:
         children.setdefault(j.parent, []).append(j)
 
     def fixed_group(name: str) -> list[str]:
@@ -173,14 +211,14 @@ def _inertial_items(urdf: yourdfpy.URDF) -> list[Item]:
 
     items: list[Item] = []
     frames: list[str] = []
-    for j in robot.joints:
+    for j in urdf.joints:
         if j.type in FIXED_TYPES or j.child not in links:
             continue
         group = fixed_group(j.child)
         massless = [n for n in group if n in links and not _has_mass(links[n])]
         if len(massless) == len(group):
             link = links[j.child]
-            what = "has no <inertial>" if link.inertial is None else "has zero mass"
+            what = "has no <inertial>" if not link.has_inertial else "has zero mass"
             others = f" (nor do the links fixed to it: {_listed(group[1:])})" if group[1:] else ""
             message = (
                 f"link {j.child!r}, moved by joint {j.name!r}, {what}{others}: the joint "
@@ -199,17 +237,12 @@ def _inertial_items(urdf: yourdfpy.URDF) -> list[Item]:
     return items
 
 
-def _mesh_items(urdf: yourdfpy.URDF, urdf_dir: Path, package_dirs: list[Path]) -> list[Item]:
+def _mesh_items(urdf: Urdf, urdf_dir: Path, package_dirs: list[Path]) -> list[Item]:
     counts = {"visual": [0, 0], "collision": [0, 0]}  # [resolved, total]
     unresolved: dict[str, None] = {}
-    for link in urdf.robot.links:
-        for kind, elements in (("visual", link.visuals), ("collision", link.collisions)):
-            for element in elements:
-                geometry = element.geometry
-                mesh = None if geometry is None else geometry.mesh
-                if mesh is None:
-                    continue
-                uri = mesh.filename or ""
+    for link in urdf.links:
+        for kind, uris in link.meshes.items():
+            for uri in uris:
                 counts[kind][1] += 1
                 if resolve_mesh_uri(uri, urdf_dir, package_dirs) is None:
                     unresolved[uri] = None
@@ -239,8 +272,8 @@ def inspect_items(urdf_xml: str, urdf_dir: Path, package_dirs: Iterable[str | Pa
     dirs = [Path(d) for d in package_dirs]
     try:
         urdf = parse_urdf(urdf_xml)
-    except Exception as exc:  # yourdfpy raises many kinds on malformed input
-        message = f"yourdfpy cannot read the URDF ({type(exc).__name__}: {exc}); not inspected"
+    except UnreadableUrdf as exc:
+        message = f"cannot read the URDF's structure ({exc}); not inspected"
         return [Item("parse", "", "", Finding("warning", message))]
     return _joint_items(urdf) + _inertial_items(urdf) + _mesh_items(urdf, Path(urdf_dir), dirs)
 

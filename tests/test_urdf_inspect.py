@@ -1,4 +1,4 @@
-"""The yourdfpy URDF inspection, alone and as part of the load-time model check."""
+"""The URDF inspection (a plain XML read), alone and as part of the load-time model check."""
 
 import logging
 
@@ -148,7 +148,8 @@ def test_silent_and_tolerant(capfd, caplog):
     assert capfd.readouterr() == ("", "")
     assert caplog.records == []
     assert [f.level for f in findings] == ["warning"]
-    assert findings[0].message.startswith("yourdfpy cannot read the URDF")
+    assert findings[0].message == ("cannot read the URDF's structure (joint 'j' has no "
+                                   "<parent link> or <child link>); not inspected")
 
 
 def test_missing_file_is_a_load_error(tmp_path):
