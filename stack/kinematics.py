@@ -70,6 +70,31 @@ class TwoLinkGeometry(NamedTuple):
         th = ik_2r(x[0], x[1], self.a1, self.a2, elbow)
         return np.array([th[0] - self.offset1, th[1] - self.offset2])
 
+    def ik_many(self, x: np.ndarray, elbow: int = 1) -> np.ndarray:
+        """:meth:`ik` of every row of ``x`` (K, 2) [m] at once → (K, 2) [rad].
+
+        Raises :class:`Unreachable` for the first unreachable row; its ``index`` says which.
+        """
+        if elbow not in (1, -1):
+            raise InvalidArgument(f"elbow must be +1 or -1, got {elbow!r}")
+        d = np.asarray(x, dtype=float) - self.base
+        a1, a2 = self.a1, self.a2
+        r2 = d[:, 0] ** 2 + d[:, 1] ** 2
+        c2 = (r2 - a1 * a1 - a2 * a2) / (2 * a1 * a2)
+        bad = ~((-1.0 - 1e-12 <= c2) & (c2 <= 1.0 + 1e-12))
+        if bad.any():
+            k = int(np.argmax(bad))
+            error = Unreachable(
+                f"target ({x[k][0]:.6g}, {x[k][1]:.6g}) m is at radius {np.sqrt(r2[k]):.6g} m; "
+                f"reachable radii: {abs(a1 - a2):.6g} m to {a1 + a2:.6g} m"
+            )
+            error.index = k
+            raise error
+        c2 = np.clip(c2, -1.0, 1.0)
+        s2 = elbow * np.sqrt(1.0 - c2 * c2)
+        th1 = np.arctan2(d[:, 1], d[:, 0]) - np.arctan2(a2 * s2, a1 + a2 * c2)
+        return np.column_stack((th1 - self.offset1, np.arctan2(s2, c2) - self.offset2))
+
 
 def ik_dls(
     task: TaskSpace,

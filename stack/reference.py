@@ -56,34 +56,44 @@ class ReferenceArrays(NamedTuple):
 def joint_from_task(
     task: TaskSpace, t: np.ndarray, x, dx, ddx, *, elbow: int = 1, q_seed=None, seed: int = 0
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """Joint reference (q, v, a) for a sampled task reference; see the module docstring."""
+    """Joint reference (q, v, a) for a sampled task reference; see the module docstring.
+
+    The 2R IK is solved for every sample at once, the damped IK warm-started from the previous
+    sample; J⁺ of every sample is one stacked inversion, and Pinocchio gives J and J̇ v in two
+    kinematics passes per sample.
+    """
     robot = task.robot
     model, data = robot.model, robot.model.createData()
     n = len(t)
-    q = np.empty((n, robot.nq))
-    v = np.empty((n, robot.nv))
-    a = np.empty((n, robot.nv))
     try:
         geometry = TwoLinkGeometry.from_task(task)
     except InvalidArgument:
         geometry = None
-    q_prev = robot.home if q_seed is None else robot.check_q(q_seed, "q_seed")
-    for k in range(n):
+    if geometry is not None:
         try:
-            if geometry is not None:
-                q_k = geometry.ik(x[k], elbow)
-            else:
-                q_k = ik_dls(
+            q = geometry.ik_many(x, elbow)
+        except Unreachable as exc:
+            raise Unreachable(
+                f"task reference unreachable at t = {t[exc.index]:.6g} s: {exc}"
+            ) from None
+    else:
+        q = np.empty((n, robot.nq))
+        q_prev = robot.home if q_seed is None else robot.check_q(q_seed, "q_seed")
+        for k in range(n):
+            try:
+                q_prev = q[k] = ik_dls(
                     task, x[k], q_prev, tol=1e-11, restarts=2 if k == 0 else 0, seed=seed
                 )
-        except (Unreachable, NotConverged) as exc:
-            raise Unreachable(f"task reference unreachable at t = {t[k]:.6g} s: {exc}") from None
-        st = task.evaluate(model, data, q_k, np.zeros(robot.nv))
-        J_pinv = damped_pinv(st.J)
-        v_k = J_pinv @ dx[k]
-        drift = task.evaluate(model, data, q_k, v_k).dJ_v
-        q[k], v[k], a[k] = q_k, v_k, J_pinv @ (ddx[k] - drift)
-        q_prev = q_k
+            except (Unreachable, NotConverged) as exc:
+                raise Unreachable(
+                    f"task reference unreachable at t = {t[k]:.6g} s: {exc}"
+                ) from None
+    zero = np.zeros(robot.nv)
+    J = np.stack([task.evaluate(model, data, q[k], zero).J for k in range(n)])
+    J_pinv = damped_pinv(J)
+    v = np.einsum("kij,kj->ki", J_pinv, dx)
+    drift = np.stack([task.evaluate(model, data, q[k], v[k]).dJ_v for k in range(n)])
+    a = np.einsum("kij,kj->ki", J_pinv, ddx - drift)
     if geometry is not None:  # keep the angles continuous along the run (no 2π jumps)
         q = np.unwrap(q, axis=0)
     return q, v, a

@@ -51,18 +51,23 @@ class TaskState(NamedTuple):
 
 
 def damped_inverse_spd(A: np.ndarray, rcond: float = RCOND) -> np.ndarray:
-    """Inverse of a symmetric positive semi-definite matrix, damped along near-null directions."""
+    """Inverse of a symmetric positive semi-definite matrix, damped along near-null directions.
+
+    ``A`` may be a stack (..., n, n): each matrix is inverted on its own.
+    """
     w, V = np.linalg.eigh(A)
-    threshold = rcond * max(w[-1], np.finfo(float).tiny)
+    threshold = rcond * np.maximum(w[..., -1:], np.finfo(float).tiny)
     low = w < threshold
     if low.any():
         w = w + np.where(low, (1.0 - (np.maximum(w, 0.0) / threshold) ** 2) * threshold, 0.0)
-    return (V / w) @ V.T
+    return (V / w[..., None, :]) @ np.swapaxes(V, -1, -2)
 
 
 def damped_pinv(J: np.ndarray, rcond: float = RCOND) -> np.ndarray:
-    """Right pseudo-inverse Jᵀ(JJᵀ)⁻¹ of a task Jacobian, damped like :func:`damped_inverse_spd`."""
-    return J.T @ damped_inverse_spd(J @ J.T, rcond)
+    """Right pseudo-inverse Jᵀ(JJᵀ)⁻¹ of a task Jacobian (or a stack of them, (..., m, nv)),
+    damped like :func:`damped_inverse_spd`."""
+    Jt = np.swapaxes(J, -1, -2)
+    return Jt @ damped_inverse_spd(J @ Jt, rcond)
 
 
 def plane_axes(robot: Robot) -> np.ndarray:

@@ -70,3 +70,21 @@ def test_dls_rejects_wrong_shape(two_link_task):
 def test_2r_ik_refuses_other_arms(three_link):
     with pytest.raises(InvalidArgument, match="use ik_dls"):
         TwoLinkGeometry.from_task(TaskSpace(three_link))
+
+
+def test_ik_many_is_ik_row_by_row_and_names_the_first_unreachable_row(two_link_task):
+    geometry = TwoLinkGeometry.from_task(two_link_task)
+    rng = np.random.default_rng(5)
+    radius = rng.uniform(0.15, 0.85, 50)
+    angle = rng.uniform(-np.pi, np.pi, 50)
+    x = np.column_stack((radius * np.cos(angle), radius * np.sin(angle)))
+    for elbow in (1, -1):
+        q = geometry.ik_many(x, elbow)
+        for k in range(len(x)):
+            np.testing.assert_allclose(q[k], geometry.ik(x[k], elbow), rtol=0, atol=1e-14)
+            np.testing.assert_allclose(two_link_task.x(q[k]), x[k], rtol=0, atol=1e-14)
+    x[17] = [1.0, 0.2]  # beyond a1 + a2 = 0.9 m
+    x[30] = [0.0, 0.05]  # inside |a1 − a2| = 0.1 m
+    with pytest.raises(Unreachable, match="reachable radii: 0.1 m to 0.9 m") as info:
+        geometry.ik_many(x)
+    assert info.value.index == 17
