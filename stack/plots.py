@@ -1,111 +1,165 @@
-"""PNG plots of a run, with matplotlib's non-interactive Agg backend (no window, no display).
+"""PNG plots of a run, drawn with matplotlib's Agg canvas (no window, no display, no pyplot).
 
-Each figure is titled with the robot, the controller and its gains, and the headline metric.
+Each figure is titled, on two lines, with what it shows, the robot, the controller and its
+gains, and the headline metric. A long run is drawn from its samples decimated to what a
+figure can show: each of at most :data:`MAX_POINTS` / 2 buckets keeps its minimum and its
+maximum, so peaks and the envelope look as they would with every sample. Margins are fixed
+(no layout search), legends placed where said (no search either): a figure costs its
+drawing and nothing else.
 """
 
 from __future__ import annotations
 
 from pathlib import Path
 
-import matplotlib
+import numpy as np
+from matplotlib.backends.backend_agg import FigureCanvasAgg
+from matplotlib.figure import Figure
 
-matplotlib.use("Agg")
-import matplotlib.pyplot as plt  # noqa: E402
-import numpy as np  # noqa: E402
+from stack.log import RunLog
 
-from stack.log import RunLog  # noqa: E402
+MAX_POINTS = 4000  # per line: more than a 880-pixel-wide axis can show
+DPI = 110
+LIMIT_STYLE = {"color": "0.35", "lw": 0.9, "ls": (0, (6, 3))}  # torque limits: grey dashes
 
 
-def _title(log: RunLog, what: str) -> str:
+def decimate(t: np.ndarray, y: np.ndarray, max_points: int = MAX_POINTS):
+    """(t, y), y (N,) or (N, k), reduced to at most about ``max_points`` rows: the samples are
+    cut into buckets and each keeps, for every column, the rows of its minimum and maximum
+    (in time order, first and last sample kept), so every line keeps its envelope and peaks."""
+    n = len(t)
+    if n <= max_points:
+        return t, y
+    columns = y.reshape(n, -1)
+    k = columns.shape[1]
+    buckets = max(1, max_points // (2 * k))
+    size = -(-n // buckets)
+    pad = buckets * size - n
+    if pad:
+        columns = np.concatenate((columns, np.repeat(columns[-1:], pad, axis=0)))
+    blocks = columns.reshape(buckets, size, k)
+    start = (np.arange(buckets) * size)[:, None]
+    rows = np.concatenate(((blocks.argmin(axis=1) + start).ravel(),
+                           (blocks.argmax(axis=1) + start).ravel(), [0, n - 1]))
+    rows = np.unique(np.minimum(rows, n - 1))
+    return t[rows], y[rows]
+
+
+def _title(log: RunLog, what: str, metrics: dict) -> str:
     s = log.settings
     gains = ", ".join(
         f"{k}={v[0]:g}" if len(set(v)) == 1 else f"{k}={v}"
         for k, v in s.get("gains", {}).items()
         if isinstance(v, list) and v and not isinstance(v[0], list)
     )
-    m = log.metrics()
-    if "task" in m:
-        headline = f"task RMS {m['task']['rms'] * 1e3:.3g} mm"
+    if "task" in metrics:
+        headline = f"task RMS {metrics['task']['rms'] * 1e3:.3g} mm"
     else:
-        headline = f"joint RMS {m['joint']['rms']:.3g} rad"
-    return f"{what}: {s.get('robot', '?')}, {s.get('controller', '?')} ({gains}) · {headline}"
+        headline = f"joint RMS {metrics['joint']['rms']:.3g} rad"
+    law = f"{s.get('controller', '?')}" + (f" ({gains})" if gains else "")
+    return f"{what} · {headline}\n{s.get('robot', '?')}, {law}"
 
 
-def _save(fig, path: Path) -> Path:
-    fig.tight_layout()
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
+def _figure(size=(8, 4.5)):
+    fig = Figure(figsize=size, dpi=DPI)
+    FigureCanvasAgg(fig)
+    fig.subplots_adjust(left=0.1, right=0.97, bottom=0.12, top=0.86)
+    return fig, fig.add_subplot()
+
+
+def _save(fig: Figure, path: Path) -> Path:
+    fig.savefig(path, dpi=DPI, pil_kwargs={"compress_level": 1})  # fast to write, ~2x size
     return path
 
 
-def plot_joints(log: RunLog, path: Path) -> Path:
-    fig, ax = plt.subplots(figsize=(8, 4.5))
-    for i in range(log.q.shape[1]):
-        (line,) = ax.plot(log.t, log.q[:, i], label=f"q{i + 1}")
-        ax.plot(log.t, log.q_ref[:, i], "--", color=line.get_color(), label=f"q{i + 1} ref")
-    ax.set(xlabel="t [s]", ylabel="joint angle [rad]", title=_title(log, "joints"))
-    ax.legend(ncol=2, fontsize=8)
+def _series(log: RunLog, *columns: np.ndarray):
+    """The run's time and the given (N, k) arrays, decimated together."""
+    widths = [c.shape[1] for c in columns]
+    t, stacked = decimate(log.t, np.hstack(columns))
+    return t, np.split(stacked, np.cumsum(widths)[:-1], axis=1)
+
+
+def plot_joints(log: RunLog, path: Path, metrics: dict) -> Path:
+    fig, ax = _figure()
+    t, (q, q_ref) = _series(log, log.q, log.q_ref)
+    for i in range(q.shape[1]):
+        (line,) = ax.plot(t, q[:, i], label=f"q{i + 1}")
+        ax.plot(t, q_ref[:, i], "--", color=line.get_color(), label=f"q{i + 1} ref")
+    ax.set(xlabel="t [s]", ylabel="joint angle [rad]", title=_title(log, "joints", metrics))
+    ax.legend(ncol=2, fontsize=8, loc="upper right")
     ax.grid(True)
     return _save(fig, path)
 
 
-def plot_joint_errors(log: RunLog, path: Path) -> Path:
-    fig, ax = plt.subplots(figsize=(8, 4.5))
-    e = log.q_ref - log.q
+def plot_joint_errors(log: RunLog, path: Path, metrics: dict) -> Path:
+    fig, ax = _figure()
+    t, (e,) = _series(log, log.q_ref - log.q)
     for i in range(e.shape[1]):
-        ax.plot(log.t, e[:, i], label=f"e{i + 1} = q{i + 1},ref − q{i + 1}")
-    ax.set(xlabel="t [s]", ylabel="joint error [rad]", title=_title(log, "joint errors"))
-    ax.legend(fontsize=8)
+        ax.plot(t, e[:, i], label=f"e{i + 1} = q{i + 1},ref − q{i + 1}")
+    ax.set(xlabel="t [s]", ylabel="joint error [rad]", title=_title(log, "joint errors", metrics))
+    ax.legend(fontsize=8, loc="upper right")
     ax.grid(True)
     return _save(fig, path)
 
 
-def plot_torques(log: RunLog, path: Path) -> Path:
-    fig, ax = plt.subplots(figsize=(8, 4.5))
-    for i in range(log.tau.shape[1]):
-        (line,) = ax.plot(log.t, log.tau[:, i], label=f"τ{i + 1} applied")
+def plot_torques(log: RunLog, path: Path, metrics: dict) -> Path:
+    fig, ax = _figure()
+    t, (tau, tau_cmd) = _series(log, log.tau, log.tau_cmd)
+    limited = False
+    for i in range(tau.shape[1]):
+        (line,) = ax.plot(t, tau[:, i], label=f"τ{i + 1} applied")
         if not np.allclose(log.tau_cmd[:, i], log.tau[:, i]):
-            ax.plot(log.t, log.tau_cmd[:, i], ":", color=line.get_color(), label=f"τ{i + 1} cmd")
+            ax.plot(t, tau_cmd[:, i], ":", color=line.get_color(), label=f"τ{i + 1} commanded")
         if log.torque_limit is not None and np.isfinite(log.torque_limit[i]):
             for sign in (1, -1):
-                ax.axhline(sign * log.torque_limit[i], color=line.get_color(), lw=0.8, ls="--")
-    ax.set(xlabel="t [s]", ylabel="torque [N·m]", title=_title(log, "torques (dashed: limits)"))
-    ax.legend(fontsize=8)
+                ax.axhline(sign * log.torque_limit[i], **LIMIT_STYLE,
+                           label=None if limited else "± limits")
+                limited = True
+    ax.set(xlabel="t [s]", ylabel="torque [N·m]", title=_title(log, "torques", metrics))
+    ax.legend(fontsize=8, loc="upper right")
     ax.grid(True)
     return _save(fig, path)
 
 
 def plane_coordinates(x_ref: np.ndarray, x: np.ndarray) -> tuple[np.ndarray, np.ndarray, list]:
-    """2-D coordinates of task paths: as they are for m = 2, else in the reference's best plane."""
+    """2-D coordinates of task paths: as they are for m = 2 (the planar arm's X, Y), else in
+    the reference's best-fit plane: u and w along its two principal directions [m], about the
+    reference's centre."""
     if x_ref.shape[1] == 2:
         return x_ref, x, ["X [m]", "Y [m]"]
     centre = x_ref.mean(axis=0)
     _, _, Vt = np.linalg.svd(x_ref - centre)
     basis = Vt[:2]
-    return (x_ref - centre) @ basis.T, (x - centre) @ basis.T, ["u [m]", "w [m]"]
+    labels = [f"{name} [m] (along ({', '.join(f'{c:.2f}' for c in np.round(axis, 2) + 0.0)}) "
+              "in the world)" for name, axis in zip("uw", basis)]
+    return (x_ref - centre) @ basis.T, (x - centre) @ basis.T, labels
 
 
-def plot_task_path(log: RunLog, path: Path) -> Path:
-    ref, actual, labels = plane_coordinates(log.x_ref, log.x)
-    fig, ax = plt.subplots(figsize=(6, 6))
+def plot_task_path(log: RunLog, path: Path, metrics: dict) -> Path:
+    ref, actual, labels = plane_coordinates(log.x_ref[:, :3], log.x[:, :3])
+    fig, ax = _figure(size=(6.5, 6.5))
+    fig.subplots_adjust(left=0.14, right=0.96, bottom=0.1, top=0.88)
+    _, ref = decimate(log.t, ref)
+    _, actual_d = decimate(log.t, actual)
     ax.plot(ref[:, 0], ref[:, 1], "k--", label="reference")
-    ax.plot(actual[:, 0], actual[:, 1], label="end effector")
+    ax.plot(actual_d[:, 0], actual_d[:, 1], label="end effector")
     ax.plot(actual[0, 0], actual[0, 1], "o", label="start")
-    ax.set(xlabel=labels[0], ylabel=labels[1], title=_title(log, "path"))
+    ax.set(xlabel=labels[0], ylabel=labels[1], title=_title(log, "path", metrics))
     ax.set_aspect("equal", adjustable="datalim")
-    ax.legend(fontsize=8)
+    ax.legend(fontsize=8, loc="upper right")
     ax.grid(True)
     return _save(fig, path)
 
 
-def plot_task_errors(log: RunLog, path: Path) -> Path:
-    fig, ax = plt.subplots(figsize=(8, 4.5))
+def plot_task_errors(log: RunLog, path: Path, metrics: dict) -> Path:
+    fig, ax = _figure()
     e = log.task_errors()
+    t, (e, norm) = _series(log, e, np.linalg.norm(e, axis=1)[:, None])
     for i in range(e.shape[1]):
-        ax.plot(log.t, e[:, i], label=f"e{i + 1} = x{i + 1},ref − x{i + 1}")
-    ax.plot(log.t, np.linalg.norm(e, axis=1), "k", lw=1, label="|e|")
-    ax.set(xlabel="t [s]", ylabel="task error [m]", title=_title(log, "task errors"))
-    ax.legend(fontsize=8)
+        ax.plot(t, e[:, i], label=f"e{i + 1} = x{i + 1},ref − x{i + 1}")
+    ax.plot(t, norm[:, 0], "k", lw=1, label="|e|")
+    ax.set(xlabel="t [s]", ylabel="task error [m]", title=_title(log, "task errors", metrics))
+    ax.legend(fontsize=8, loc="upper right")
     ax.grid(True)
     return _save(fig, path)
 
@@ -113,15 +167,16 @@ def plot_task_errors(log: RunLog, path: Path) -> Path:
 def plot_run(log: RunLog, directory: str | Path) -> list[Path]:
     """Every plot that applies to ``log``, as PNG files in ``directory``."""
     directory = Path(directory)
+    metrics = log.metrics()
     paths = [
-        plot_joints(log, directory / "joints.png"),
-        plot_joint_errors(log, directory / "joint_errors.png"),
+        plot_joints(log, directory / "joints.png", metrics),
+        plot_joint_errors(log, directory / "joint_errors.png", metrics),
     ]
     if log.tau is not None:
-        paths.append(plot_torques(log, directory / "torques.png"))
+        paths.append(plot_torques(log, directory / "torques.png", metrics))
     if log.x is not None:
         paths += [
-            plot_task_path(log, directory / "task_path.png"),
-            plot_task_errors(log, directory / "task_errors.png"),
+            plot_task_path(log, directory / "task_path.png", metrics),
+            plot_task_errors(log, directory / "task_errors.png", metrics),
         ]
     return paths

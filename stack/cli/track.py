@@ -11,6 +11,7 @@ import argparse
 import sys
 from pathlib import Path
 
+from stack.cli import plot_child
 from stack.cli.args import (
     EXIT_DIVERGED,
     EXIT_OK,
@@ -171,24 +172,37 @@ def main(argv: list[str] | None = None, prog: str = "track.py") -> int:
         if args.speed is not None and not args.speed > 0:
             raise InvalidArgument(f"--speed must be positive, got {args.speed}")
         check_output_paths(args)
+    except StackError as exc:
+        print(f"{prog}: error: {exc}", file=sys.stderr)
+        return EXIT_USAGE
+    # the plots' process imports matplotlib while this one simulates (see plot_child)
+    plots = None if args.no_plot else plot_child.start()
+    try:
         progress = Progress(not args.quiet)
         log, setup = run(scenario, progress=progress)
         progress.close()
     except StackError as exc:
+        if plots is not None:
+            plots.cancel()
         print(f"{prog}: error: {exc}", file=sys.stderr)
         return EXIT_USAGE
+    except BaseException:
+        if plots is not None:
+            plots.cancel()
+        raise
     out_dir = Path(args.out) if args.out else default_out_dir(scenario)
     try:
         log.save(out_dir)
-        if not args.no_plot and len(log.t) > 1:
-            from stack.plots import plot_run
-
-            plot_run(log, out_dir)
+        if plots is not None and len(log.t) > 1:
+            plots.render(log, out_dir)
     except OSError as exc:
         print(
             f"{prog}: error: cannot write the outputs to {out_dir}: {exc.strerror}", file=sys.stderr
         )
         return EXIT_USAGE
+    finally:
+        if plots is not None:
+            plots.cancel()  # (nothing left to do after a render)
     if not args.quiet:
         for finding in setup.robot.findings:
             print(f"model check: {finding}")

@@ -1,0 +1,105 @@
+"""The run's plots drawn by a child process that imports matplotlib while the run simulates.
+
+Importing matplotlib costs about as long as building and simulating the main job; on a
+machine with two cores the two overlap. :func:`start` forks a child (Linux and other POSIX
+systems) that imports :mod:`stack.plots` and waits; :meth:`PlotChild.render` sends it the
+finished log through a pipe, waits for it to write the PNG files and returns their paths, or
+raises the OSError it met. Where there is no ``fork`` (or one child cannot be made), the
+plots are drawn in this process instead, with the same result.
+
+The child ends with ``os._exit`` (no exit handlers of the parent run in it) as soon as its
+job is done, when the parent closes the pipe without sending a log, or when the parent dies.
+"""
+
+from __future__ import annotations
+
+import os
+import pickle
+import sys
+from pathlib import Path
+
+
+def _child(jobs: int, results: int) -> None:  # pragma: no cover - runs in the forked child
+    status = 1
+    try:
+        from stack.plots import plot_run  # the import this child exists to do early
+
+        with os.fdopen(jobs, "rb") as pipe:
+            job = pipe.read()
+        if not job:  # the parent cancelled
+            status = 0
+            return
+        log, directory = pickle.loads(job)
+        try:
+            paths = plot_run(log, directory)
+            answer = ("ok", [str(p) for p in paths])
+        except OSError as exc:
+            answer = ("oserror", (exc.errno, exc.strerror, exc.filename))
+        with os.fdopen(results, "wb") as pipe:
+            pipe.write(pickle.dumps(answer))
+        status = 0
+    except BaseException:  # anything else: the parent sees no answer and says so
+        status = 1
+    finally:
+        os._exit(status)
+
+
+class PlotChild:
+    """A forked plotting process, or None in ``pid`` when plots are drawn in this process."""
+
+    def __init__(self, pid: int | None, jobs: int | None, results: int | None):
+        self.pid, self._jobs, self._results = pid, jobs, results
+
+    def render(self, log, directory: Path) -> list[Path]:
+        """Draw every plot of ``log`` into ``directory``; raises OSError as plot_run would."""
+        if self.pid is None:
+            from stack.plots import plot_run
+
+            return plot_run(log, directory)
+        with os.fdopen(self._jobs, "wb") as pipe:
+            pipe.write(pickle.dumps((log, Path(directory))))
+        self._jobs = None
+        with os.fdopen(self._results, "rb") as pipe:
+            answer = pipe.read()
+        self._results = None
+        _, status = os.waitpid(self.pid, 0)
+        self.pid = None
+        if not answer:
+            raise OSError(0, f"the plotting process failed (exit status {status >> 8})")
+        kind, value = pickle.loads(answer)
+        if kind == "oserror":
+            raise OSError(*value)
+        return [Path(p) for p in value]
+
+    def cancel(self) -> None:
+        """Stop the child without plots (the run failed or there is nothing to plot)."""
+        for fd in (self._jobs, self._results):
+            if fd is not None:
+                os.close(fd)
+        self._jobs = self._results = None
+        if self.pid is not None:
+            os.waitpid(self.pid, 0)
+            self.pid = None
+
+
+def start() -> PlotChild:
+    """A plotting child forked now; an in-process stand-in where forking is not possible."""
+    if not hasattr(os, "fork") or sys.platform == "darwin":  # (fork is unsafe on macOS)
+        return PlotChild(None, None, None)
+    job_read, job_write = os.pipe()
+    result_read, result_write = os.pipe()
+    sys.stdout.flush()
+    sys.stderr.flush()
+    try:
+        pid = os.fork()
+    except OSError:
+        for fd in (job_read, job_write, result_read, result_write):
+            os.close(fd)
+        return PlotChild(None, None, None)
+    if pid == 0:  # pragma: no cover - the child
+        os.close(job_write)
+        os.close(result_read)
+        _child(job_read, result_write)
+    os.close(job_read)
+    os.close(result_write)
+    return PlotChild(pid, job_write, result_read)
