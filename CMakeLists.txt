@@ -31,9 +31,34 @@ find_package(pinocchio REQUIRED)
 string(REPLACE "." "" PY_XY "${Python_VERSION_MAJOR}.${Python_VERSION_MINOR}")
 find_package(Boost REQUIRED COMPONENTS python${PY_XY})
 
+# One build per source and toolchain: a reinstall (each in a fresh isolated environment, so
+# CMake's own build tree cannot be reused) takes the kernel built last time when nothing it
+# depends on has changed. The key covers the source, this file, the Python ABI, the compiler,
+# its flags and the versions of Pinocchio, Eigen and Boost.
+file(SHA256 "${CMAKE_SOURCE_DIR}/stack/controllers/kernels/laws.cpp" SOURCE_HASH)
+file(SHA256 "${CMAKE_SOURCE_DIR}/CMakeLists.txt" CMAKELISTS_HASH)
+string(TOUPPER "${CMAKE_BUILD_TYPE}" BUILD_TYPE_UPPER)
+string(SHA256 KERNEL_KEY "${SOURCE_HASH};${CMAKELISTS_HASH};${Python_SOABI};${CMAKE_CXX_COMPILER_ID};${CMAKE_CXX_COMPILER_VERSION};${pinocchio_VERSION};${Eigen3_VERSION};${Boost_VERSION};${CMAKE_BUILD_TYPE};${CMAKE_CXX_FLAGS};${CMAKE_CXX_FLAGS_${BUILD_TYPE_UPPER}}")
+string(SUBSTRING "${KERNEL_KEY}" 0 16 KERNEL_KEY)
+set(KERNEL_CACHE "${CMAKE_SOURCE_DIR}/build/kernel-cache/${KERNEL_KEY}" CACHE INTERNAL "")
+set(KERNEL_FILE "_laws.${Python_SOABI}${CMAKE_SHARED_MODULE_SUFFIX}")
+
+if(EXISTS "${KERNEL_CACHE}/${KERNEL_FILE}")
+  message(STATUS "pin-urdf-stack: compiled kernels unchanged since the last build: reused from ${KERNEL_CACHE}")
+  install(FILES "${KERNEL_CACHE}/${KERNEL_FILE}" DESTINATION stack/controllers/kernels)
+  return()
+endif()
+
 python_add_library(_laws MODULE WITH_SOABI stack/controllers/kernels/laws.cpp)
 target_compile_features(_laws PRIVATE cxx_std_17)
 target_link_libraries(_laws PRIVATE pinocchio::pinocchio_default Boost::python${PY_XY} Python::NumPy)
-# At run time `import pinocchio` has loaded these libraries; the rpath finds them otherwise.
-set_target_properties(_laws PROPERTIES INSTALL_RPATH "$ORIGIN/../../../cmeel.prefix/lib")
+# At run time `import pinocchio` has loaded these libraries; the rpath finds them otherwise. The
+# built file carries it already, so the file kept for the next build is the installed one.
+set_target_properties(_laws PROPERTIES INSTALL_RPATH "$ORIGIN/../../../cmeel.prefix/lib"
+                                       BUILD_WITH_INSTALL_RPATH TRUE)
+add_custom_command(TARGET _laws POST_BUILD
+  COMMAND ${CMAKE_COMMAND} -E make_directory "${KERNEL_CACHE}"
+  COMMAND ${CMAKE_COMMAND} -E copy "$<TARGET_FILE:_laws>" "${KERNEL_CACHE}/${KERNEL_FILE}.part"
+  COMMAND ${CMAKE_COMMAND} -E rename "${KERNEL_CACHE}/${KERNEL_FILE}.part" "${KERNEL_CACHE}/${KERNEL_FILE}"
+  VERBATIM)
 install(TARGETS _laws DESTINATION stack/controllers/kernels)

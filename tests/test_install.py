@@ -116,3 +116,16 @@ def test_without_the_kernels_every_law_runs_python_with_the_same_results(no_comp
     python_log = np.load(out / "log.npz")
     np.testing.assert_allclose(python_log["q"], log.q, rtol=0, atol=1e-9)
     np.testing.assert_allclose(python_log["tau"], log.tau, rtol=0, atol=1e-9)
+
+
+def test_the_installed_kernels_are_the_build_cache_s():
+    # a reinstall takes the kernel kept in build/kernel-cache/<key>/ (CMakeLists.txt) when its
+    # source, toolchain and dependencies are unchanged: the file kept is the one installed
+    from stack.controllers import kernels
+
+    if kernels.EXTENSION is None:  # built without a compiler: nothing was compiled, or kept
+        assert "not built" in kernels.UNAVAILABLE or "STACK_PURE_PYTHON" in kernels.UNAVAILABLE
+        return
+    installed = Path(kernels.EXTENSION.__file__)
+    kept = list((ROOT / "build" / "kernel-cache").glob(f"*/{installed.name}"))
+    assert any(k.read_bytes() == installed.read_bytes() for k in kept), (installed, kept)
