@@ -33,6 +33,13 @@ def test_main_job_prints_summary_and_writes_outputs(task_run):
     result, out = task_run
     assert result.returncode == 0, result.stderr
     assert "task error  [mm]" in result.stdout and "real-time factor" in result.stdout
+    import re
+
+    # the simulation's time and the whole process's beside it (the process's includes Python's
+    # start, the imports, the files and the plots)
+    simulated, whole = re.search(r"simulation ([\d.e-]+) s .* whole run ([\d.]+) s",
+                                 result.stdout).groups()
+    assert 0 < float(simulated) < float(whole) < 120
     from stack.controllers import kernels
 
     backend = "[compiled]" if kernels.EXTENSION is not None else "[python]"

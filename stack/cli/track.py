@@ -8,7 +8,9 @@ log saved).
 from __future__ import annotations
 
 import argparse
+import os
 import sys
+import time
 from pathlib import Path
 
 from stack.cli import plot_child
@@ -102,6 +104,22 @@ class Progress:
             sys.stderr.write("\r" + " " * 45 + "\r")
 
 
+_IMPORTED = time.perf_counter()
+
+
+def whole_run_time() -> float:
+    """Seconds since this process started [s] (from /proc on Linux; elsewhere since this
+    module was imported, which leaves out the interpreter's start and the first imports)."""
+    try:
+        with open("/proc/self/stat") as f:
+            started = int(f.read().rsplit(")", 1)[1].split()[19])  # field 22, in clock ticks
+        with open("/proc/uptime") as f:
+            uptime = float(f.read().split()[0])
+        return uptime - started / os.sysconf("SC_CLK_TCK")
+    except (OSError, ValueError, IndexError):
+        return time.perf_counter() - _IMPORTED
+
+
 def format_summary(log, setup, out_dir: Path) -> str:
     m = log.metrics()
     s = setup.scenario
@@ -131,7 +149,8 @@ def format_summary(log, setup, out_dir: Path) -> str:
     sim_time = float(log.t[-1]) if len(log.t) else 0.0
     rtf = sim_time / log.wall_time if log.wall_time > 0 else float("inf")
     lines.append(
-        f"steps {len(log.t)} · wall {log.wall_time:.3g} s · real-time factor {rtf:.3g}× · "
+        f"steps {len(log.t)} · simulation {log.wall_time:.3g} s (real-time factor {rtf:.3g}×) · "
+        f"whole run {whole_run_time():.2f} s · "
         f"saturated {m['saturated_time']:g} s"
     )
     lines.append(f"outputs: {out_dir}")
