@@ -26,6 +26,7 @@ saturated_time = dt × number of those steps whose commanded torque exceeded a l
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import math
 from dataclasses import dataclass, field
@@ -57,6 +58,7 @@ class RunLog:
     task_error: object = None  # (x_ref, x) → error, for a pose; None: x_ref − x
     divergence: dict | None = None
     wall_time: float = float("nan")
+    full_metrics: dict | None = None  # a thinned log's: the metrics of every step (see every)
 
     @classmethod
     def allocate(cls, t, nq, nv, q_ref, *, torque: bool, x_ref=None, **kw) -> RunLog:
@@ -80,6 +82,19 @@ class RunLog:
             if value is not None:
                 setattr(self, name, value[:n_rows])
 
+    def every(self, n: int) -> RunLog:
+        """This log keeping every ``n``-th row and the last (``--log-every``): its files and
+        plots are n times smaller, while its metrics stay those of every step of the run."""
+        if n == 1 or len(self.t) == 0:
+            return self
+        rows = np.unique(np.append(np.arange(0, len(self.t), n), len(self.t) - 1))
+        arrays = {name: None if getattr(self, name) is None else getattr(self, name)[rows]
+                  for name in ("t", "q", "v", "q_ref", "tau", "tau_cmd", "x", "x_ref")}
+        thinned = dataclasses.replace(self, **arrays, full_metrics=self.metrics())
+        thinned.settings = dict(self.settings, log_every=n, logged_rows=int(len(rows)),
+                                steps=int(len(self.t)))
+        return thinned
+
     @property
     def diverged(self) -> bool:
         return self.divergence is not None
@@ -102,6 +117,8 @@ class RunLog:
 
     # ------------------------------------------------------------------ metrics
     def metrics(self) -> dict:
+        if self.full_metrics is not None:
+            return self.full_metrics
         out: dict = {"joint": error_metrics(self.t, self.q_ref - self.q)}
         tracked = self.q_ref - self.q
         if self.x is not None:
@@ -161,7 +178,7 @@ class RunLog:
             "metrics": self.metrics(),
             "settings": self.settings,
             "divergence": self.divergence,
-            "steps": int(len(self.t)),
+            "steps": int(self.settings.get("steps", len(self.t))),
             "wall_time": self.wall_time,
         }
 

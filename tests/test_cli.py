@@ -275,3 +275,27 @@ def test_viz_without_a_terminal_plays_and_stops_its_server(tmp_path):
 def test_bad_speed_exits_2():
     result = track("--viz", "--speed", "0", "--no-plot")
     assert result.returncode == 2 and "--speed must be positive" in result.stderr
+
+
+def test_log_every_thins_the_files_not_the_metrics(tmp_path):
+    full, thin = tmp_path / "full", tmp_path / "thin"
+    assert main(["--space", "task", "--duration", "5", "--quiet", "--out", str(full)]) == 0
+    assert main(["--space", "task", "--duration", "5", "--quiet", "--log-every", "7",
+                 "--out", str(thin)]) == 0
+    a, b = np.load(full / "log.npz"), np.load(thin / "log.npz")
+    rows = np.append(np.arange(0, 501, 7), 500)  # every 7th of the 501 steps, and the last
+    assert len(b["t"]) == len(rows) == 73
+    for name in ("t", "q", "v", "tau", "x", "x_ref"):
+        np.testing.assert_array_equal(b[name], a[name][rows])
+    assert len(load_csv(thin / "log.csv")["t"]) == 73
+    sa, sb = (json.loads((d / "summary.json").read_text()) for d in (full, thin))
+    assert sb["metrics"] == sa["metrics"]  # from every step, not from the rows kept
+    assert sb["steps"] == sa["steps"] == 501
+    assert (sb["settings"]["log_every"], sb["settings"]["logged_rows"]) == (7, 73)
+    assert (thin / "task_errors.png").stat().st_size > 10_000
+
+
+@pytest.mark.parametrize("value", ["0", "-3"])
+def test_log_every_must_be_positive(value, tmp_path, capsys):
+    assert main(["--log-every", value, "--out", str(tmp_path / "o")]) == 2
+    assert "--log-every takes a whole number ≥ 1" in capsys.readouterr().err
