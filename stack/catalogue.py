@@ -28,10 +28,13 @@ class ArmDefaults:
 
     task_trajectory, joint_trajectory : the default reference of each space (names of the
         trajectory registry, :mod:`stack.trajectories.registry`).
-    starts : ((trajectory name, q0 [rad]), ...): where a run of that reference starts; any
-        other starts at home.
-    circle_radius [m], circle_normal (3,) : the ``circle`` through the home pose's end
-        effector, in the world plane normal to ``circle_normal``.
+    starts : ((trajectory name, q0 [rad] or ``"ref"``), ...): where a run of that reference
+        starts (``"ref"``: on the reference); any other starts at home.
+    circle_centre : ``"home"``: the ``circle`` passes through the home pose's end effector;
+        ``"inside"``: it is centred :data:`INSIDE` × the arm's reach from its first joint,
+        towards the home pose's end effector (well inside the workspace, whatever the home).
+    circle_radius [m] (None: :data:`RADIUS_OF_REACH` × the reach), circle_normal (3,): its
+        size, and the world plane it lies in for a 3-D task (normal to ``circle_normal``).
     sine_amplitude [rad] : the ``sine`` about home, one value for every joint or one per joint.
     joint_gains, task_gains, posture_gains : (kp [1/s²], kd [1/s]) of joint-space computed
         torque, of operational-space control and of the null-space posture of the task laws;
@@ -40,21 +43,42 @@ class ArmDefaults:
 
     task_trajectory: str = "circle"
     joint_trajectory: str = "sine"
-    starts: tuple[tuple[str, tuple[float, ...]], ...] = ()
-    circle_radius: float = 0.1
+    starts: tuple[tuple[str, tuple[float, ...] | str], ...] = ()
+    circle_centre: str = "home"
+    circle_radius: float | None = 0.1
     circle_normal: tuple[float, float, float] = (1.0, 0.0, 0.0)
     sine_amplitude: float | tuple[float, ...] = 0.3
     joint_gains: tuple[float, float] | None = None
     task_gains: tuple[float, float] | None = None
     posture_gains: tuple[float, float] | None = None
 
-    def start(self, trajectory: str) -> np.ndarray | None:
-        """q0 [rad] of a run of ``trajectory``, or None (home)."""
-        starts = dict(self.starts)
-        return np.array(starts[trajectory]) if trajectory in starts else None
+    def start(self, trajectory: str) -> np.ndarray | str | None:
+        """q0 [rad] of a run of ``trajectory``, ``"ref"`` (on the reference) or None (home)."""
+        start = dict(self.starts).get(trajectory)
+        return start if start is None or isinstance(start, str) else np.array(start)
 
 
-GENERIC = ArmDefaults()  # an arm the catalogue does not know (a user's URDF)
+INSIDE = 0.55  # the generic circle's centre, as a fraction of the reach from the first joint
+RADIUS_OF_REACH = 0.2  # the generic circle's radius, as a fraction of the reach
+
+
+def _gains(kp: float) -> tuple[float, float]:
+    """(kp, kd) with kd = 2·sqrt(kp): critically damped e'' + kd·e' + kp·e = 0."""
+    return float(kp), float(2.0 * np.sqrt(kp))
+
+
+# An arm the catalogue does not know (a user's URDF, or any given by its path): the catalogued
+# arms' acceleration-level gains (unit-free: ω = 10 rad/s, √10 rad/s for the posture), and a
+# circle sized by its reach, well inside its workspace, started on the reference (its home may
+# be the stretched, singular configuration q = 0).
+GENERIC = ArmDefaults(
+    starts=(("circle", "ref"),),
+    circle_centre="inside",
+    circle_radius=None,
+    joint_gains=_gains(100.0),
+    task_gains=_gains(100.0),
+    posture_gains=_gains(10.0),
+)
 
 
 @dataclass(frozen=True)
@@ -97,11 +121,6 @@ def shipped_urdf_dir() -> Path:
         if (candidate / "two_link.urdf").is_file():
             return candidate
     raise FileNotFoundError("the shipped urdf/ folder is missing from this installation")
-
-
-def _gains(kp: float) -> tuple[float, float]:
-    """(kp, kd) with kd = 2·sqrt(kp): critically damped e'' + kd·e' + kp·e = 0."""
-    return float(kp), float(2.0 * np.sqrt(kp))
 
 
 def _erd_arm(

@@ -96,6 +96,27 @@ class TwoLinkGeometry(NamedTuple):
         return np.column_stack((th1 - self.offset1, np.arctan2(s2, c2) - self.offset2))
 
 
+def reach(task: TaskSpace) -> tuple[np.ndarray, float]:
+    """(the first moving joint's position in task coordinates [m], the arm's reach [m]).
+
+    The reach is the length of the chain from that joint to the tracked frame: the sum of the
+    distances between consecutive joint origins and from the last one to the frame, at the
+    neutral configuration (the farthest any configuration can put the frame from that joint).
+    """
+    robot = task.robot
+    model, data = robot.model, robot.model.createData()
+    pin.forwardKinematics(model, data, pin.neutral(model))
+    frame = pin.updateFramePlacement(model, data, task.frame_id)
+    chain, joint = [], model.frames[task.frame_id].parentJoint
+    while joint > 0:
+        chain.append(joint)
+        joint = model.parents[joint]
+    points = [data.oMi[j].translation for j in reversed(chain)] + [frame.translation]
+    length = float(sum(np.linalg.norm(b - a) for a, b in zip(points, points[1:])))
+    base = task.S @ points[0] if task.kind != "pose" else points[0]
+    return base, max(length, 1e-9)
+
+
 def ik_dls(
     task: TaskSpace,
     x_target,

@@ -15,7 +15,7 @@ from typing import NamedTuple
 import numpy as np
 
 from stack.errors import InvalidArgument, NotConverged, Unreachable
-from stack.kinematics import TwoLinkGeometry, ik_dls
+from stack.kinematics import TwoLinkGeometry, ik_dls, reach
 from stack.task_space import TaskSpace, damped_pinv
 from stack.trajectories import Trajectory
 
@@ -79,10 +79,11 @@ def joint_from_task(
     else:
         q = np.empty((n, robot.nq))
         q_prev = robot.home if q_seed is None else robot.check_q(q_seed, "q_seed")
+        tol = 1e-11 * reach(task)[1]  # [m]: relative to the arm's size
         for k in range(n):
             try:
                 q_prev = q[k] = ik_dls(
-                    task, x[k], q_prev, tol=1e-11, restarts=2 if k == 0 else 0, seed=seed
+                    task, x[k], q_prev, tol=tol, restarts=2 if k == 0 else 0, seed=seed
                 )
             except (Unreachable, NotConverged) as exc:
                 raise Unreachable(

@@ -168,7 +168,9 @@ def build(scenario: Scenario) -> Setup:
         **options,
     )
     start = defaults.start(trajectory_name)
-    q0 = _initial(s.q0, reference.q[0], robot.home if start is None else start, robot.nq, "q0")
+    if start is None or isinstance(start, str):  # home, or "ref": on the reference
+        start = robot.home if start is None else reference.q[0]
+    q0 = _initial(s.q0, reference.q[0], start, robot.nq, "q0")
     offset = np.atleast_1d(np.asarray(s.q0_offset, dtype=float))
     q0 = q0 + (offset[0] if offset.shape == (1,) else as_vector("q0_offset", offset, robot.nq))
     v0 = _initial(s.v0, reference.v[0], np.zeros(robot.nv), robot.nv, "v0")

@@ -252,27 +252,29 @@ def test_wrong_package_dir_names_the_unresolved_uri(tmp_path):
 @pytest.mark.parametrize("space", ["task", "joint"])
 @pytest.mark.parametrize("arm", ["ur3", "ur5", "ur10", "panda", "xarm7", "z1", "so101"])
 def test_default_runs_track_after_the_transient(arm, space):
-    # `track.py --robot ARM --space SPACE` with a perfect model and RK4 (dt = 10 ms, the URDF's
-    # torque limits): computed torque / operational space with the arm's Kp = 100 s⁻²,
-    # Kd = 20 s⁻¹ (time constant 0.1 s) start on the reference, so after 2 s (20 time
-    # constants) only the zero-order-hold error is left: the torque of t_k held for 10 ms
-    # while M(q) and n(q, v) move. That error is ~ (dt/2)·|ṅ|/(M·Kp): a few 1e-4 rad in joint
-    # space (gravity torques change fastest) and a few 1e-5 m in task space, where the
-    # circle is slow (0.2 rad/s). Measured: joint 2e-4..1.2e-3 rad, task 1e-5..4e-5 m RMS.
+    # `track.py --robot ARM --space SPACE` as it runs by default (30 s, a perfect model, RK4 at
+    # dt = 10 ms, the URDF's torque limits): computed torque / operational space with the arm's
+    # Kp = 100 s⁻², Kd = 20 s⁻¹ (time constant 0.1 s) start on the reference, so after 2 s (20
+    # time constants) only the zero-order-hold error is left: the torque of t_k held for 10 ms
+    # while M(q) and n(q, v) move, ~ (dt/2)·|ṅ|/(M·Kp): about 1e-3 rad in joint space and
+    # 1e-5..1e-4 m in task space, where the circle is slow (0.2 rad/s). Measured over the whole
+    # run after 2 s: joint 2.1e-4..1.1e-3 rad, task 9e-6..1.2e-4 m RMS (xArm7 the largest, its
+    # error growing to 2.1e-4 m RMS in the last 8 s): the README quotes these bounds.
     from stack.scenario import Scenario, run
 
-    log, setup = run(Scenario(robot=arm, space=space, duration=8.0))
+    log, setup = run(Scenario(robot=arm, space=space))
+    assert log.t[-1] == 30.0  # the default run, whole
     assert not log.diverged and log.metrics()["saturated_time"] == 0.0
-    after = log.t >= 2.0
     if space == "task":
         assert setup.task.kind == "position" and setup.controller.name == "operational-space"
-        e = np.linalg.norm(log.task_errors()[after], axis=1)
-        bound = 1e-4  # [m]
+        e = np.linalg.norm(log.task_errors(), axis=1)
+        bound = 2.5e-4  # [m]
     else:
         assert setup.controller.name == "computed-torque"
-        e = np.linalg.norm((log.q_ref - log.q)[after], axis=1)
-        bound = 5e-3  # [rad]
-    assert np.sqrt(np.mean(e**2)) < bound
+        e = np.linalg.norm(log.q_ref - log.q, axis=1)
+        bound = 2e-3  # [rad]
+    for window in (log.t >= 2.0, log.t >= 22.0):  # after the transient, and its last 8 s
+        assert np.sqrt(np.mean(e[window] ** 2)) < bound
     if setup.robot.nv > 3 and space == "task":  # redundant for a 3-D position task
         assert setup.controller.posture is not None
 

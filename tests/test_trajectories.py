@@ -446,10 +446,12 @@ def test_the_registry_builds_what_the_scenario_runs(two_link):
     from stack.errors import InvalidArgument, UnknownName
     from stack.trajectories.registry import build_trajectory
 
-    circle = build_trajectory("circle", two_link, None, {"radius": 0.2})
-    s = circle.sample_many(np.array([0.0]))
+    from stack.catalogue import defaults
     from stack.task_space import TaskSpace
 
+    # the catalogued arm's circle passes through its home pose's end effector
+    circle = build_trajectory("circle", two_link, None, {"radius": 0.2}, defaults("two_link"))
+    s = circle.sample_many(np.array([0.0]))
     np.testing.assert_allclose(s.value[0], TaskSpace(two_link).x(two_link.home), atol=1e-12)
     with pytest.raises(UnknownName, match="unknown trajectory 'spiral'; valid trajectories: "):
         build_trajectory("spiral", two_link, None, {})

@@ -17,9 +17,9 @@ import numpy as np
 import pinocchio as pin
 
 from stack._checks import as_vector
-from stack.catalogue import GENERIC, ArmDefaults
+from stack.catalogue import GENERIC, INSIDE, RADIUS_OF_REACH, ArmDefaults
 from stack.errors import InvalidArgument, UnknownName
-from stack.kinematics import TwoLinkGeometry
+from stack.kinematics import TwoLinkGeometry, reach
 from stack.reference import SPACES
 from stack.robot import Robot
 from stack.task_space import TaskSpace
@@ -92,9 +92,12 @@ def _line(arm: Arm, p: dict) -> Trajectory:
 
 
 def _circle(arm: Arm, p: dict) -> Trajectory:
-    """Through x(home) at t = 0 unless a centre is given."""
+    """Through x(home) at t = 0 (or well inside the workspace, as the arm's defaults say)
+    unless a centre is given."""
     task, d = arm.task, arm.defaults
+    base, length = reach(task)
     radius = d.circle_radius if p["radius"] is None else p["radius"]
+    radius = RADIUS_OF_REACH * length if radius is None else radius
     if task.m == 2:
         if p["normal"] is not None:
             raise InvalidArgument("a planar arm's circle lies in its plane: drop --param normal")
@@ -110,7 +113,14 @@ def _circle(arm: Arm, p: dict) -> Trajectory:
         u /= np.linalg.norm(u)
         w = np.cross(normal, u)
     x_home = task.x(arm.robot.home)
-    centre = x_home - radius * u if p["centre"] is None else task.check_x(p["centre"], "centre")
+    if p["centre"] is not None:
+        centre = task.check_x(p["centre"], "centre")
+    elif d.circle_centre == "inside":
+        towards = x_home - base
+        towards = towards if np.linalg.norm(towards) > 1e-9 * length else u
+        centre = base + INSIDE * length * towards / np.linalg.norm(towards)
+    else:
+        centre = x_home - radius * u
     return Circle(centre, radius, p["omega"], u, w)
 
 
