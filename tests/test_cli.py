@@ -243,6 +243,46 @@ def test_help_documents_units_and_defaults():
         assert phrase in text, phrase
 
 
+def test_both_scripts_state_each_default_once_in_one_style():
+    import re
+
+    for script in ("track.py", "sweep.py"):
+        text = subprocess.run([sys.executable, str(ROOT / "scripts" / script), "--help"],
+                              capture_output=True, text=True, timeout=60).stdout
+        text = " ".join(text.split())
+        assert "(default: " not in text, script  # argparse's own, beside ours
+        text = text[text.index("options:"):]  # the flags' help, not the usage line
+        for flag in ("--duration", "--dt", "--integrator", "--space"):
+            help_text = re.search(rf"{flag} \S+ (.*?)(?= --|$)", text).group(1)
+            assert help_text.count("(default") == 1, (script, flag, help_text)
+
+
+def test_small_messages_name_the_choices(capsys, tmp_path):
+    assert main(["--torque-limit", "urdff", "--out", str(tmp_path / "o")]) == 2
+    assert ("--torque-limit 'urdff': give 'urdf' (the effort limits), 'none', or limits [N·m]"
+            in capsys.readouterr().err)
+    assert main(["--list-controllers"]) == 0
+    listed = capsys.readouterr().out
+    assert "backstepping" in listed and "gains: kp (k1), kd (k2)" in listed
+    assert "computed-torque" in listed and "gains: kp, kd;" in listed
+
+
+def test_a_bare_html_name_goes_into_the_run_folder(tmp_path, monkeypatch):
+    monkeypatch.chdir(tmp_path)
+    out = tmp_path / "run"
+    assert main(["--space", "task", "--duration", "1", "--no-plot", "--quiet", "--out",
+                 str(out), "--html", "replay.html"]) == 0
+    assert (out / "replay.html").stat().st_size > 100_000
+    assert not (tmp_path / "replay.html").exists()
+    # a path stays a path: ./x.html and sub/x.html are where they say
+    (tmp_path / "sub").mkdir()
+    for given, where in (("./here.html", tmp_path / "here.html"),
+                         ("sub/there.html", tmp_path / "sub" / "there.html")):
+        assert main(["--space", "task", "--duration", "1", "--no-plot", "--quiet", "--out",
+                     str(tmp_path / "run2"), "--html", given]) == 0
+        assert where.is_file(), given
+
+
 def _meshcat_children() -> list[str]:
     out = subprocess.run(["pgrep", "-f", "meshcat_server.py"], capture_output=True, text=True)
     return out.stdout.split()

@@ -443,11 +443,10 @@ def test_every_arm_s_defaults_name_references_of_the_right_space():
 
 
 def test_the_registry_builds_what_the_scenario_runs(two_link):
-    from stack.errors import InvalidArgument, UnknownName
-    from stack.trajectories.registry import build_trajectory
-
     from stack.catalogue import defaults
+    from stack.errors import InvalidArgument, UnknownName
     from stack.task_space import TaskSpace
+    from stack.trajectories.registry import build_trajectory
 
     # the catalogued arm's circle passes through its home pose's end effector
     circle = build_trajectory("circle", two_link, None, {"radius": 0.2}, defaults("two_link"))

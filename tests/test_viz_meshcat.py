@@ -270,6 +270,18 @@ def test_play_sleeps_to_the_wall_clock(two_link):
     assert 0.3 <= wall2 < 0.55
 
 
+def test_play_tells_its_progress_up_to_the_end(two_link):
+    view, _ = offline_view(two_link)
+    t = np.linspace(0.0, 1.0, 101)
+    q = np.column_stack([np.sin(t), np.cos(t)])
+    told = []
+    view.play(t, q, speed=2.0, progress=lambda shown, total: told.append((shown, total)))
+    assert 2 <= len(told) <= 5  # about four times a wall-clock second over 0.5 s, and the end
+    assert [total for _, total in told] == [1.0] * len(told)
+    shown = [s for s, _ in told]
+    assert shown == sorted(shown) and shown[-1] == 1.0
+
+
 def test_invalid_run_shapes(two_link):
     view, _ = offline_view(two_link)
     with pytest.raises(stack.InvalidArgument, match="shape"):

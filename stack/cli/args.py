@@ -83,7 +83,7 @@ def add_run_arguments(p: argparse.ArgumentParser) -> dict:
         action="append",
         help="folder holding the packages of package:// mesh URIs (repeatable)",
     )
-    arm.add_argument("--ee", metavar="FRAME", help="end-effector frame (default: the arm's)")
+    arm.add_argument("--ee", metavar="FRAME", help="end-effector frame (default the arm's)")
     arm.add_argument(
         "--lock",
         metavar="JOINT",
@@ -105,7 +105,7 @@ def add_run_arguments(p: argparse.ArgumentParser) -> dict:
     ctrl.add_argument(
         "--controller",
         metavar="NAME",
-        help=f"control law (default: {DEFAULT_CONTROLLER['task']} for task, {DEFAULT_CONTROLLER['joint']} for joint; see --list-controllers), or your own: FILE.py:Class or package.module:Class",
+        help=f"control law (default {DEFAULT_CONTROLLER['task']} for task, {DEFAULT_CONTROLLER['joint']} for joint; see --list-controllers), or your own: FILE.py:Class or package.module:Class",
     )
     ctrl.add_argument(
         "--list-controllers", action="store_true", help="list the controllers and exit"
@@ -127,7 +127,7 @@ def add_run_arguments(p: argparse.ArgumentParser) -> dict:
     ref.add_argument(
         "--trajectory",
         metavar="NAME",
-        help="reference trajectory (default: the report's circle for task, its sine for joint; see --list-trajectories)",
+        help="reference trajectory (default the report's circle for task, its sine for joint; see --list-trajectories)",
     )
     ref.add_argument(
         "--param",
@@ -209,11 +209,17 @@ def add_run_arguments(p: argparse.ArgumentParser) -> dict:
     return {"arm": arm, "control": ctrl, "reference": ref, "simulation": sim, "output": out}
 
 
+def _gains_of(spec) -> str:
+    """The gain flags a law takes, with its own name where it differs: ``kp (k1), kd (k2)``."""
+    return ", ".join(flag if flag == gain else f"{flag} ({gain})"
+                     for flag, gain in zip(spec.gain_flags, spec.gains))
+
+
 def listing(args) -> str | None:
     """The text a ``--list-*`` flag asks for, or None when none is given."""
     if args.list_controllers:
         lines = [
-            f"{name:18s} {spec.description}; gains: {', '.join(spec.gain_flags) or 'none'}"
+            f"{name:18s} {spec.description}; gains: {_gains_of(spec) or 'none'}"
             f"{'; compiled kernel' if spec.kernel else ''}"
             for name, spec in LAWS.items()
         ]
@@ -283,7 +289,13 @@ def scenario_from_args(args) -> Scenario:
         changes["friction"] = tuple(parse_numbers(x) for x in args.friction)
     if args.torque_limit is not None:
         text = args.torque_limit.strip()
-        changes["torque_limit"] = text if text in ("urdf", "none") else parse_numbers(text)
+        try:
+            changes["torque_limit"] = text if text in ("urdf", "none") else parse_numbers(text)
+        except InvalidArgument:
+            raise InvalidArgument(
+                f"--torque-limit {text!r}: give 'urdf' (the effort limits), 'none', or limits "
+                "[N·m], one value or a comma list"
+            ) from None
     if args.mismatch:
         changes["mass_scale"] = parse_numbers(args.mismatch[0])
         changes["payload"] = parse_numbers(args.mismatch[1])

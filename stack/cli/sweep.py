@@ -102,7 +102,7 @@ def build_parser(prog: str = "sweep.py") -> argparse.ArgumentParser:
         "--metric",
         choices=PLOT_METRICS,
         metavar="NAME",
-        help="metric of the plots (default: task_rms with a task space, else joint_rms); one "
+        help="metric of the plots (default task_rms with a task space, else joint_rms); one "
         f"of {', '.join(PLOT_METRICS)}",
     )
     ex = p.add_argument_group("execution")
@@ -110,7 +110,7 @@ def build_parser(prog: str = "sweep.py") -> argparse.ArgumentParser:
         "--workers",
         type=int,
         metavar="N",
-        help="local worker processes (default: all cores; 1: in this process); with --dask "
+        help="local worker processes (default all cores; 1: in this process); with --dask "
         "local, the number of Dask workers",
     )
     ex.add_argument(
@@ -123,7 +123,7 @@ def build_parser(prog: str = "sweep.py") -> argparse.ArgumentParser:
     out.add_argument(
         "--out",
         metavar="DIR",
-        help="output folder (default: a new folder under sweeps/); an existing sweep's folder "
+        help="output folder (default a new folder under sweeps/); an existing sweep's folder "
         "resumes it: the points already recorded are not run again",
     )
     out.add_argument("--no-plot", action="store_true", help="write no PNG plots")

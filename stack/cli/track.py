@@ -33,12 +33,11 @@ def build_parser(prog: str = "track.py") -> argparse.ArgumentParser:
         prog=prog,
         description="Track a joint-space or task-space trajectory with one controller of the "
         "ladder, print a summary and write log.csv, summary.json and plots.",
-        formatter_class=argparse.ArgumentDefaultsHelpFormatter,
-        argument_default=None,
+        argument_default=None,  # (each help text states its default, as sweep.py's do)
     )
     out = add_run_arguments(p)["output"]
     out.add_argument(
-        "--out", metavar="DIR", help="output folder (default: a new folder under runs/)"
+        "--out", metavar="DIR", help="output folder (default a new folder under runs/)"
     )
     out.add_argument("--no-plot", action="store_true", help="write no PNG plots")
     out.add_argument(
@@ -58,7 +57,7 @@ def build_parser(prog: str = "track.py") -> argparse.ArgumentParser:
     viz.add_argument(
         "--html",
         metavar="FILE",
-        help="write the run as one self-contained HTML replay (no server, no network)",
+        help="write the run as one self-contained HTML replay (no server, no network); a bare file name goes into the run's output folder, a path stays a path",
     )
     viz.add_argument(
         "--speed", type=float, metavar="X", help="playback speed for --viz, × real time (default 1)"
@@ -82,11 +81,17 @@ def build_parser(prog: str = "track.py") -> argparse.ArgumentParser:
     return p
 
 
+def html_path(html: str, out_dir: Path) -> Path:
+    """Where ``--html FILE`` writes: a bare file name into the run's folder, a path as given."""
+    path = Path(html).expanduser()
+    return out_dir / path if path.parent == Path(".") and not html.startswith(".") else path
+
+
 def check_output_paths(args) -> None:
     """Refuse, before running, outputs that could not be written."""
     if args.out and Path(args.out).exists() and not Path(args.out).is_dir():
         raise InvalidArgument(f"--out {args.out!r} is a file; give a folder")
-    if args.html:
+    if args.html and Path(args.html).expanduser().parent != Path("."):
         parent = Path(args.html).expanduser().resolve().parent
         if not parent.is_dir():
             raise InvalidArgument(f"--html {args.html!r}: folder {str(parent)!r} does not exist")
@@ -163,15 +168,16 @@ def format_summary(log, setup, out_dir: Path) -> str:
     return "\n".join(lines)
 
 
-def _browser(args, log, setup) -> None:
+def _browser(args, log, setup, out_dir: Path) -> None:
     if not (args.viz or args.html) or len(log.t) == 0:
         return
     from stack.viz.replay import html_replay, live_view
 
     if args.html:
-        html_replay(setup.robot, setup.task, log, args.html)
+        html = html_path(args.html, out_dir)
+        html_replay(setup.robot, setup.task, log, html)
         if not args.quiet:
-            print(f"html replay: {args.html}")
+            print(f"html replay: {html}")
     if args.viz:
         live_view(
             setup.robot,
@@ -236,7 +242,7 @@ def main(argv: list[str] | None = None, prog: str = "track.py") -> int:
             print(f"model check: {finding}")
         print(format_summary(log, setup, out_dir))
     try:
-        _browser(args, log, setup)
+        _browser(args, log, setup, out_dir)
     except StackError as exc:
         print(f"{prog}: error: {exc}", file=sys.stderr)
         return EXIT_USAGE

@@ -27,6 +27,16 @@ import numpy as np  # noqa: E402
 from matplotlib.colors import LogNorm, Normalize  # noqa: E402
 from matplotlib.lines import Line2D  # noqa: E402
 
+from stack.sweep.grid import PARAMETERS  # noqa: E402
+
+
+def axis_label(parameter: str) -> str:
+    """A swept parameter's axis label with its unit, as its --help text states it."""
+    text = PARAMETERS.get(parameter, "")
+    unit = text[text.rfind("["):] if text.endswith("]") else ""
+    return f"{parameter} {unit}".strip()
+
+
 LABELS = {
     "joint_rms": "joint RMS error [rad]",
     "joint_max": "joint max error [rad]",
@@ -179,7 +189,7 @@ def plot_heatmap(
             kinds |= _mark(ax, xi, yi, [r])
     fig.colorbar(mesh, ax=ax, label=LABELS.get(metric, metric) + (" (log)" if log else ""))
     more = f"; worst case over {', '.join(parameters[2:])}" if len(parameters) > 2 else ""
-    ax.set(xlabel=px, ylabel=py,
+    ax.set(xlabel=axis_label(px), ylabel=axis_label(py),
            title=title or f"{LABELS.get(metric, metric)} over {px} × {py}{more}")
     _legend(ax, kinds)
     fig.tight_layout()
@@ -225,7 +235,7 @@ def plot_sensitivity(
                 kinds |= _mark(ax, xs[j], y[j] if np.isfinite(y[j]) else None, g)
         if log and np.any(np.array([_value(r, metric) for r in rows]) > 0):
             ax.set_yscale("log")
-        ax.set(xlabel=px, ylabel=LABELS.get(metric, metric))
+        ax.set(xlabel=axis_label(px), ylabel=LABELS.get(metric, metric))
         ax.grid(True, which="both", alpha=0.4)
         _headroom(ax, kinds)
         if len(parameters) == 1:
@@ -245,7 +255,7 @@ def plot_sensitivity(
                 kinds |= _mark(ax, xi, vi if np.isfinite(vi) else None, [r])
             if log and np.any(vals[ok] > 0):
                 ax.set_yscale("log")
-            ax.set(xlabel=p, ylabel=LABELS.get(metric, metric))
+            ax.set(xlabel=axis_label(p), ylabel=LABELS.get(metric, metric))
             ax.grid(True, which="both", alpha=0.4)
             _headroom(ax, kinds)
         fig.suptitle(title or f"sensitivity of {metric} (random samples)")

@@ -253,6 +253,7 @@ class ArmView:
         trace: bool = True,
         max_rate: float = 60.0,
         max_trace_points: int = 2000,
+        progress=None,
     ) -> float:
         """Show the run ``q(t)`` at ``speed`` × real time, sleeping to the wall clock.
 
@@ -266,6 +267,8 @@ class ArmView:
         trace : also draw the end effector's trace up to the shown sample.
         max_rate : most frames sent per wall-clock second [Hz].
         max_trace_points : the trace is thinned to at most this many points.
+        progress : called as ``progress(shown, total)`` [s of run time] about four times a
+            wall-clock second and once at the end (None: nothing is told).
 
         Returns
         -------
@@ -279,6 +282,7 @@ class ArmView:
         start = time.monotonic()
         shown = -1
         last_sent = -np.inf
+        last_told = -np.inf
         while True:
             now = time.monotonic()
             i = int(np.searchsorted(run, (now - start) * speed, side="right")) - 1
@@ -289,6 +293,9 @@ class ArmView:
                     keep = np.linspace(0, i, min(i + 1, max(2, max_trace_points)))
                     self.set_trace(ee[np.unique(np.round(keep).astype(int))])
                 shown, last_sent = i, time.monotonic()
+                if progress is not None and (last_sent - last_told >= 0.25 or i == t.size - 1):
+                    progress(float(run[i]), float(run[-1]))
+                    last_told = last_sent
             if shown >= t.size - 1:
                 break
             due = start + run[shown + 1] / speed

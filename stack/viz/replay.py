@@ -51,7 +51,13 @@ def live_view(robot, task, log: RunLog, *, speed: float = 1.0, zmq_url: str | No
         view.display(log.q[0])
         if interactive:
             view.wait_for_browser(timeout=60.0)
-        view.play(log.t, log.q, speed=speed)
+        duration = float(log.t[-1] - log.t[0])
+        out(f"meshcat: playing {duration:g} s of run at {speed:g}× real time "
+            f"({duration / speed:.3g} s)")
+        bar = ProgressLine() if sys.stderr.isatty() else None
+        view.play(log.t, log.q, speed=speed, progress=bar)
+        if bar is not None:
+            bar.close()
         view.record_animation(log.t, log.q)
         if interactive:
             out("meshcat: the replay is in the page's Animations controls; Ctrl-C to stop")
@@ -61,6 +67,20 @@ def live_view(robot, task, log: RunLog, *, speed: float = 1.0, zmq_url: str | No
             except KeyboardInterrupt:
                 pass
         view.close()
+
+
+class ProgressLine:
+    """``[#####.....] 12.3 / 30 s`` on standard error while a replay plays (at a terminal)."""
+
+    def __call__(self, shown: float, total: float) -> None:
+        width = 30
+        done = int(width * shown / total) if total > 0 else width
+        sys.stderr.write(f"\r[{'#' * done}{'.' * (width - done)}] {shown:.1f} / {total:g} s")
+        sys.stderr.flush()
+
+    def close(self) -> None:
+        sys.stderr.write("\r" + " " * 50 + "\r")
+        sys.stderr.flush()
 
 
 def html_replay(robot, task, log: RunLog, path) -> None:
