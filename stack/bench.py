@@ -271,6 +271,60 @@ def growth_nv(arms=("two_link", "ur5", "panda"), duration=1.0) -> list[dict]:
     return rows
 
 
+WHOLE_TARGETS = {  # the main job's whole process on a 2-core machine: seconds, and × the floor
+    "main job": (1.0, 5.0),
+    "main job --no-plot --quiet": (0.6, 3.0),
+}
+
+
+def whole_process(repeats: int = 5) -> list[dict]:
+    """The main job as a user runs it, whole process (Python's start, imports, files, plots):
+    median of ``repeats`` runs of each command, interleaved, beside ``import pinocchio``."""
+    import shutil
+    import statistics
+    import subprocess
+    import sys
+    import tempfile
+    from pathlib import Path
+
+    script = Path(__file__).resolve().parents[1] / "scripts" / "track.py"
+    if not script.is_file():
+        return []  # an installed package without its checkout's scripts
+    folder = Path(tempfile.mkdtemp(prefix="stack-bench-"))
+    commands = {
+        "main job": [str(script), "--space", "task", "--out", str(folder / "a")],
+        "main job --no-plot --quiet": [str(script), "--space", "task", "--no-plot", "--quiet",
+                                       "--out", str(folder / "b")],
+        "floor: python -c 'import pinocchio'": ["-c", "import pinocchio"],
+    }
+    times: dict[str, list[float]] = {name: [] for name in commands}
+    # Python's default: bytecode cached after a first run (a PYTHONDONTWRITEBYTECODE=1 in the
+    # environment would compile every module of the checkout at every start, ~0.1 s more)
+    env = {k: v for k, v in os.environ.items() if k != "PYTHONDONTWRITEBYTECODE"}
+    try:
+        for args in commands.values():  # the warm-up run: writes the bytecode caches
+            subprocess.run([sys.executable, *args], check=True, capture_output=True, env=env)
+        for _ in range(repeats):
+            for name, args in commands.items():
+                for out in ("a", "b"):
+                    shutil.rmtree(folder / out, ignore_errors=True)
+                start = time.perf_counter()
+                subprocess.run([sys.executable, *args], check=True, capture_output=True,
+                               env=env)
+                times[name].append(time.perf_counter() - start)
+    finally:
+        shutil.rmtree(folder, ignore_errors=True)
+    floor = statistics.median(times["floor: python -c 'import pinocchio'"])
+    rows = []
+    for name, values in times.items():
+        median = statistics.median(values)
+        target, ratio_target = WHOLE_TARGETS.get(name, (None, None))
+        rows.append({"command": name, "median_s": median, "min_s": min(values),
+                     "max_s": max(values), "ratio": median / floor, "target_s": target,
+                     "ratio_target": ratio_target})
+    return rows
+
+
 def machine() -> dict:
     return {"python": platform.python_version(), "pinocchio": pin.__version__,
             "numpy": np.__version__, "cpu": platform.processor() or platform.machine(),
@@ -286,6 +340,7 @@ def run_all(quick: bool = False) -> dict:
         "batched": batched(batches=(1, 16, 256) if quick else (1, 16, 64, 256, 1024),
                            duration=0.5 if quick else 2.0),
         "growth_nv": growth_nv(duration=0.5 if quick else 1.0),
+        "whole_process": whole_process(repeats=3 if quick else 5),
     }
 
 
@@ -319,6 +374,21 @@ def format_tables(results: dict) -> str:
     for r in results["batched"]:
         lines.append(f"{r['B']:5d} {r['threads']:7d} {r['us_per_step']:9.1f} "
                      f"{r['rollout_steps_per_s']:16.3g} {r['speedup_vs_single']:9.1f}")
+    whole = results.get("whole_process", [])
+    if whole:
+        lines += ["", "whole process [s]: median of runs interleaved (min-max), × the floor; "
+                  "bytecode cached (Python's default)",
+                  f"{'command':38s} {'median':>7s} {'min-max':>13s} {'ratio':>6s} "
+                  f"{'target':>13s}"]
+        for r in whole:
+            target = (f"≤{r['target_s']:g} s, ≤{r['ratio_target']:g}×"
+                      if r["target_s"] is not None else "")
+            lines.append(f"{r['command']:38s} {r['median_s']:7.2f} "
+                         f"{r['min_s']:6.2f}-{r['max_s']:<6.2f} {r['ratio']:6.2f} {target:>13s}")
+        missed = [r["command"] for r in whole if r["target_s"] is not None
+                  and (r["median_s"] > r["target_s"] or r["ratio"] > r["ratio_target"])]
+        lines.append("every command within its targets" if not missed
+                     else "over target: " + ", ".join(missed))
     lines += ["", "growth with nv: joint computed torque closed loop [µs per step]"]
     for r in results["growth_nv"]:
         lines.append(f"{r['arm']:9s} nv {r['nv']}  floor {r['floor_us']:7.2f} ours "

@@ -2,10 +2,10 @@
 
 Each figure is titled, on two lines, with what it shows, the robot, the controller and its
 gains, and the headline metric. A long run is drawn from its samples decimated to what a
-figure can show: each of at most :data:`MAX_POINTS` / 2 buckets keeps its minimum and its
-maximum, so peaks and the envelope look as they would with every sample. Margins are fixed
-(no layout search), legends placed where said (no search either): a figure costs its
-drawing and nothing else.
+figure can show (:func:`decimate`: each bucket of samples keeps every line's minimum and
+maximum, so peaks and the envelope look as they would with every sample). Margins and title
+heights are fixed (no layout search) and a legend goes in the corner with the fewest points
+(no box search): a figure costs its drawing and nothing else.
 """
 
 from __future__ import annotations
@@ -13,6 +13,7 @@ from __future__ import annotations
 from pathlib import Path
 
 import numpy as np
+from matplotlib import rc_context
 from matplotlib.backends.backend_agg import FigureCanvasAgg
 from matplotlib.figure import Figure
 
@@ -21,6 +22,8 @@ from stack.log import RunLog
 MAX_POINTS = 4000  # per line: more than a 880-pixel-wide axis can show
 DPI = 110
 LIMIT_STYLE = {"color": "0.35", "lw": 0.9, "ls": (0, (6, 3))}  # torque limits: grey dashes
+RC = {"axes.titley": 1.0}  # titles at a fixed height (no search)
+TICKS = 5  # at most this many tick intervals an axis: each label costs a text layout
 
 
 def decimate(t: np.ndarray, y: np.ndarray, max_points: int = MAX_POINTS):
@@ -64,7 +67,33 @@ def _figure(size=(8, 4.5)):
     fig = Figure(figsize=size, dpi=DPI)
     FigureCanvasAgg(fig)
     fig.subplots_adjust(left=0.1, right=0.97, bottom=0.12, top=0.86)
-    return fig, fig.add_subplot()
+    ax = fig.add_subplot()
+    ax.locator_params(nbins=TICKS)
+    return fig, ax
+
+
+CORNERS = {"upper right": (1, 1), "upper left": (0, 1), "lower left": (0, 0),
+           "lower right": (1, 0)}
+
+
+def _legend(ax, **kwargs) -> None:
+    """The legend in the corner where the fewest plotted points are: matplotlib's "best"
+    tests every candidate box against every line segment (a tenth of a second a figure)."""
+    xlo, xhi = ax.get_xlim()
+    ylo, yhi = ax.get_ylim()
+    points = [line.get_xydata() for line in ax.get_lines() if len(line.get_xdata()) > 1]
+    xy = np.concatenate(points) if points else np.zeros((0, 2))
+    u = (xy[:, 0] - xlo) / (xhi - xlo or 1.0)
+    w = (xy[:, 1] - ylo) / (yhi - ylo or 1.0)
+
+    def crowd(corner):
+        cx, cy = corner
+        near_x = u > 0.6 if cx else u < 0.4
+        near_y = w > 0.6 if cy else w < 0.4
+        return int(np.count_nonzero(near_x & near_y))
+
+    loc = min(CORNERS, key=lambda name: crowd(CORNERS[name]))  # ties: the first, upper right
+    ax.legend(loc=loc, fontsize=8, **kwargs)
 
 
 def _save(fig: Figure, path: Path) -> Path:
@@ -86,7 +115,7 @@ def plot_joints(log: RunLog, path: Path, metrics: dict) -> Path:
         (line,) = ax.plot(t, q[:, i], label=f"q{i + 1}")
         ax.plot(t, q_ref[:, i], "--", color=line.get_color(), label=f"q{i + 1} ref")
     ax.set(xlabel="t [s]", ylabel="joint angle [rad]", title=_title(log, "joints", metrics))
-    ax.legend(ncol=2, fontsize=8, loc="upper right")
+    _legend(ax, ncol=2)
     ax.grid(True)
     return _save(fig, path)
 
@@ -97,7 +126,7 @@ def plot_joint_errors(log: RunLog, path: Path, metrics: dict) -> Path:
     for i in range(e.shape[1]):
         ax.plot(t, e[:, i], label=f"e{i + 1} = q{i + 1},ref − q{i + 1}")
     ax.set(xlabel="t [s]", ylabel="joint error [rad]", title=_title(log, "joint errors", metrics))
-    ax.legend(fontsize=8, loc="upper right")
+    _legend(ax)
     ax.grid(True)
     return _save(fig, path)
 
@@ -116,7 +145,7 @@ def plot_torques(log: RunLog, path: Path, metrics: dict) -> Path:
                            label=None if limited else "± limits")
                 limited = True
     ax.set(xlabel="t [s]", ylabel="torque [N·m]", title=_title(log, "torques", metrics))
-    ax.legend(fontsize=8, loc="upper right")
+    _legend(ax)
     ax.grid(True)
     return _save(fig, path)
 
@@ -146,7 +175,7 @@ def plot_task_path(log: RunLog, path: Path, metrics: dict) -> Path:
     ax.plot(actual[0, 0], actual[0, 1], "o", label="start")
     ax.set(xlabel=labels[0], ylabel=labels[1], title=_title(log, "path", metrics))
     ax.set_aspect("equal", adjustable="datalim")
-    ax.legend(fontsize=8, loc="upper right")
+    _legend(ax)
     ax.grid(True)
     return _save(fig, path)
 
@@ -159,7 +188,7 @@ def plot_task_errors(log: RunLog, path: Path, metrics: dict) -> Path:
         ax.plot(t, e[:, i], label=f"e{i + 1} = x{i + 1},ref − x{i + 1}")
     ax.plot(t, norm[:, 0], "k", lw=1, label="|e|")
     ax.set(xlabel="t [s]", ylabel="task error [m]", title=_title(log, "task errors", metrics))
-    ax.legend(fontsize=8, loc="upper right")
+    _legend(ax)
     ax.grid(True)
     return _save(fig, path)
 
@@ -168,15 +197,17 @@ def plot_run(log: RunLog, directory: str | Path) -> list[Path]:
     """Every plot that applies to ``log``, as PNG files in ``directory``."""
     directory = Path(directory)
     metrics = log.metrics()
-    paths = [
-        plot_joints(log, directory / "joints.png", metrics),
-        plot_joint_errors(log, directory / "joint_errors.png", metrics),
-    ]
-    if log.tau is not None:
-        paths.append(plot_torques(log, directory / "torques.png", metrics))
-    if log.x is not None:
-        paths += [
-            plot_task_path(log, directory / "task_path.png", metrics),
-            plot_task_errors(log, directory / "task_errors.png", metrics),
+    # a title at a fixed height: matplotlib's automatic one measures every tick label first
+    with rc_context(RC):
+        paths = [
+            plot_joints(log, directory / "joints.png", metrics),
+            plot_joint_errors(log, directory / "joint_errors.png", metrics),
         ]
+        if log.tau is not None:
+            paths.append(plot_torques(log, directory / "torques.png", metrics))
+        if log.x is not None:
+            paths += [
+                plot_task_path(log, directory / "task_path.png", metrics),
+                plot_task_errors(log, directory / "task_errors.png", metrics),
+            ]
     return paths

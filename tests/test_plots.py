@@ -76,3 +76,17 @@ def test_the_child_reports_a_write_error_and_a_cancel_leaves_nothing(task_log, t
     child.cancel()
     with pytest.raises(ChildProcessError):
         os.waitpid(pid, os.WNOHANG)
+
+
+def test_a_legend_goes_to_the_emptiest_corner():
+    from stack.plots import _figure, _legend
+
+    fig, ax = _figure()
+    t = np.linspace(0.0, 1.0, 200)
+    ax.plot(t, t, label="rising")  # crowds lower left and upper right
+    _legend(ax)
+    assert ax.get_legend()._loc in (2, 4)  # upper left or lower right (matplotlib's codes)
+    fig, ax = _figure()
+    ax.plot(t, 1 - t, label="falling")  # crowds upper left and lower right
+    _legend(ax)
+    assert ax.get_legend()._loc in (1, 3)  # upper right or lower left
