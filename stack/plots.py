@@ -16,6 +16,7 @@ import numpy as np
 from matplotlib import rc_context
 from matplotlib.backends.backend_agg import FigureCanvasAgg
 from matplotlib.figure import Figure
+from PIL import Image
 
 from stack.log import RunLog
 
@@ -97,7 +98,13 @@ def _legend(ax, **kwargs) -> None:
 
 
 def _save(fig: Figure, path: Path) -> Path:
-    fig.savefig(path, dpi=DPI, pil_kwargs={"compress_level": 1})  # fast to write, ~2x size
+    """Draw and write the figure as an RGB PNG at zlib level 1 (a figure has no transparency:
+    a quarter less to filter and compress than savefig's RGBA; files about 2× level 6's)."""
+    canvas = fig.canvas
+    canvas.draw()
+    rgba = Image.frombuffer("RGBA", canvas.get_width_height(), canvas.buffer_rgba(), "raw",
+                            "RGBA", 0, 1)
+    rgba.convert("RGB").save(path, "png", compress_level=1)
     return path
 
 
