@@ -13,6 +13,7 @@ job is done, when the parent closes the pipe without sending a log, or when the 
 
 from __future__ import annotations
 
+import gc
 import os
 import pickle
 import sys
@@ -21,6 +22,7 @@ from pathlib import Path
 
 def _child(jobs: int, results: int) -> None:  # pragma: no cover - runs in the forked child
     status = 1
+    gc.disable()  # a short life that makes many objects: collecting them only costs time
     try:
         from stack.plots import plot_run  # the import this child exists to do early
 
@@ -64,6 +66,7 @@ class PlotChild:
         self._results = None
         _, status = os.waitpid(self.pid, 0)
         self.pid = None
+        gc.unfreeze()  # (see start)
         if not answer:
             raise OSError(0, f"the plotting process failed (exit status {status >> 8})")
         kind, value = pickle.loads(answer)
@@ -80,6 +83,7 @@ class PlotChild:
         if self.pid is not None:
             os.waitpid(self.pid, 0)
             self.pid = None
+            gc.unfreeze()
 
 
 def start() -> PlotChild:
@@ -90,6 +94,10 @@ def start() -> PlotChild:
     result_read, result_write = os.pipe()
     sys.stdout.flush()
     sys.stderr.flush()
+    # the objects made so far (the imports) are left out of collections until the child is
+    # done: both processes collect less, and the child's pages stay shared (Python's advice
+    # before fork); PlotChild.render and cancel unfreeze them
+    gc.freeze()
     try:
         pid = os.fork()
     except OSError:
