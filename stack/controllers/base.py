@@ -72,6 +72,7 @@ class Controller(ABC):
     space : ``"joint"`` or ``"task"``: a task law is built with a task space, ``(robot, task)``.
     needs : the reference fields it reads, e.g. ``("q", "v", "a")``.
     gain_names : its gains, the constructor arguments :meth:`set_gains` sets.
+    gain_units : each gain's unit, e.g. ``{"kp": "1/s²"}``, for labels (may be left empty).
     """
 
     name: str = ""
@@ -79,6 +80,7 @@ class Controller(ABC):
     space: str = "joint"
     needs: tuple[str, ...] = ("q", "v", "a")
     gain_names: tuple[str, ...] = ()
+    gain_units: dict[str, str] = {}
 
     def __init_subclass__(cls, **kwargs):
         super().__init_subclass__(**kwargs)

@@ -48,6 +48,7 @@ class Backstepping(Controller):
     space = "task"
     needs = ("x", "dx", "ddx")
     gain_names = ("k1", "k2")
+    gain_units = {"k1": "1/s", "k2": "1/s"}
 
     def __init__(self, robot: Robot, task: TaskSpace, k1=4.0, k2=4.0):
         super().__init__(robot)

@@ -42,6 +42,7 @@ class ComputedTorque(Controller):
 
     name = "computed-torque"
     gain_names = ("kp", "kd")
+    gain_units = {"kp": "1/s²", "kd": "1/s"}
 
     def __init__(self, robot: Robot, kp=4.0, kd=4.0):
         super().__init__(robot)
@@ -62,6 +63,7 @@ class PDGravity(Controller):
 
     name = "pd-gravity"
     gain_names = ("kp", "kd")
+    gain_units = {"kp": "N·m/rad", "kd": "N·m·s/rad"}
 
     def __init__(self, robot: Robot, kp=4.0, kd=4.0):
         super().__init__(robot)
@@ -87,6 +89,7 @@ class PIDGravity(WithIntegral, Controller):
 
     name = "pid-gravity"
     gain_names = ("kp", "ki", "kd")
+    gain_units = {"kp": "N·m/rad", "ki": "N·m/(rad·s)", "kd": "N·m·s/rad"}
 
     def __init__(
         self,

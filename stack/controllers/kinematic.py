@@ -37,6 +37,7 @@ class KinematicP(Controller):
     command = "velocity"
     needs = ("q", "v")
     gain_names = ("kp",)
+    gain_units = {"kp": "1/s"}
 
     def __init__(self, robot: Robot, kp=4.0):
         super().__init__(robot)
@@ -51,6 +52,7 @@ class KinematicPI(WithIntegral, Controller):
     command = "velocity"
     needs = ("q", "v")
     gain_names = ("kp", "ki")
+    gain_units = {"kp": "1/s", "ki": "1/s²"}
 
     def __init__(self, robot: Robot, kp=4.0, ki=1.0):
         super().__init__(robot)
@@ -69,6 +71,7 @@ class ResolvedRate(Controller):
     space = "task"
     needs = ("x", "dx")
     gain_names = ("kp",)
+    gain_units = {"kp": "1/s"}
 
     def __init__(self, robot: Robot, task: TaskSpace, kp=4.0):
         super().__init__(robot)

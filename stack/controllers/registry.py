@@ -71,6 +71,12 @@ class LawSpec:
         return tuple(inverse.get(g, g) for g in self.gains)
 
     @property
+    def flag_units(self) -> dict[str, str]:
+        """The unit of each gain flag it takes (``{"kp": "1/s²", …}``), where its class says."""
+        return {flag: self.cls.gain_units[gain] for flag, gain in zip(self.gain_flags, self.gains)
+                if gain in self.cls.gain_units}
+
+    @property
     def batched(self) -> bool:
         """Whether it has a batched form for :mod:`stack.batch`: a ``compute_batch`` defined
         by its class itself (a subclass that changes ``compute`` does not inherit one)."""

@@ -89,6 +89,7 @@ class OperationalSpace(TaskController):
 
     name = "operational-space"
     gain_names = ("kp", "kd")
+    gain_units = {"kp": "1/s²", "kd": "1/s"}
 
     def __init__(self, robot: Robot, task: TaskSpace, kp=4.0, kd=4.0, **posture):
         super().__init__(robot, task, **posture)
@@ -112,6 +113,7 @@ class TaskPDGravity(TaskController):
     name = "task-pd-gravity"
     needs = ("x", "dx")
     gain_names = ("kp", "kd")
+    gain_units = {"kp": "N/m", "kd": "N·s/m"}
 
     def __init__(self, robot: Robot, task: TaskSpace, kp=4.0, kd=4.0, **posture):
         super().__init__(robot, task, **posture)
@@ -130,6 +132,7 @@ class TaskPIDGravity(WithIntegral, TaskController):
     name = "task-pid-gravity"
     needs = ("x", "dx")
     gain_names = ("kp", "ki", "kd")
+    gain_units = {"kp": "N/m", "ki": "N/(m·s)", "kd": "N·s/m"}
 
     def __init__(
         self,

@@ -143,6 +143,7 @@ def run_sweep(
     if plot:
         from stack.sweep.plots import plot_sweep
 
+        name = base.controller or DEFAULT_CONTROLLER.get(base.space, "")
         result.plots = plot_sweep(result.rows, spec.parameters, out, mode=spec.mode,
-                                  metric=metric)
+                                  metric=metric, gain_units=law(name).flag_units)
     return result

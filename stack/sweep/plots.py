@@ -30,8 +30,11 @@ from matplotlib.lines import Line2D  # noqa: E402
 from stack.sweep.grid import PARAMETERS  # noqa: E402
 
 
-def axis_label(parameter: str) -> str:
-    """A swept parameter's axis label with its unit, as its --help text states it."""
+def axis_label(parameter: str, gain_units: dict | None = None) -> str:
+    """A swept parameter's axis label with its unit: the law's for a gain (``gain_units``),
+    else as its --help text states it."""
+    if gain_units and parameter in gain_units:
+        return f"{parameter} [{gain_units[parameter]}]"
     text = PARAMETERS.get(parameter, "")
     unit = text[text.rfind("["):] if text.endswith("]") else ""
     return f"{parameter} {unit}".strip()
@@ -145,7 +148,7 @@ def _headroom(ax, kinds: set) -> None:
 
 def plot_heatmap(
     rows: list[dict], parameters: list[str], path: Path, *, mode: str = "grid",
-    metric: str | None = None, title: str = "",
+    metric: str | None = None, title: str = "", gain_units: dict | None = None,
 ) -> Path:
     """The stability/performance map over ``parameters[0]`` (x) and ``parameters[1]`` (y)."""
     metric = metric or tracked_metric(rows)
@@ -189,7 +192,7 @@ def plot_heatmap(
             kinds |= _mark(ax, xi, yi, [r])
     fig.colorbar(mesh, ax=ax, label=LABELS.get(metric, metric) + (" (log)" if log else ""))
     more = f"; worst case over {', '.join(parameters[2:])}" if len(parameters) > 2 else ""
-    ax.set(xlabel=axis_label(px), ylabel=axis_label(py),
+    ax.set(xlabel=axis_label(px, gain_units), ylabel=axis_label(py, gain_units),
            title=title or f"{LABELS.get(metric, metric)} over {px} × {py}{more}")
     _legend(ax, kinds)
     fig.tight_layout()
@@ -200,7 +203,7 @@ def plot_heatmap(
 
 def plot_sensitivity(
     rows: list[dict], parameters: list[str], path: Path, *, mode: str = "grid",
-    metric: str | None = None, title: str = "",
+    metric: str | None = None, title: str = "", gain_units: dict | None = None,
 ) -> Path:
     """``metric`` against ``parameters[0]``, a curve per value of ``parameters[1]``."""
     metric = metric or tracked_metric(rows)
@@ -235,7 +238,7 @@ def plot_sensitivity(
                 kinds |= _mark(ax, xs[j], y[j] if np.isfinite(y[j]) else None, g)
         if log and np.any(np.array([_value(r, metric) for r in rows]) > 0):
             ax.set_yscale("log")
-        ax.set(xlabel=axis_label(px), ylabel=LABELS.get(metric, metric))
+        ax.set(xlabel=axis_label(px, gain_units), ylabel=LABELS.get(metric, metric))
         ax.grid(True, which="both", alpha=0.4)
         _headroom(ax, kinds)
         if len(parameters) == 1:
@@ -255,7 +258,7 @@ def plot_sensitivity(
                 kinds |= _mark(ax, xi, vi if np.isfinite(vi) else None, [r])
             if log and np.any(vals[ok] > 0):
                 ax.set_yscale("log")
-            ax.set(xlabel=axis_label(p), ylabel=LABELS.get(metric, metric))
+            ax.set(xlabel=axis_label(p, gain_units), ylabel=LABELS.get(metric, metric))
             ax.grid(True, which="both", alpha=0.4)
             _headroom(ax, kinds)
         fig.suptitle(title or f"sensitivity of {metric} (random samples)")
@@ -267,15 +270,17 @@ def plot_sensitivity(
     return path
 
 
-def plot_sweep(rows, parameters, directory, *, mode="grid", metric=None) -> list[Path]:
-    """The sweep's plots into ``directory``: heatmap.png (≥ 2 parameters), sensitivity.png."""
+def plot_sweep(rows, parameters, directory, *, mode="grid", metric=None,
+               gain_units=None) -> list[Path]:
+    """The sweep's plots into ``directory``: heatmap.png (≥ 2 parameters), sensitivity.png;
+    ``gain_units`` (the law's, by gain flag) label the gain axes."""
     directory = Path(directory)
     paths = []
     if not rows:
         return paths
     if len(parameters) >= 2:
         paths.append(plot_heatmap(rows, parameters, directory / "heatmap.png", mode=mode,
-                                  metric=metric))
+                                  metric=metric, gain_units=gain_units))
     paths.append(plot_sensitivity(rows, parameters, directory / "sensitivity.png", mode=mode,
-                                  metric=metric))
+                                  metric=metric, gain_units=gain_units))
     return paths
