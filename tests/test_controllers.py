@@ -506,3 +506,8 @@ def test_backstepping_gains_have_task_and_joint_sizes(three_link):
     np.testing.assert_array_equal(np.diag(c.k2), [3.0, 4.0, 5.0])
     with pytest.raises(InvalidArgument, match="gain k1 has 3 values, expected 1 or 2"):
         make_controller("backstepping", three_link, kp=[1.0, 2.0, 3.0])
+
+
+def test_every_registered_gain_states_its_unit():
+    for name, spec in LAWS.items():
+        assert set(spec.cls.gain_units) == set(spec.gains), name

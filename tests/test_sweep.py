@@ -258,3 +258,17 @@ def test_plots_are_written(tmp_path):
     assert not (one / "heatmap.png").exists()  # a map needs two parameters
     rows = read_results(one / "results.csv")
     assert len(rows) == 3 and all(-0.2 <= r["q0_offset"] < 0.2 for r in rows)
+
+
+def test_plot_axes_carry_the_parameters_units():
+    from stack.controllers import LAWS
+    from stack.sweep.plots import axis_label
+
+    assert axis_label("payload") == "payload [kg]"
+    assert axis_label("friction_b") == "friction_b [N·m·s/rad]"
+    assert axis_label("dt") == "dt [s]"
+    assert axis_label("kp") == "kp [the controller's units]"
+    units = LAWS["computed-torque"].flag_units
+    assert (axis_label("kp", units), axis_label("kd", units)) == ("kp [1/s²]", "kd [1/s]")
+    assert LAWS["backstepping"].flag_units == {"kp": "1/s", "kd": "1/s"}  # k1, k2 by flag
+    assert LAWS["task-pid-gravity"].flag_units["ki"] == "N/(m·s)"
