@@ -52,13 +52,15 @@ endif()
 python_add_library(_laws MODULE WITH_SOABI stack/controllers/kernels/laws.cpp)
 target_compile_features(_laws PRIVATE cxx_std_17)
 target_link_libraries(_laws PRIVATE pinocchio::pinocchio_default Boost::python${PY_XY} Python::NumPy)
-# At run time `import pinocchio` has loaded these libraries; the rpath finds them otherwise. The
-# built file carries it already, so the file kept for the next build is the installed one.
-set_target_properties(_laws PROPERTIES INSTALL_RPATH "$ORIGIN/../../../cmeel.prefix/lib"
-                                       BUILD_WITH_INSTALL_RPATH TRUE)
-add_custom_command(TARGET _laws POST_BUILD
-  COMMAND ${CMAKE_COMMAND} -E make_directory "${KERNEL_CACHE}"
-  COMMAND ${CMAKE_COMMAND} -E copy "$<TARGET_FILE:_laws>" "${KERNEL_CACHE}/${KERNEL_FILE}.part"
-  COMMAND ${CMAKE_COMMAND} -E rename "${KERNEL_CACHE}/${KERNEL_FILE}.part" "${KERNEL_CACHE}/${KERNEL_FILE}"
-  VERBATIM)
+# At run time `import pinocchio` has loaded these libraries; the rpath finds them otherwise.
+set_target_properties(_laws PROPERTIES INSTALL_RPATH "$ORIGIN/../../../cmeel.prefix/lib")
 install(TARGETS _laws DESTINATION stack/controllers/kernels)
+# keep the file as installed (its rpath set, stripped as scikit-build-core installs it) for the
+# next build: written under another name, then renamed, so a kept file is always whole
+set(INSTALLED "\$ENV{DESTDIR}\${CMAKE_INSTALL_PREFIX}/stack/controllers/kernels/${KERNEL_FILE}")
+install(CODE "
+  file(MAKE_DIRECTORY \"${KERNEL_CACHE}\")
+  execute_process(COMMAND \"${CMAKE_COMMAND}\" -E copy \"${INSTALLED}\" \"${KERNEL_CACHE}/${KERNEL_FILE}.part\"
+                  COMMAND_ERROR_IS_FATAL ANY)
+  file(RENAME \"${KERNEL_CACHE}/${KERNEL_FILE}.part\" \"${KERNEL_CACHE}/${KERNEL_FILE}\")
+")
