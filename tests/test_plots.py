@@ -90,3 +90,27 @@ def test_a_legend_goes_to_the_emptiest_corner():
     ax.plot(t, 1 - t, label="falling")  # crowds upper left and lower right
     _legend(ax)
     assert ax.get_legend()._loc in (1, 3)  # upper right or lower left
+
+
+def _children() -> list[int]:
+    """This process's child processes (from /proc)."""
+    kids = []
+    for entry in os.listdir("/proc"):
+        if entry.isdigit():
+            try:
+                with open(f"/proc/{entry}/stat") as f:
+                    if int(f.read().rsplit(")", 1)[1].split()[1]) == os.getpid():
+                        kids.append(int(entry))
+            except (OSError, ValueError):
+                pass
+    return kids
+
+
+def test_a_run_that_fails_leaves_no_plotting_child(tmp_path, capsys):
+    from stack.cli.track import main
+
+    before = set(_children())
+    # the plotting child is forked before the run; the run then fails (an unknown parameter)
+    assert main(["--trajectory", "circle", "--param", "size=2", "--out", str(tmp_path)]) == 2
+    assert "no parameter size" in capsys.readouterr().err
+    assert set(_children()) <= before

@@ -16,6 +16,7 @@ from __future__ import annotations
 import gc
 import os
 import pickle
+import signal
 import sys
 from pathlib import Path
 
@@ -75,12 +76,17 @@ class PlotChild:
         return [Path(p) for p in value]
 
     def cancel(self) -> None:
-        """Stop the child without plots (the run failed or there is nothing to plot)."""
+        """Stop the child without plots (the run failed or there is nothing to plot); nothing
+        happens after a render, which has waited for the child already."""
         for fd in (self._jobs, self._results):
             if fd is not None:
                 os.close(fd)
         self._jobs = self._results = None
         if self.pid is not None:
+            try:
+                os.kill(self.pid, signal.SIGKILL)  # it may be still importing: it saves nothing
+            except ProcessLookupError:
+                pass
             os.waitpid(self.pid, 0)
             self.pid = None
             gc.unfreeze()

@@ -211,32 +211,26 @@ def main(argv: list[str] | None = None, prog: str = "track.py") -> int:
     # the plots' process imports matplotlib while this one simulates (see plot_child)
     plots = None if args.no_plot else plot_child.start()
     try:
-        progress = Progress(not args.quiet)
-        log, setup = run(scenario, progress=progress)
-        progress.close()
-    except StackError as exc:
-        if plots is not None:
-            plots.cancel()
-        print(f"{prog}: error: {exc}", file=sys.stderr)
-        return EXIT_USAGE
-    except BaseException:
-        if plots is not None:
-            plots.cancel()
-        raise
-    out_dir = Path(args.out) if args.out else default_out_dir(scenario)
-    kept = log.every(args.log_every or 1)
-    try:
-        kept.save(out_dir)
-        if plots is not None and len(kept.t) > 1:
-            plots.render(kept, out_dir)
-    except OSError as exc:
-        print(
-            f"{prog}: error: cannot write the outputs to {out_dir}: {exc.strerror}", file=sys.stderr
-        )
-        return EXIT_USAGE
+        try:
+            progress = Progress(not args.quiet)
+            log, setup = run(scenario, progress=progress)
+            progress.close()
+        except StackError as exc:
+            print(f"{prog}: error: {exc}", file=sys.stderr)
+            return EXIT_USAGE
+        out_dir = Path(args.out) if args.out else default_out_dir(scenario)
+        kept = log.every(args.log_every or 1)
+        try:
+            kept.save(out_dir)
+            if plots is not None and len(kept.t) > 1:
+                plots.render(kept, out_dir)
+        except OSError as exc:
+            print(f"{prog}: error: cannot write the outputs to {out_dir}: {exc.strerror}",
+                  file=sys.stderr)
+            return EXIT_USAGE
     finally:
         if plots is not None:
-            plots.cancel()  # (nothing left to do after a render)
+            plots.cancel()  # stops a child with nothing left to draw (none after a render)
     if not args.quiet:
         for finding in setup.robot.findings:
             print(f"model check: {finding}")
