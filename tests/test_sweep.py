@@ -142,7 +142,7 @@ def test_interrupted_sweep_resumes_without_duplicates_or_gaps(tmp_path):
 def test_sigint_keeps_finished_points_and_rerun_completes(tmp_path):
     out = tmp_path / "s"
     cmd = [sys.executable, str(SCRIPT), "--space", "joint", "--torque-limit", "none",
-           "--grid", "kp=1:20:4", "--grid", "kd=2:20:4", "--duration", "8", "--workers", "2",
+           "--grid", "kp=1:20:8", "--grid", "kd=2:20:8", "--duration", "8", "--workers", "2",
            "--no-plot", "--out", str(out)]
     proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     journal = out / "results.partial.csv"
@@ -157,12 +157,14 @@ def test_sigint_keeps_finished_points_and_rerun_completes(tmp_path):
     assert "interrupted:" in stderr and "Traceback" not in stderr
     assert len(stderr.strip().splitlines()) == 1
     saved = [int(r[0]) for r in cells(journal)[1:]]
-    assert 1 <= len(saved) < 16 and len(set(saved)) == len(saved)
+    # (64 points: enough that the workers cannot finish them all in one burst of rows between
+    # two looks at the journal, which made the 16-point version of this test flaky)
+    assert 1 <= len(saved) < 64 and len(set(saved)) == len(saved)
 
     rerun = subprocess.run(cmd, capture_output=True, text=True, timeout=120)
     assert rerun.returncode == 0, rerun.stderr
-    assert f"({16 - len(saved)} run now, {len(saved)} already done)" in rerun.stdout
-    assert [int(r[0]) for r in cells(out / "results.csv")[1:]] == list(range(16))
+    assert f"({64 - len(saved)} run now, {len(saved)} already done)" in rerun.stdout
+    assert [int(r[0]) for r in cells(out / "results.csv")[1:]] == list(range(64))
 
 
 def test_same_folder_with_a_different_sweep_is_refused(tmp_path, capsys):
