@@ -44,10 +44,11 @@ class TwoLinkGeometry(NamedTuple):
     @classmethod
     def from_task(cls, task: TaskSpace) -> TwoLinkGeometry:
         model = task.robot.model
-        if task.kind != "planar" or model.nv != 2 or model.njoints != 3:
+        if task.kind != "planar" or model.nv != 2 or model.nq != 2 or model.njoints != 3:
             raise InvalidArgument(
-                f"analytic 2R IK needs a planar arm with 2 revolute joints; {task.robot.name!r} "
-                f"has nv = {model.nv} and task kind {task.kind!r}: use ik_dls"
+                f"analytic 2R IK needs a planar arm with 2 revolute joints (with limits); "
+                f"{task.robot.name!r} has nq = {model.nq}, nv = {model.nv} and task kind "
+                f"{task.kind!r}: use ik_dls"
             )
         data = model.createData()
         q0 = pin.neutral(model)
@@ -135,12 +136,11 @@ def ik_dls(
     capped at 0.5 rad. Starts from ``q0`` (default: the robot's home), then from up to
     ``restarts`` seeded random configurations within the joint limits, until
     |x_target − x(q)| < ``tol`` [m]. Raises NotConverged with the best residual otherwise (an
-    unreachable target ends here).
+    unreachable target ends here). Joints without limits (continuous, nq ≠ nv) restart from
+    angles in [−π, π) about the neutral configuration.
     """
     robot = task.robot
     x_target = task.check_x(x_target, "x_target")
-    if robot.nq != robot.nv:
-        raise InvalidArgument("ik_dls handles arms whose configuration is a plain vector (nq = nv)")
     q = robot.home.copy() if q0 is None else robot.check_q(q0, "q0")
     model, data = robot.model, robot.model.createData()
     zero = np.zeros(robot.nv)
@@ -155,8 +155,10 @@ def ik_dls(
         return task.error(x_target, st.x), st.J
 
     for attempt in range(restarts + 1):
-        if attempt:
+        if attempt and robot.nq == robot.nv:
             q = rng.uniform(np.maximum(lo, -np.pi), np.minimum(hi, np.pi))
+        elif attempt:
+            q = pin.integrate(model, pin.neutral(model), rng.uniform(-np.pi, np.pi, robot.nv))
         e, J = residual(q)
         err, lam2 = float(np.linalg.norm(e)), damping
         for _ in range(max_iter):

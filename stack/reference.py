@@ -13,6 +13,7 @@ from __future__ import annotations
 from typing import NamedTuple
 
 import numpy as np
+import pinocchio as pin
 
 from stack.errors import InvalidArgument, NotConverged, Unreachable
 from stack.kinematics import TwoLinkGeometry, ik_dls, reach
@@ -130,13 +131,17 @@ def sample_reference(
                 f"joint trajectory has {trajectory.dim} coordinates, the arm {robot.name!r} "
                 f"has {robot.nv} joints"
             )
+        q = s.value
+        if robot.nq != robot.nv:  # angles → configurations (continuous joints: cos, sin)
+            model, neutral = robot.model, pin.neutral(robot.model)
+            q = np.array([pin.integrate(model, neutral, angles) for angles in s.value])
         if task is None:
-            return ReferenceArrays(s.value, s.derivative, s.second_derivative)
+            return ReferenceArrays(q, s.derivative, s.second_derivative)
         return ReferenceArrays(
-            s.value,
+            q,
             s.derivative,
             s.second_derivative,
-            *task_from_joint(task, s.value, s.derivative, s.second_derivative),
+            *task_from_joint(task, q, s.derivative, s.second_derivative),
         )
     if space != "task":
         raise InvalidArgument(f"unknown reference space {space!r}; valid: joint, task")

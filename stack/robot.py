@@ -9,6 +9,7 @@ from __future__ import annotations
 import contextlib
 import copy
 import os
+import tempfile
 import xml.etree.ElementTree as ET
 from pathlib import Path
 
@@ -17,14 +18,20 @@ import pinocchio as pin
 
 from stack import catalogue
 from stack._checks import as_vector
+from stack._memory import size, too_big
 from stack._pin import mass_matrix
 from stack.errors import FrameNotFound, MeshNotFound, RobotLoadError, UnknownName
 from stack.findings import Finding
 from stack.joint_axes import planar_axis
 from stack.model_check import check_model
 from stack.urdf_meshes import unresolved_meshes
+from stack.urdf_validate import validate_urdf
 
 GRAVITY = np.array([0.0, 0.0, -9.81])  # [m/s^2], world frame
+# Pinocchio's Data grows as nv³ (measured on chains: about 61·nv³ bytes, 0.5 GB at nv = 200,
+# 4 GB at 400), and a run makes several (the robot's, the controller's, the plant's, ...)
+DATA_BYTES_PER_NV3 = 61
+DATAS_PER_RUN = 8
 
 
 class Robot:
@@ -211,7 +218,8 @@ class Robot:
         return self._visual_model
 
 
-def _read_urdf(path: Path) -> str:
+def _read_urdf(path: Path) -> tuple[str, ET.Element]:
+    """The URDF's text and its parsed XML root."""
     if path.is_dir():
         raise RobotLoadError(f"{str(path)!r} is a folder; give the path of a .urdf file")
     if not path.is_file():
@@ -223,35 +231,55 @@ def _read_urdf(path: Path) -> str:
         raise RobotLoadError(f"URDF file {str(path)!r} is not well-formed XML: {exc}") from None
     if root.tag != "robot":
         raise RobotLoadError(f"URDF file {str(path)!r} has root <{root.tag}>, expected <robot>")
-    return text
+    return text, root
+
+
+class _Captured:
+    text = ""
 
 
 @contextlib.contextmanager
-def _quiet_stderr():
-    """Silence the C-level standard error (file descriptor 2) for the duration."""
+def _captured_stderr():
+    """What C code writes to standard error (file descriptor 2) meanwhile, kept in ``.text``
+    instead of printed: urdfdom's complaints, which the caller shows in its own words."""
+    captured = _Captured()
     try:
         saved = os.dup(2)
-    except OSError:  # no usable stderr: nothing to silence
-        yield
+    except OSError:  # no usable stderr: nothing to capture
+        yield captured
         return
-    try:
-        with open(os.devnull, "w") as devnull:
-            os.dup2(devnull.fileno(), 2)
-            yield
-    finally:
-        os.dup2(saved, 2)
-        os.close(saved)
+    with tempfile.TemporaryFile() as sink:
+        try:
+            os.dup2(sink.fileno(), 2)
+            yield captured
+        finally:
+            os.dup2(saved, 2)
+            os.close(saved)
+            sink.seek(0)
+            captured.text = sink.read().decode("utf-8", errors="replace")
+
+
+def _urdfdom_lines(text: str) -> list[str]:
+    """urdfdom's messages, one line each (its 'Error:' / 'at line N in ...' pairs joined)."""
+    lines = [" ".join(line.split()) for line in text.splitlines() if line.strip()]
+    out: list[str] = []
+    for line in lines:
+        if line.startswith("at line") and out:
+            continue  # the source location of urdfdom's own code: not the user's
+        out.append(line)
+    return out
 
 
 def _default_ee_frame(model: pin.Model) -> str:
     """The last frame of the kinematic chain: the deepest body or fixed frame."""
+    depth = [0] * model.njoints  # joints are numbered after their parents
+    for j in range(1, model.njoints):
+        depth[j] = depth[model.parents[j]] + 1
     best, best_depth = model.frames[-1].name, -1
     for frame in model.frames:
-        depth, j = 0, frame.parentJoint
-        while j > 0:
-            depth, j = depth + 1, model.parents[j]
-        if frame.type in (pin.FrameType.BODY, pin.FrameType.FIXED_JOINT) and depth >= best_depth:
-            best, best_depth = frame.name, depth
+        d = depth[frame.parentJoint]
+        if frame.type in (pin.FrameType.BODY, pin.FrameType.FIXED_JOINT) and d >= best_depth:
+            best, best_depth = frame.name, d
     return best
 
 
@@ -307,15 +335,20 @@ def load_robot(
     for d in dirs:
         if not d.is_dir():
             raise RobotLoadError(f"package directory {str(d)!r} does not exist")
-    xml = _read_urdf(path)
+    xml, root = _read_urdf(path)
+    validate_urdf(root, str(path))
     missing = unresolved_meshes(xml, path.parent, dirs)
     if missing and require_meshes:
         raise MeshNotFound(missing, [str(d) for d in dirs])
     try:
-        with _quiet_stderr():  # urdfdom prints its own "Error:" lines; ours says it in one
+        with _captured_stderr() as urdfdom:  # its own "Error:" lines, said here in ours
             full_model = pin.buildModelFromXML(xml)
     except (RuntimeError, ValueError) as exc:
-        raise RobotLoadError(f"Pinocchio cannot build a model from {str(path)!r}: {exc}") from None
+        said = "; ".join(_urdfdom_lines(urdfdom.text)[:3])
+        raise RobotLoadError(
+            f"Pinocchio cannot build a model from {str(path)!r}: {' '.join(str(exc).split())}"
+            + (f" (urdfdom: {said})" if said else "")
+        ) from None
     full_model.gravity = pin.Motion(GRAVITY if gravity else np.zeros(3), np.zeros(3))
 
     # the catalogue's locks first, then the user's (which add to them)
@@ -335,6 +368,15 @@ def load_robot(
         if value is not None:
             q_full[full_model.joints[jid].idx_q] = value
     model = pin.buildReducedModel(full_model, lock_ids, q_full) if lock_ids else full_model
+    need = DATAS_PER_RUN * DATA_BYTES_PER_NV3 * float(model.nv) ** 3
+    free = too_big(need)
+    if free is not None:
+        raise RobotLoadError(
+            f"{str(path)!r} has {model.nv} degrees of freedom: Pinocchio's work data for it "
+            f"grows as nv³, about {size(need / DATAS_PER_RUN)} each, and a run needs several "
+            f"({size(need)}), more than half of the {free} available: lock joints out "
+            "(--lock JOINT) or use a smaller model"
+        )
 
     frame = ee_frame or (arm.ee_frame if arm else _default_ee_frame(model))
     if home is None and home_of:
@@ -345,6 +387,7 @@ def load_robot(
         home = np.where(finite, 0.5 * (lo + hi), 0.0)
         home = pin.neutral(model) if model.nq != model.nv else home
     findings = check_model(model, xml, path.parent, dirs)
+    findings += [Finding("warning", f"urdfdom: {line}") for line in _urdfdom_lines(urdfdom.text)]
     return Robot(
         model,
         name=name,

@@ -42,8 +42,9 @@ def planar_chain_urdf(lengths, masses, name="chain") -> str:
             f'<child link="link{i}"/><origin xyz="{origin}"/><axis xyz="0 0 1"/>'
             '<limit lower="-6.3" upper="6.3" effort="200" velocity="10"/></joint>'
             f'<link name="link{i}"><inertial><origin xyz="{a / 2} 0 0"/><mass value="{m}"/>'
-            f'<inertia ixx="0.001" ixy="0" ixz="0" iyy="{m * a * a / 12}" iyz="0" '
-            f'izz="{m * a * a / 12}"/></inertial></link>'
+            # (a rod along x: I_xx ≤ I_yy + I_zz, as every rigid body's principal moments)
+            f'<inertia ixx="{min(0.001, m * a * a / 12)}" ixy="0" ixz="0" '
+            f'iyy="{m * a * a / 12}" iyz="0" izz="{m * a * a / 12}"/></inertial></link>'
         )
         parent = f"link{i}"
     parts.append(

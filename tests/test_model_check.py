@@ -38,7 +38,11 @@ def test_axes_parallel_to_gravity(tmp_path):
 
 MESH_URDF = """<?xml version="1.0"?>
 <robot name="meshy"><link name="base"><visual><geometry>
-<mesh filename="package://my_pkg/meshes/base.stl"/></geometry></visual></link></robot>"""
+<mesh filename="package://my_pkg/meshes/base.stl"/></geometry></visual></link>
+<joint name="j" type="revolute"><parent link="base"/><child link="arm"/><axis xyz="0 0 1"/>
+<limit lower="-1" upper="1" effort="10" velocity="1"/></joint>
+<link name="arm"><inertial><mass value="1"/>
+<inertia ixx="0.01" ixy="0" ixz="0" iyy="0.01" iyz="0" izz="0.01"/></inertial></link></robot>"""
 
 
 def test_unresolved_mesh_names_the_uri(tmp_path):

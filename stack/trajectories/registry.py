@@ -57,20 +57,26 @@ def _report_cubic(arm: Arm, p: dict) -> Trajectory:
     return Cubic(geometry.ik([1.0, 1.0]), zero, geometry.ik([-1.0, 1.5]), zero, 8.0)
 
 
+def _home_angles(robot: Robot) -> np.ndarray:
+    """Home as joint angles [rad]: the coordinates joint references are written in (the
+    configuration itself where nq = nv; about the neutral one for continuous joints)."""
+    return pin.difference(robot.model, pin.neutral(robot.model), robot.home)
+
+
 def _sine(arm: Arm, p: dict) -> Trajectory:
     robot, nv = arm.robot, arm.robot.nv
     amplitude = arm.defaults.sine_amplitude if p["amplitude"] is None else p["amplitude"]
     amplitude = _per_joint("sine", "amplitude", amplitude, nv)
-    offset = robot.home if p["offset"] is None else as_vector("offset", p["offset"], robot.nq)
+    offset = _home_angles(robot) if p["offset"] is None else as_vector("offset", p["offset"], nv)
     return Sine(offset, amplitude, np.full(nv, p["omega"]), np.zeros(nv))
 
 
 def _start_goal(arm: Arm, p: dict, name: str) -> tuple[np.ndarray, np.ndarray]:
-    robot = arm.robot
-    start = robot.home if p["start"] is None else as_vector("start", p["start"], robot.nq)
+    robot, nv = arm.robot, arm.robot.nv
+    start = _home_angles(robot) if p["start"] is None else as_vector("start", p["start"], nv)
     if p["goal"] is None:
         raise InvalidArgument(f"trajectory {name!r} needs a goal (--param goal=...) [rad]")
-    return start, as_vector("goal", p["goal"], robot.nq)
+    return start, as_vector("goal", p["goal"], nv)
 
 
 def _cubic(arm: Arm, p: dict) -> Trajectory:
