@@ -80,3 +80,13 @@ class SimulationDiverged(StackError):
     def __init__(self, time: float, cause: str):
         self.time, self.cause = time, cause
         super().__init__(f"simulation diverged at t = {time:.6g} s: {cause}")
+
+
+class RunInterrupted(KeyboardInterrupt):
+    """A run stopped by Ctrl-C (or SIGTERM, which the command line turns into this): ``log``
+    holds every step done, marked ``interrupted``. A KeyboardInterrupt, so that code which does
+    not look for it stops as it would."""
+
+    def __init__(self, log):
+        super().__init__("run interrupted")
+        self.log = log

@@ -26,7 +26,6 @@ saturated_time = dt × number of those steps whose commanded torque exceeded a l
 
 from __future__ import annotations
 
-import dataclasses
 import json
 import math
 from dataclasses import dataclass, field
@@ -34,6 +33,7 @@ from pathlib import Path
 
 import numpy as np
 
+from stack._files import atomic_path, write_text
 from stack.errors import SimulationDiverged
 
 STEADY_FRACTION = 0.1
@@ -59,6 +59,7 @@ class RunLog:
     divergence: dict | None = None
     wall_time: float = float("nan")
     full_metrics: dict | None = None  # a thinned log's: the metrics of every step (see every)
+    interrupted: dict | None = None  # {"time", "duration"} [s] of a run stopped by a signal
 
     @classmethod
     def allocate(cls, t, nq, nv, q_ref, *, torque: bool, x_ref=None, **kw) -> RunLog:
@@ -81,19 +82,6 @@ class RunLog:
             value = getattr(self, name)
             if value is not None:
                 setattr(self, name, value[:n_rows])
-
-    def every(self, n: int) -> RunLog:
-        """This log keeping every ``n``-th row and the last (``--log-every``): its files and
-        plots are n times smaller, while its metrics stay those of every step of the run."""
-        if n == 1 or len(self.t) == 0:
-            return self
-        rows = np.unique(np.append(np.arange(0, len(self.t), n), len(self.t) - 1))
-        arrays = {name: None if getattr(self, name) is None else getattr(self, name)[rows]
-                  for name in ("t", "q", "v", "q_ref", "tau", "tau_cmd", "x", "x_ref")}
-        thinned = dataclasses.replace(self, **arrays, full_metrics=self.metrics())
-        thinned.settings = dict(self.settings, log_every=n, logged_rows=int(len(rows)),
-                                steps=int(len(self.t)))
-        return thinned
 
     @property
     def diverged(self) -> bool:
@@ -119,28 +107,21 @@ class RunLog:
     def metrics(self) -> dict:
         if self.full_metrics is not None:
             return self.full_metrics
-        out: dict = {"joint": error_metrics(self.t, self.q_ref - self.q)}
-        tracked = self.q_ref - self.q
-        if self.x is not None:
-            tracked = self.task_errors()
-            out["task"] = error_metrics(self.t, tracked)
-        out["settling_time"] = settling_time(self.t, tracked)
+        joint = np.linalg.norm(self.q_ref - self.q, axis=1)
+        tracked = None if self.x is None else np.linalg.norm(self.task_errors(), axis=1)
+        effort, saturated = 0.0, 0.0
         if self.tau is not None and len(self.t):
             # the torques held over a step: every row but a complete run's last (computed at
             # t_N, never applied), and never a non-finite command
             held = slice(None) if self.diverged else slice(0, len(self.t) - 1)
             tau, tau_cmd = self.tau[held], self.tau_cmd[held]
             finite = np.all(np.isfinite(tau), axis=1)
-            out["effort"] = float(np.sum(tau[finite] ** 2) * self.dt)
+            effort = float(np.sum(tau[finite] ** 2) * self.dt)
             if self.torque_limit is not None:
                 over = np.any(np.abs(tau_cmd) > self.torque_limit, axis=1)
-                out["saturated_time"] = float(np.count_nonzero(over) * self.dt)
-            else:
-                out["saturated_time"] = 0.0
-        else:
-            out["effort"], out["saturated_time"] = 0.0, 0.0
-        out["diverged"] = self.diverged
-        return out
+                saturated = float(np.count_nonzero(over) * self.dt)
+        return run_metrics(self.t, joint, tracked, effort, saturated, self.diverged,
+                           kinematic=self.tau is None)
 
     # ------------------------------------------------------------------ files
     def columns(self) -> tuple[list[str], np.ndarray]:
@@ -161,14 +142,17 @@ class RunLog:
 
     def save_csv(self, path: str | Path) -> None:
         names, table = self.columns()
-        np.savetxt(path, table, delimiter=",", header=",".join(names), comments="", fmt="%.17g")
+        with atomic_path(path) as tmp:
+            np.savetxt(tmp, table, delimiter=",", header=",".join(names), comments="",
+                       fmt="%.17g")
 
     def save_npz(self, path: str | Path) -> None:
         arrays = {
             k: getattr(self, k) for k in ("t", "q", "v", "q_ref", "tau", "tau_cmd", "x", "x_ref")
         }
         arrays = {k: v for k, v in arrays.items() if v is not None}
-        np.savez(path, dt=self.dt, settings=json.dumps(self.settings), **arrays)
+        with atomic_path(path) as tmp, open(tmp, "wb") as f:
+            np.savez(f, dt=self.dt, settings=json.dumps(self.settings), **arrays)
 
     def summary(self) -> dict:
         from stack import __version__
@@ -178,22 +162,44 @@ class RunLog:
             "metrics": self.metrics(),
             "settings": self.settings,
             "divergence": self.divergence,
+            "interrupted": self.interrupted,
             "steps": int(self.settings.get("steps", len(self.t))),
             "wall_time": self.wall_time,
         }
 
     def save(self, directory: str | Path) -> Path:
-        """Write ``log.csv``, ``log.npz`` and ``summary.json`` into ``directory``."""
+        """Write ``log.csv``, ``log.npz`` and ``summary.json`` into ``directory``, each whole
+        or not at all (a temporary name, then renamed); summary.json last, so a folder with
+        one holds a complete run."""
         directory = Path(directory)
         directory.mkdir(parents=True, exist_ok=True)
         self.save_csv(directory / "log.csv")
         self.save_npz(directory / "log.npz")
-        (directory / "summary.json").write_text(json.dumps(_jsonable(self.summary()), indent=2))
+        write_text(directory / "summary.json", json.dumps(_jsonable(self.summary()), indent=2))
         return directory
 
 
+def run_metrics(t, joint_norm, task_norm, effort: float, saturated_time: float,
+                diverged: bool, *, kinematic: bool = False) -> dict:
+    """summary.json's metrics from the error norms of every step (joint; task, or None), the
+    effort [N²·m²·s] and the saturated time [s]: the one formulation, whether the log kept
+    every row (RunLog.metrics) or every N-th (the runner's thinned path)."""
+    out: dict = {"joint": norm_metrics(t, joint_norm)}
+    tracked = joint_norm
+    if task_norm is not None:
+        out["task"] = norm_metrics(t, task_norm)
+        tracked = task_norm
+    out["settling_time"] = settling_time_of(t, tracked)
+    out["effort"], out["saturated_time"] = (0.0, 0.0) if kinematic else (effort, saturated_time)
+    out["diverged"] = bool(diverged)
+    return out
+
+
 def error_metrics(t: np.ndarray, error: np.ndarray) -> dict:
-    norm = np.linalg.norm(error, axis=1)
+    return norm_metrics(t, np.linalg.norm(error, axis=1))
+
+
+def norm_metrics(t: np.ndarray, norm: np.ndarray) -> dict:
     if len(norm) == 0:
         return {"rms": math.nan, "max": math.nan, "final": math.nan, "steady_state": math.nan}
     window = t >= t[0] + (1.0 - STEADY_FRACTION) * (t[-1] - t[0])
@@ -206,7 +212,10 @@ def error_metrics(t: np.ndarray, error: np.ndarray) -> dict:
 
 
 def settling_time(t: np.ndarray, error: np.ndarray) -> float:
-    norm = np.linalg.norm(error, axis=1)
+    return settling_time_of(t, np.linalg.norm(error, axis=1))
+
+
+def settling_time_of(t: np.ndarray, norm: np.ndarray) -> float:
     if len(norm) == 0 or not np.all(np.isfinite(norm)):
         return math.nan
     band = SETTLING_BAND * norm.max()

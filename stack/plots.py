@@ -18,6 +18,7 @@ from matplotlib.backends.backend_agg import FigureCanvasAgg
 from matplotlib.figure import Figure
 from PIL import Image
 
+from stack._files import atomic_path
 from stack.log import RunLog
 
 MAX_POINTS = 4000  # per line: more than a 880-pixel-wide axis can show
@@ -104,7 +105,8 @@ def _save(fig: Figure, path: Path) -> Path:
     canvas.draw()
     rgba = Image.frombuffer("RGBA", canvas.get_width_height(), canvas.buffer_rgba(), "raw",
                             "RGBA", 0, 1)
-    rgba.convert("RGB").save(path, "png", compress_level=1)
+    with atomic_path(path) as tmp:
+        rgba.convert("RGB").save(tmp, "png", compress_level=1)
     return path
 
 

@@ -70,6 +70,7 @@ class Scenario:
     elbow: int | None = None  # 2-link IK elbow for task references: +1 (default) or −1
     seed: int = 0
     preset: str | None = None
+    log_every: int = 1  # keep every N-th step in the log (and the last); metrics use every step
 
     def replace(self, **changes) -> Scenario:
         return dataclasses.replace(self, **changes)
@@ -108,6 +109,8 @@ def _default_gains(scenario: Scenario, defaults: ArmDefaults, spec: LawSpec) -> 
 def build(scenario: Scenario) -> Setup:
     """Load the arm and build the task space, controller, plant, reference and initial state."""
     s = scenario
+    if isinstance(s.log_every, bool) or not isinstance(s.log_every, int) or s.log_every < 1:
+        raise InvalidArgument(f"--log-every takes a whole number ≥ 1, got {s.log_every!r}")
     if s.space not in SPACES:
         raise InvalidArgument(f"unknown space {s.space!r}; valid spaces: {', '.join(SPACES)}")
     robot = load_robot(
@@ -218,6 +221,7 @@ def run(scenario: Scenario, progress=None) -> tuple[RunLog, Setup]:
         task=setup.task,
         settings=setup.settings,
         progress=progress,
+        log_every=scenario.log_every,
     ))
     return log, setup
 

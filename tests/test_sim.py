@@ -347,3 +347,59 @@ def test_mismatch_is_validated_even_when_it_changes_nothing(two_link):
 
     with pytest.raises(InvalidArgument, match="a scalar or 2 values"):
         Plant(two_link, mismatch=Mismatch(mass_scale=(1.0, 1.0, 1.0)))
+
+
+# ----------------------------------------------------------------- thinning, bounds, interrupts
+def test_a_thinned_run_in_blocks_keeps_every_nth_row_and_the_full_metrics(monkeypatch):
+    from stack.scenario import Scenario, run
+    from stack.sim import runner
+
+    full, _ = run(Scenario(space="task", duration=5.0))
+    monkeypatch.setattr(runner, "BLOCK", 64)  # 501 steps in 8 blocks
+    thin, setup = run(Scenario(space="task", duration=5.0, log_every=10))
+    rows = np.arange(0, 501, 10)  # 0, 10, ..., 500 (the last step is one of them)
+    np.testing.assert_array_equal(thin.t, full.t[rows])
+    for name in ("q", "v", "tau", "tau_cmd", "x", "x_ref", "q_ref"):
+        np.testing.assert_array_equal(getattr(thin, name), getattr(full, name)[rows])
+    a, b = full.metrics(), thin.metrics()
+    for space in ("joint", "task"):
+        for key, value in a[space].items():
+            assert b[space][key] == pytest.approx(value, rel=1e-12), (space, key)
+    for key in ("settling_time", "effort", "saturated_time", "diverged"):
+        assert b[key] == pytest.approx(a[key], rel=1e-12), key
+    assert thin.settings["steps"] == 501 and thin.settings["logged_rows"] == 51
+
+
+def test_a_huge_command_diverges_where_it_starts(two_link):
+    # kp = 1e300: the command is ~1e299 N·m from t = 0 while the URDF's limits clip what is
+    # applied; the run used to end 'diverged at the last step'
+    from stack.scenario import Scenario, run
+
+    log, _ = run(Scenario(space="joint", controller="pd-gravity", kp=1e300, duration=2.0))
+    assert log.diverged and log.divergence["time"] == 0.0
+    assert "torque command left the bound |τ| < 1e+09 N·m" in log.divergence["cause"]
+    assert len(log.t) == 1
+
+
+def test_an_interrupt_keeps_every_step_done(two_link):
+    from stack.errors import RunInterrupted
+
+    t = time_grid(5.0, 0.01)
+    q, v, a = sine_reference(t)
+    controller = make_controller("computed-torque", two_link, backend="python")
+    calls = {"n": 0}
+    body = controller.compute
+
+    def interrupted_at_step_200(*args):
+        calls["n"] += 1
+        if calls["n"] == 201:
+            raise KeyboardInterrupt
+        return body(*args)
+
+    controller.compute = interrupted_at_step_200  # (the Python backend's step is compute)
+    with pytest.raises(RunInterrupted) as info:
+        simulate(controller, Plant(two_link), ReferenceArrays(q, v, a), t, [0.0, 0.2])
+    log = info.value.log
+    assert len(log.t) == 200 and np.all(np.isfinite(log.q))
+    assert log.interrupted == {"time": pytest.approx(1.99), "duration": 5.0}
+    assert log.summary()["interrupted"]["time"] == pytest.approx(1.99)

@@ -206,6 +206,12 @@ def add_run_arguments(p: argparse.ArgumentParser) -> dict:
         help="one of the report's experiments, report-e1 … report-e12 (flags given beside it override it)",
     )
     out.add_argument("--list-presets", action="store_true", help="list the presets and exit")
+    out.add_argument(
+        "--log-every",
+        type=int,
+        metavar="N",
+        help="keep every N-th step in the log (log.csv, log.npz, plots) and the last: memory and files N times smaller; the metrics still use every step (default 1)",
+    )
     return {"arm": arm, "control": ctrl, "reference": ref, "simulation": sim, "output": out}
 
 
@@ -268,6 +274,7 @@ def scenario_from_args(args) -> Scenario:
         "seed",
         "elbow",
         "position_limits",
+        "log_every",
     ):
         value = getattr(args, name)
         if value is not None:

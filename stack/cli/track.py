@@ -40,12 +40,6 @@ def build_parser(prog: str = "track.py") -> argparse.ArgumentParser:
         "--out", metavar="DIR", help="output folder (default a new folder under runs/)"
     )
     out.add_argument("--no-plot", action="store_true", help="write no PNG plots")
-    out.add_argument(
-        "--log-every",
-        type=int,
-        metavar="N",
-        help="keep every N-th step in log.csv, log.npz and the plots (and the last); the metrics still use every step (default 1: every step)",
-    )
     out.add_argument("--quiet", action="store_true", help="print nothing but errors")
 
     viz = p.add_argument_group("browser view (Meshcat)")
@@ -203,8 +197,6 @@ def main(argv: list[str] | None = None, prog: str = "track.py") -> int:
         if args.speed is not None and not args.speed > 0:
             raise InvalidArgument(f"--speed must be positive, got {args.speed}")
         check_output_paths(args)
-        if args.log_every is not None and args.log_every < 1:
-            raise InvalidArgument(f"--log-every takes a whole number ≥ 1, got {args.log_every}")
     except StackError as exc:
         print(f"{prog}: error: {exc}", file=sys.stderr)
         return EXIT_USAGE
@@ -219,11 +211,10 @@ def main(argv: list[str] | None = None, prog: str = "track.py") -> int:
             print(f"{prog}: error: {exc}", file=sys.stderr)
             return EXIT_USAGE
         out_dir = Path(args.out) if args.out else default_out_dir(scenario)
-        kept = log.every(args.log_every or 1)
         try:
-            kept.save(out_dir)
-            if plots is not None and len(kept.t) > 1:
-                plots.render(kept, out_dir)
+            log.save(out_dir)
+            if plots is not None and len(log.t) > 1:
+                plots.render(log, out_dir)
         except OSError as exc:
             print(f"{prog}: error: cannot write the outputs to {out_dir}: {exc.strerror}",
                   file=sys.stderr)

@@ -24,6 +24,7 @@ with warnings.catch_warnings():  # meshcat 0.3.2 imports zmq.eventloop.ioloop (d
     import meshcat
     from meshcat.servers.tree import SceneTree, find_node, walk
 
+from stack._files import write_text
 from stack.errors import ViewerError
 from stack.viz.arm_view import ArmView
 from stack.viz.frames import _check_run
@@ -215,6 +216,4 @@ def write_html(
     bad = remote_urls(text)
     if bad:
         raise ViewerError(f"the HTML would load remote resources: {bad[:3]}")
-    out = Path(path)
-    out.write_text(text, encoding="utf-8")
-    return out
+    return write_text(path, text)  # whole or not at all
