@@ -13,6 +13,9 @@ import tempfile
 from collections.abc import Iterator
 from pathlib import Path
 
+_UMASK = os.umask(0o022)
+os.umask(_UMASK)  # (read by setting it: the mode a plain open() would give, for mkstemp's file)
+
 
 @contextlib.contextmanager
 def atomic_path(path: str | Path) -> Iterator[Path]:
@@ -22,6 +25,7 @@ def atomic_path(path: str | Path) -> Iterator[Path]:
     fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".part", dir=path.parent)
     os.close(fd)
     tmp = Path(tmp)
+    os.chmod(tmp, 0o666 & ~_UMASK)  # mkstemp's 0600 would make the result private
     try:
         yield tmp
         os.replace(tmp, path)
@@ -38,3 +42,19 @@ def write_text(path: str | Path, text: str) -> Path:
             f.flush()
             os.fsync(f.fileno())
     return Path(path)
+
+
+def probe_writable(path: str | Path) -> None:
+    """Raise the OSError that writing a file at ``path`` would meet (a read-only or missing
+    folder, no permission), by creating and removing a temporary file in its nearest existing
+    folder; nothing is left behind."""
+    folder = Path(path).expanduser().absolute().parent
+    while not folder.exists() and folder != folder.parent:
+        folder = folder.parent
+    try:
+        fd, tmp = tempfile.mkstemp(prefix=".probe.", suffix=".part", dir=folder)
+    except OSError as exc:
+        exc.filename = str(folder)  # the folder that refused, not the temporary name
+        raise
+    os.close(fd)
+    os.unlink(tmp)

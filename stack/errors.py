@@ -62,6 +62,22 @@ class MeshNotFound(RobotLoadError):
         )
 
 
+class MeshOutsideRoots(RobotLoadError):
+    """Mesh URIs whose files lie outside the folders a run may read (see
+    :mod:`stack.urdf_meshes`): refused, never read."""
+
+    def __init__(self, outside: dict, roots: list):
+        self.outside = outside
+        uri, path = next(iter(outside.items()))
+        more = f" (and {len(outside) - 1} more)" if len(outside) > 1 else ""
+        super().__init__(
+            f"mesh URI {uri!r} names {str(path)!r}{more}, outside the folders a run may read "
+            f"meshes from: {', '.join(str(r) for r in roots)} (the --package-dir folders, the "
+            "URDF's folder and the catalogued package roots); if you trust that file, pass "
+            "--package-dir with a folder that holds it"
+        )
+
+
 class Unreachable(StackError):
     """A task-space target outside the arm's workspace."""
 

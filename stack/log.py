@@ -11,7 +11,13 @@ commanded joint velocity.
 ``summary.json``: ``metrics`` → ``joint`` (and ``task`` where a task space is used), each with
 ``rms``, ``max``, ``final``, ``steady_state`` (norms of the error vector [rad] or [m]), and
 ``metrics.settling_time`` [s], ``metrics.effort`` [N²·m²·s], ``metrics.saturated_time`` [s],
-``metrics.diverged``; ``settings``; ``divergence`` (time and cause, or null); ``version``.
+``metrics.diverged``; ``settings``; ``divergence`` (time and cause, or null); ``interrupted``
+(true for a run stopped by SIGINT or SIGTERM, whose log holds the steps done) and
+``interruption`` (``time`` reached, ``duration`` asked [s], ``signal``; or null); ``steps``;
+``version``.
+
+A log thinned to every N-th step (``log_every``) keeps the last step too, and its metrics are
+those of every step (``full_metrics``, computed by the runner as it streams).
 
 Metric definitions
 ------------------
@@ -35,6 +41,7 @@ import numpy as np
 
 from stack._files import atomic_path, write_text
 from stack.errors import SimulationDiverged
+from stack.run_files import LOG_FILES
 
 STEADY_FRACTION = 0.1
 SETTLING_BAND = 0.02
@@ -58,7 +65,7 @@ class RunLog:
     task_error: object = None  # (x_ref, x) → error, for a pose; None: x_ref − x
     divergence: dict | None = None
     wall_time: float = float("nan")
-    full_metrics: dict | None = None  # a thinned log's: the metrics of every step (see every)
+    full_metrics: dict | None = None  # a thinned log's: the metrics of every step
     interrupted: dict | None = None  # {"time", "duration"} [s] of a run stopped by a signal
 
     @classmethod
@@ -162,7 +169,8 @@ class RunLog:
             "metrics": self.metrics(),
             "settings": self.settings,
             "divergence": self.divergence,
-            "interrupted": self.interrupted,
+            "interrupted": self.interrupted is not None,
+            "interruption": self.interrupted,  # {"time" reached, "duration", "signal"} or null
             "steps": int(self.settings.get("steps", len(self.t))),
             "wall_time": self.wall_time,
         }
@@ -173,9 +181,10 @@ class RunLog:
         one holds a complete run."""
         directory = Path(directory)
         directory.mkdir(parents=True, exist_ok=True)
-        self.save_csv(directory / "log.csv")
-        self.save_npz(directory / "log.npz")
-        write_text(directory / "summary.json", json.dumps(_jsonable(self.summary()), indent=2))
+        csv, npz, summary = (directory / name for name in LOG_FILES)
+        self.save_csv(csv)
+        self.save_npz(npz)
+        write_text(summary, json.dumps(_jsonable(self.summary()), indent=2))
         return directory
 
 

@@ -20,6 +20,9 @@ from PIL import Image
 
 from stack._files import atomic_path
 from stack.log import RunLog
+from stack.run_files import PLOT_FILES
+
+JOINTS, JOINT_ERRORS, TORQUES, TASK_PATH, TASK_ERRORS = PLOT_FILES
 
 MAX_POINTS = 4000  # per line: more than a 880-pixel-wide axis can show
 DPI = 110
@@ -209,14 +212,14 @@ def plot_run(log: RunLog, directory: str | Path) -> list[Path]:
     # a title at a fixed height: matplotlib's automatic one measures every tick label first
     with rc_context(RC):
         paths = [
-            plot_joints(log, directory / "joints.png", metrics),
-            plot_joint_errors(log, directory / "joint_errors.png", metrics),
+            plot_joints(log, directory / JOINTS, metrics),
+            plot_joint_errors(log, directory / JOINT_ERRORS, metrics),
         ]
         if log.tau is not None:
-            paths.append(plot_torques(log, directory / "torques.png", metrics))
+            paths.append(plot_torques(log, directory / TORQUES, metrics))
         if log.x is not None:
             paths += [
-                plot_task_path(log, directory / "task_path.png", metrics),
-                plot_task_errors(log, directory / "task_errors.png", metrics),
+                plot_task_path(log, directory / TASK_PATH, metrics),
+                plot_task_errors(log, directory / TASK_ERRORS, metrics),
             ]
     return paths

@@ -20,11 +20,17 @@ from stack import catalogue
 from stack._checks import as_vector
 from stack._memory import size, too_big
 from stack._pin import mass_matrix
-from stack.errors import FrameNotFound, MeshNotFound, RobotLoadError, UnknownName
+from stack.errors import (
+    FrameNotFound,
+    MeshNotFound,
+    MeshOutsideRoots,
+    RobotLoadError,
+    UnknownName,
+)
 from stack.findings import Finding
 from stack.joint_axes import planar_axis
 from stack.model_check import check_model
-from stack.urdf_meshes import unresolved_meshes
+from stack.urdf_meshes import allowed_roots, confined_xml, outside_meshes, unresolved_meshes
 from stack.urdf_validate import validate_urdf
 
 GRAVITY = np.array([0.0, 0.0, -9.81])  # [m/s^2], world frame
@@ -203,19 +209,42 @@ class Robot:
 
     # ----------------------------------------------------------------- geometry
     @property
+    def mesh_roots(self) -> list[Path]:
+        """The folders mesh and texture files may be read from (resolved; see
+        :mod:`stack.urdf_meshes`): the package directories and the URDF's folder."""
+        return allowed_roots(self.urdf_path.parent, self.package_dirs)
+
+    @property
     def visual_model(self) -> pin.GeometryModel:
-        """The visual geometry (meshes or URDF primitives), built on first use."""
+        """The visual geometry (meshes or URDF primitives), built on first use from the mesh
+        files inside :attr:`mesh_roots` only; a file that is not a mesh is RobotLoadError."""
         if self._visual_model is None:
-            dirs = [str(d) for d in self.package_dirs]
-            geom = pin.buildGeomFromUrdfString(
-                self._full_model, self.urdf_xml, pin.GeometryType.VISUAL, package_dirs=dirs
-            )
+            xml = confined_xml(self.urdf_xml, self.urdf_path.parent, self.package_dirs)
+            try:
+                with _captured_stderr():
+                    geom = pin.buildGeomFromUrdfString(
+                        self._full_model, xml, pin.GeometryType.VISUAL, package_dirs=[]
+                    )
+            except (RuntimeError, ValueError) as exc:
+                raise RobotLoadError(
+                    f"the visual geometry of {str(self.urdf_path)!r} cannot be built: "
+                    f"{_mesh_loader_message(str(exc))}"
+                ) from None
             if self._locked_joint_ids:
                 _, geom = pin.buildReducedModel(
                     self._full_model, geom, self._locked_joint_ids, self._q_locked
                 )
             self._visual_model = geom
         return self._visual_model
+
+
+def _mesh_loader_message(text: str) -> str:
+    """The lines of Pinocchio's or the mesh loader's error that say what failed (not where in
+    its source), joined into one."""
+    lines = [ln.strip() for ln in text.splitlines() if ln.strip()]
+    said = [ln.removeprefix("message: ") for ln in lines
+            if not ln.startswith(("From file:", "in function:", "at line:", "Hint:"))]
+    return "; ".join(said[:2]) or "the mesh loader failed"
 
 
 def _read_urdf(path: Path) -> tuple[str, ET.Element]:
@@ -340,6 +369,9 @@ def load_robot(
     missing = unresolved_meshes(xml, path.parent, dirs)
     if missing and require_meshes:
         raise MeshNotFound(missing, [str(d) for d in dirs])
+    outside = outside_meshes(xml, path.parent, dirs)
+    if outside:
+        raise MeshOutsideRoots(outside, allowed_roots(path.parent, dirs))
     try:
         with _captured_stderr() as urdfdom:  # its own "Error:" lines, said here in ours
             full_model = pin.buildModelFromXML(xml)

@@ -210,7 +210,13 @@ def build(scenario: Scenario) -> Setup:
 def run(scenario: Scenario, progress=None) -> tuple[RunLog, Setup]:
     """Build and simulate ``scenario``; the log's ``settings`` record every choice."""
     setup = build(scenario)
-    log = run_users_law(setup.law.plugin, setup.law.cls, lambda: simulate(
+    return simulate_setup(setup, progress), setup
+
+
+def simulate_setup(setup: Setup, progress=None) -> RunLog:
+    """Simulate a built scenario (see :func:`build`)."""
+    scenario = setup.scenario
+    return run_users_law(setup.law.plugin, setup.law.cls, lambda: simulate(
         setup.controller,
         setup.plant,
         setup.reference,
@@ -223,7 +229,6 @@ def run(scenario: Scenario, progress=None) -> tuple[RunLog, Setup]:
         progress=progress,
         log_every=scenario.log_every,
     ))
-    return log, setup
 
 
 def _refuse_plant_options(s: Scenario, controller: str) -> None:

@@ -119,7 +119,7 @@ def test_preset_settings_for_another_trajectory_or_law_do_not_carry_over(tmp_pat
     # report-e4 sets line parameters and report-e2 sets kp; neither applies once replaced
     for args in (["--preset", "report-e4", "--trajectory", "line", "--param", "goal=-0.5,1.5"],
                  ["--preset", "report-e2", "--controller", "kinematic-open"]):
-        assert main([*args, "--out", str(tmp_path), "--no-plot", "--quiet"]) == 0
+        assert main([*args, "--out", str(tmp_path), "--no-plot", "--quiet", "--overwrite"]) == 0
     s = json.loads((tmp_path / "summary.json").read_text())["settings"]
     assert s["controller"] == "kinematic-open" and s["gains"] == {}
 
@@ -276,10 +276,10 @@ def test_a_bare_html_name_goes_into_the_run_folder(tmp_path, monkeypatch):
     assert not (tmp_path / "replay.html").exists()
     # a path stays a path: ./x.html and sub/x.html are where they say
     (tmp_path / "sub").mkdir()
-    for given, where in (("./here.html", tmp_path / "here.html"),
-                         ("sub/there.html", tmp_path / "sub" / "there.html")):
+    for n, (given, where) in enumerate((("./here.html", tmp_path / "here.html"),
+                                        ("sub/there.html", tmp_path / "sub" / "there.html"))):
         assert main(["--space", "task", "--duration", "1", "--no-plot", "--quiet", "--out",
-                     str(tmp_path / "run2"), "--html", given]) == 0
+                     str(tmp_path / f"run{n + 2}"), "--html", given]) == 0
         assert where.is_file(), given
 
 

@@ -402,4 +402,4 @@ def test_an_interrupt_keeps_every_step_done(two_link):
     log = info.value.log
     assert len(log.t) == 200 and np.all(np.isfinite(log.q))
     assert log.interrupted == {"time": pytest.approx(1.99), "duration": 5.0}
-    assert log.summary()["interrupted"]["time"] == pytest.approx(1.99)
+    assert log.summary()["interruption"]["time"] == pytest.approx(1.99)

@@ -139,22 +139,32 @@ def test_interrupted_sweep_resumes_without_duplicates_or_gaps(tmp_path):
     assert third.seen == [] and again.resumed == 9 and cells(again.csv) == table
 
 
-def test_sigint_keeps_finished_points_and_rerun_completes(tmp_path):
-    out = tmp_path / "s"
+def _signal_after_two_rows(out: Path, signum: int):
     cmd = [sys.executable, str(SCRIPT), "--space", "joint", "--torque-limit", "none",
            "--grid", "kp=1:20:8", "--grid", "kd=2:20:8", "--duration", "8", "--workers", "2",
            "--no-plot", "--out", str(out)]
     proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     journal = out / "results.partial.csv"
-    deadline = time.monotonic() + 60
-    while time.monotonic() < deadline and proc.poll() is None:
-        if journal.exists() and len(journal.read_text().splitlines()) >= 2:
-            break
-        time.sleep(0.01)
-    proc.send_signal(signal.SIGINT)
-    stdout, stderr = proc.communicate(timeout=60)
-    assert proc.returncode == 130, stderr
-    assert "interrupted:" in stderr and "Traceback" not in stderr
+    try:
+        deadline = time.monotonic() + 60
+        while time.monotonic() < deadline and proc.poll() is None:
+            if journal.exists() and len(journal.read_text().splitlines()) >= 2:
+                break
+            time.sleep(0.01)
+        proc.send_signal(signum)
+        stdout, stderr = proc.communicate(timeout=60)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+            proc.wait()
+    return cmd, proc.returncode, stderr, journal
+
+
+def test_sigint_keeps_finished_points_and_rerun_completes(tmp_path):
+    out = tmp_path / "s"
+    cmd, code, stderr, journal = _signal_after_two_rows(out, signal.SIGINT)
+    assert code == 130, stderr
+    assert "interrupted (SIGINT): " in stderr and "Traceback" not in stderr
     assert len(stderr.strip().splitlines()) == 1
     saved = [int(r[0]) for r in cells(journal)[1:]]
     # (64 points: enough that the workers cannot finish them all in one burst of rows between
@@ -165,6 +175,84 @@ def test_sigint_keeps_finished_points_and_rerun_completes(tmp_path):
     assert rerun.returncode == 0, rerun.stderr
     assert f"({64 - len(saved)} run now, {len(saved)} already done)" in rerun.stdout
     assert [int(r[0]) for r in cells(out / "results.csv")[1:]] == list(range(64))
+
+
+def test_sigterm_stops_the_sweep_as_ctrl_c_does(tmp_path):
+    out = tmp_path / "s"
+    _, code, stderr, journal = _signal_after_two_rows(out, signal.SIGTERM)
+    assert code == 143, stderr
+    line = stderr.strip()
+    assert "\n" not in line and "Traceback" not in line
+    saved = len(cells(journal)) - 1
+    assert line == (f"sweep.py: interrupted (SIGTERM): {saved} of 64 points saved in {out}; "
+                    f"run the same command with --out {out} to resume")
+    assert json.loads((out / "sweep.json").read_text())["status"] == "interrupted"
+
+
+def test_an_interrupt_before_any_point_names_no_folder(tmp_path, capsys, monkeypatch):
+    import stack.sweep.core as core
+
+    def interrupted(*args):
+        raise KeyboardInterrupt
+
+    monkeypatch.setattr(core, "validate", interrupted)
+    out = tmp_path / "never"
+    assert main(["--space", "joint", "--grid", "kp=1:2:2", "--out", str(out)]) == 130
+    assert capsys.readouterr().err == (
+        "sweep.py: interrupted (SIGINT) before any point ran; nothing written\n")
+    assert not out.exists()
+
+
+def test_a_huge_grid_is_refused_before_it_is_made(tmp_path, capsys):
+    import tracemalloc
+
+    out = tmp_path / "s"
+    args = ["--space", "joint", "--grid", "kp=1:10:10000", "--grid", "kd=1:10:10000",
+            "--out", str(out)]
+    tracemalloc.start()
+    try:
+        assert main(args) == 2
+        peak = tracemalloc.get_traced_memory()[1]
+    finally:
+        tracemalloc.stop()
+    assert capsys.readouterr().err == (
+        "sweep.py: error: the sweep has 100,000,000 points (one rollout each), above the limit "
+        "of 100,000: use fewer values, or raise the limit with --max-points N\n")
+    assert peak < 20e6 and not out.exists()  # (the grid itself would be 10⁸ points)
+    assert SweepSpec(grid=(parse_grid("kp=1:2:300"), parse_grid("kd=1:2:300")),
+                     max_points=90_000).size == 90_000  # raised explicitly: accepted
+
+
+@pytest.mark.parametrize("name, content", [
+    ("results.csv", bytes(range(256)) * 4),
+    ("results.csv", b"point,kp\x00,seed\n"),
+    ("results.partial.csv", b"\xff\xfe\x00binary"),
+    ("sweep.json", b"\x89PNG\r\n\x1a\n"),
+    ("sweep.json", b"[1, 2]"),
+])
+def test_corrupt_resume_files_are_one_line(tmp_path, capsys, name, content):
+    args = ["--space", "joint", "--grid", "kp=2:4:2", "--duration", "0.5", "--workers", "1",
+            "--no-plot", "--quiet", "--out", str(tmp_path)]
+    assert main(args) == 0
+    (tmp_path / name).write_bytes(content)
+    assert main(args) == 2
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and err.startswith(f"sweep.py: error: {tmp_path / name}"), err
+    assert "Traceback" not in err
+
+
+def test_an_unwritable_sweep_folder_is_one_line(tmp_path, capsys, monkeypatch):
+    import stack.sweep.results as results
+
+    def read_only(directory, description):
+        raise PermissionError(13, "Permission denied")
+
+    monkeypatch.setattr(results, "write_spec", read_only)
+    monkeypatch.setattr("stack.sweep.core.check_or_write_spec",
+                        lambda d, desc: read_only(d, desc))
+    assert main(["--space", "joint", "--grid", "kp=2:4:2", "--out", str(tmp_path / "s")]) == 2
+    assert capsys.readouterr().err == (
+        f"sweep.py: error: cannot write the sweep to {tmp_path / 's'}: Permission denied\n")
 
 
 def test_same_folder_with_a_different_sweep_is_refused(tmp_path, capsys):

@@ -3,8 +3,8 @@
 The flags that describe a run are track.py's own (:func:`stack.cli.args.add_run_arguments`): they
 fix the quantities that are not swept. Exit status: 0 when every point is recorded (diverged
 or failed points included: they are results), 2 for a user's mistake (one line on stderr, no
-traceback), 1 when worker processes died (finished points kept), 130 on Ctrl-C (finished
-points kept; rerun the same command with the same --out to resume).
+traceback), 1 when worker processes died (finished points kept), 130 on Ctrl-C and 143 on
+SIGTERM (finished points kept; rerun the same command with the same --out to resume).
 """
 
 from __future__ import annotations
@@ -15,6 +15,7 @@ import sys
 import time
 from pathlib import Path
 
+from stack.cli import interrupts
 from stack.cli.args import (
     EXIT_OK,
     EXIT_USAGE,
@@ -24,15 +25,23 @@ from stack.cli.args import (
     listing,
     scenario_from_args,
 )
+from stack.cli.console import one_line_warnings
 from stack.errors import InvalidArgument, StackError
 from stack.sweep.core import run_sweep
 from stack.sweep.execute import WorkersLost
-from stack.sweep.grid import GAINS, PARAMETERS, SweepSpec, parse_grid, parse_random
+from stack.sweep.grid import (
+    GAINS,
+    MAX_POINTS,
+    PARAMETERS,
+    SweepSpec,
+    parse_grid,
+    parse_random,
+)
 from stack.sweep.plots import tracked_metric
 from stack.sweep.results import METRICS
 from stack.sweep.stability import SAMPLES
 
-EXIT_FAILED, EXIT_INTERRUPTED = 1, 130
+EXIT_FAILED = 1
 DEFAULT_SAMPLES = 20
 PLOT_METRICS = tuple(m for m in METRICS if m != "diverged") + ("max_real_eig",)
 
@@ -92,6 +101,13 @@ def build_parser(prog: str = "sweep.py") -> argparse.ArgumentParser:
         "and the point index, recorded in the 'seed' column; default 0)",
     )
     sw.add_argument(
+        "--max-points",
+        type=int,
+        metavar="N",
+        help=f"refuse a sweep of more than N points (default {MAX_POINTS:,}); counted from the "
+        "flags, before any point is made",
+    )
+    sw.add_argument(
         "--stability-samples",
         type=int,
         metavar="N",
@@ -137,7 +153,10 @@ def spec_from_args(args) -> SweepSpec:
     if args.samples is not None and not random:
         raise InvalidArgument("--samples applies to --random sweeps")
     samples = (args.samples if args.samples is not None else DEFAULT_SAMPLES) if random else 0
-    return SweepSpec(grid, random, samples, args.seed if args.seed is not None else 0)
+    limit = MAX_POINTS if args.max_points is None else args.max_points
+    if limit < 1:
+        raise InvalidArgument(f"--max-points must be ≥ 1, got {limit}")
+    return SweepSpec(grid, random, samples, args.seed if args.seed is not None else 0, limit)
 
 
 def _check_fixed(args, spec: SweepSpec) -> None:
@@ -181,6 +200,16 @@ def summary(result, spec: SweepSpec, elapsed: float, metric: str | None) -> str:
 
 
 def main(argv: list[str] | None = None, prog: str = "sweep.py", on_row=None) -> int:
+    # SIGTERM stops the sweep as Ctrl-C does (exit 143)
+    with interrupts.handled(), one_line_warnings(prog):
+        try:
+            return _main(argv, prog, on_row)
+        except BrokenPipeError:  # the reader of stdout went away (sweep.py | head)
+            interrupts.quiet_broken_pipe()
+            return EXIT_OK
+
+
+def _main(argv, prog: str, on_row) -> int:
     parser = build_parser(prog)
     args = parser.parse_args(argv)
     out = None
@@ -214,14 +243,23 @@ def main(argv: list[str] | None = None, prog: str = "sweep.py", on_row=None) -> 
     except StackError as exc:
         print(f"{prog}: error: {exc}", file=sys.stderr)
         return EXIT_USAGE
-    except KeyboardInterrupt:
-        done, total = _progress_of(out)
-        print(
-            f"{prog}: interrupted: {done} of {total} points saved in {out}; run the same "
-            f"command with --out {out} to resume",
-            file=sys.stderr,
-        )
-        return EXIT_INTERRUPTED
+    except OSError as exc:
+        print(f"{prog}: error: cannot write the sweep to {out}: {exc.strerror or exc}",
+              file=sys.stderr)
+        return EXIT_USAGE
+    except KeyboardInterrupt as exc:
+        name = interrupts.signal_name(exc)
+        if out is None or not (out / "sweep.json").is_file():
+            print(f"{prog}: interrupted ({name}) before any point ran; nothing written",
+                  file=sys.stderr)
+        else:
+            done, total = _progress_of(out)
+            print(
+                f"{prog}: interrupted ({name}): {done} of {total} points saved in {out}; run "
+                f"the same command with --out {out} to resume",
+                file=sys.stderr,
+            )
+        return interrupts.exit_status(exc)
     if not args.quiet:
         print(summary(result, spec, time.perf_counter() - started, args.metric))
     return EXIT_OK

@@ -1,8 +1,10 @@
 """The main job of ``scripts/track.py``: one run, its summary, its files and its views.
 
-Exit status: 0 on success, 2 for a user's mistake (one line on stderr naming the problem and
-the valid choices, no traceback), 1 when the run diverges (time and cause printed, the partial
-log saved).
+Exit status: 0 on success, 2 for a user's mistake or an environment fault (one line on stderr
+naming the problem and the valid choices, no traceback), 1 when the run diverges (time and
+cause printed, the partial log saved), 130 / 143 when SIGINT / SIGTERM stops it (the partial
+log saved, its summary.json marked interrupted). An --out folder that holds a run, or an
+existing --html file, is refused unless --overwrite is given.
 """
 
 from __future__ import annotations
@@ -13,7 +15,8 @@ import sys
 import time
 from pathlib import Path
 
-from stack.cli import plot_child
+from stack._files import probe_writable
+from stack.cli import interrupts, plot_child
 from stack.cli.args import (
     EXIT_DIVERGED,
     EXIT_OK,
@@ -24,8 +27,10 @@ from stack.cli.args import (
     listing,
     scenario_from_args,
 )
-from stack.errors import InvalidArgument, StackError
-from stack.scenario import run
+from stack.cli.console import one_line_warnings
+from stack.errors import InvalidArgument, RunInterrupted, StackError
+from stack.run_files import clear_run, earlier_run
+from stack.scenario import build, simulate_setup
 
 
 def build_parser(prog: str = "track.py") -> argparse.ArgumentParser:
@@ -38,6 +43,12 @@ def build_parser(prog: str = "track.py") -> argparse.ArgumentParser:
     out = add_run_arguments(p)["output"]
     out.add_argument(
         "--out", metavar="DIR", help="output folder (default a new folder under runs/)"
+    )
+    out.add_argument(
+        "--overwrite",
+        action="store_true",
+        help="replace the run already in --out (its log, summary and plots) and an existing "
+        "--html file; without it they are refused",
     )
     out.add_argument("--no-plot", action="store_true", help="write no PNG plots")
     out.add_argument("--quiet", action="store_true", help="print nothing but errors")
@@ -75,20 +86,58 @@ def build_parser(prog: str = "track.py") -> argparse.ArgumentParser:
     return p
 
 
+def _bare(html: str) -> bool:
+    return Path(html).parent == Path(".") and not html.startswith(".")
+
+
 def html_path(html: str, out_dir: Path) -> Path:
     """Where ``--html FILE`` writes: a bare file name into the run's folder, a path as given."""
-    path = Path(html).expanduser()
-    return out_dir / path if path.parent == Path(".") and not html.startswith(".") else path
+    return out_dir / html if _bare(html) else Path(html).expanduser()
 
 
 def check_output_paths(args) -> None:
-    """Refuse, before running, outputs that could not be written."""
-    if args.out and Path(args.out).exists() and not Path(args.out).is_dir():
-        raise InvalidArgument(f"--out {args.out!r} is a file; give a folder")
-    if args.html and Path(args.html).expanduser().parent != Path("."):
-        parent = Path(args.html).expanduser().resolve().parent
-        if not parent.is_dir():
-            raise InvalidArgument(f"--html {args.html!r}: folder {str(parent)!r} does not exist")
+    """Refuse, before running, outputs that could not be written or would replace an earlier
+    run's without --overwrite."""
+    if args.out:
+        out = Path(args.out)
+        if out.exists() and not out.is_dir():
+            raise InvalidArgument(f"--out {args.out!r} is a file; give a folder")
+        found = earlier_run(out) if out.is_dir() else []
+        if found and not args.overwrite:
+            raise InvalidArgument(
+                f"--out {args.out!r} already holds a run ({', '.join(found)}); give a new "
+                "folder, or --overwrite to replace it"
+            )
+    if args.html:
+        html = Path(args.html).expanduser()
+        if args.html.endswith(("/", os.sep)) or (not _bare(args.html) and html.is_dir()):
+            raise InvalidArgument(f"--html {args.html!r} is a folder; give a file name")
+        if html.parent != Path("."):
+            parent = html.resolve().parent
+            if not parent.is_dir():
+                raise InvalidArgument(
+                    f"--html {args.html!r}: folder {str(parent)!r} does not exist")
+        if args.out or not _bare(args.html):  # (a bare name in a new runs/ folder is new)
+            target = html_path(args.html, Path(args.out or "."))
+            if target.is_dir():
+                raise InvalidArgument(f"--html {args.html!r} is a folder; give a file name")
+            if target.exists() and not args.overwrite:
+                raise InvalidArgument(
+                    f"--html {str(target)!r} already exists; give a new name, or --overwrite "
+                    "to replace it"
+                )
+    _probe("--out", Path(args.out or "runs") / "log.csv")
+    if args.html and not _bare(args.html):
+        _probe("--html", Path(args.html))
+
+
+def _probe(flag: str, path: Path) -> None:
+    try:
+        probe_writable(path)
+    except OSError as exc:
+        raise InvalidArgument(
+            f"{flag}: cannot write in {exc.filename or str(path.parent)!r}: {_reason(exc)}"
+        ) from None
 
 
 class Progress:
@@ -186,6 +235,22 @@ def _browser(args, log, setup, out_dir: Path) -> None:
 
 
 def main(argv: list[str] | None = None, prog: str = "track.py") -> int:
+    outputs: dict = {}  # "dir": where the outputs went, once written
+    with interrupts.handled(), one_line_warnings(prog):
+        try:
+            return _main(argv, prog, outputs)
+        except KeyboardInterrupt as exc:  # before the run, or after its outputs were written
+            where = (f"after the run; outputs in {outputs['dir']}" if "dir" in outputs
+                     else "before the run started; nothing written")
+            print(f"{prog}: interrupted ({interrupts.signal_name(exc)}) {where}",
+                  file=sys.stderr)
+            return interrupts.exit_status(exc)
+        except BrokenPipeError:  # the reader of stdout went away (track.py | head)
+            interrupts.quiet_broken_pipe()
+            return EXIT_OK
+
+
+def _main(argv, prog: str, outputs: dict) -> int:
     parser = build_parser(prog)
     args = parser.parse_args(argv)
     try:
@@ -200,25 +265,31 @@ def main(argv: list[str] | None = None, prog: str = "track.py") -> int:
     except StackError as exc:
         print(f"{prog}: error: {exc}", file=sys.stderr)
         return EXIT_USAGE
+    out_dir = Path(args.out) if args.out else default_out_dir(scenario)
     # the plots' process imports matplotlib while this one simulates (see plot_child)
     plots = None if args.no_plot else plot_child.start()
     try:
         try:
             progress = Progress(not args.quiet)
-            log, setup = run(scenario, progress=progress)
-            progress.close()
+            try:
+                setup = build(scenario)
+                if args.html or args.viz:  # its meshes are read now: a bad one stops us here
+                    _ = setup.robot.visual_model
+                log = simulate_setup(setup, progress=progress)
+            finally:
+                progress.close()
         except StackError as exc:
             print(f"{prog}: error: {exc}", file=sys.stderr)
             return EXIT_USAGE
-        out_dir = Path(args.out) if args.out else default_out_dir(scenario)
+        except RunInterrupted as stop:
+            return _save_interrupted(prog, stop, out_dir, args.overwrite)
         try:
-            log.save(out_dir)
-            if plots is not None and len(log.t) > 1:
-                plots.render(log, out_dir)
+            with interrupts.deferred():
+                _write_outputs(log, out_dir, args.overwrite, plots)
         except OSError as exc:
-            print(f"{prog}: error: cannot write the outputs to {out_dir}: {exc.strerror}",
-                  file=sys.stderr)
+            print(f"{prog}: error: {_cannot_write(out_dir, exc)}", file=sys.stderr)
             return EXIT_USAGE
+        outputs["dir"] = out_dir
     finally:
         if plots is not None:
             plots.cancel()  # stops a child with nothing left to draw (none after a render)
@@ -231,7 +302,45 @@ def main(argv: list[str] | None = None, prog: str = "track.py") -> int:
     except StackError as exc:
         print(f"{prog}: error: {exc}", file=sys.stderr)
         return EXIT_USAGE
+    except OSError as exc:
+        print(f"{prog}: error: cannot write --html {args.html!r}: {_reason(exc)}",
+              file=sys.stderr)
+        return EXIT_USAGE
     if log.diverged:
         print(f"{prog}: {log.divergence_error()}; partial log in {out_dir}", file=sys.stderr)
         return EXIT_DIVERGED
     return EXIT_OK
+
+
+def _write_outputs(log, out_dir: Path, overwrite: bool, plots=None) -> None:
+    if overwrite:
+        clear_run(out_dir)  # (only a run's own files: no stale plot beside the new log)
+    log.save(out_dir)
+    if plots is not None and len(log.t) > 1:
+        plots.render(log, out_dir)
+
+
+def _save_interrupted(prog: str, stop: RunInterrupted, out_dir: Path, overwrite: bool) -> int:
+    """Save the steps done by a run that SIGINT or SIGTERM stopped; one line; 130 or 143."""
+    log = stop.log
+    log.interrupted = dict(log.interrupted or {}, signal=interrupts.signal_name(stop))
+    reached, duration = log.interrupted.get("time", 0.0), log.interrupted.get("duration", 0.0)
+    try:
+        with interrupts.deferred():  # a second Ctrl-C does not cut the save
+            _write_outputs(log, out_dir, overwrite)
+        where = f"partial log in {out_dir}"
+    except OSError as exc:
+        where = f"the partial log could not be saved: {_cannot_write(out_dir, exc)}"
+    except KeyboardInterrupt:
+        where = f"partial log in {out_dir}"  # (raised once the save was done)
+    print(f"{prog}: interrupted ({log.interrupted['signal']}) at t = {reached:.6g} s of "
+          f"{duration:.6g} s; {where}", file=sys.stderr)
+    return interrupts.exit_status(stop)
+
+
+def _reason(exc: OSError) -> str:
+    return exc.strerror or str(exc)
+
+
+def _cannot_write(out_dir: Path, exc: OSError) -> str:
+    return f"cannot write the outputs to {out_dir}: {_reason(exc)}"

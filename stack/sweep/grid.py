@@ -24,6 +24,7 @@ from stack.controllers.registry import GAIN_FLAGS
 from stack.errors import InvalidArgument, UnknownName
 from stack.scenario import Scenario
 
+MAX_POINTS = 100_000  # points a sweep may have unless raised (--max-points)
 GAINS = GAIN_FLAGS  # the generic gain flags: each law maps them to its own gains (registry)
 _GAIN_HELP = {"kp": "proportional", "kd": "derivative", "ki": "integral"}
 # the scenario fields a point sets directly (the friction ones set one half of a pair)
@@ -143,6 +144,7 @@ class SweepSpec:
     random: tuple = ()  # RandomAxis, in flag order
     samples: int = 0
     seed: int = 0
+    max_points: int = MAX_POINTS  # a larger sweep is refused (counted, not expanded)
 
     def __post_init__(self):
         if not self.grid and not self.random:
@@ -160,6 +162,11 @@ class SweepSpec:
             raise InvalidArgument(f"--samples must be ≥ 1, got {self.samples}")
         if self.seed < 0:
             raise InvalidArgument(f"--seed must be ≥ 0, got {self.seed}")
+        if self.size > self.max_points:
+            raise InvalidArgument(
+                f"the sweep has {self.size:,} points (one rollout each), above the limit of "
+                f"{self.max_points:,}: use fewer values, or raise the limit with --max-points N"
+            )
 
     @property
     def mode(self) -> str:

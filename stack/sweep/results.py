@@ -24,6 +24,8 @@ import math
 import os
 from pathlib import Path
 
+from stack._files import atomic_path, write_text
+
 METRICS = (
     "joint_rms",
     "joint_max",
@@ -76,11 +78,28 @@ def parse_row(row: dict) -> dict:
 
 
 def read_rows(path: Path, names: list[str]) -> list[dict]:
-    """The well-formed rows of a results file with exactly the columns ``names``."""
+    """The well-formed rows of a results file with exactly the columns ``names``; a file that
+    is not CSV text (binary, NUL bytes) is InvalidArgument naming it."""
     if not path.is_file():
         return []
+    try:
+        return _read_rows(path, names)
+    except (UnicodeDecodeError, csv.Error) as exc:
+        from stack.errors import InvalidArgument
+
+        raise InvalidArgument(
+            f"{path} is not a results file ({_what_is_wrong(exc)}); use another --out, or "
+            "remove the file to run its points again"
+        ) from None
+
+
+def _what_is_wrong(exc: Exception) -> str:
+    return "not UTF-8 text" if isinstance(exc, UnicodeDecodeError) else f"not CSV: {exc}"
+
+
+def _read_rows(path: Path, names: list[str]) -> list[dict]:
     rows = []
-    with path.open(newline="") as fh:
+    with path.open(newline="", encoding="utf-8") as fh:
         reader = csv.reader(fh)
         header = next(reader, None)
         if header is None:
@@ -89,8 +108,8 @@ def read_rows(path: Path, names: list[str]) -> list[dict]:
             from stack.errors import InvalidArgument
 
             raise InvalidArgument(
-                f"{path} has columns {','.join(header)}, expected {','.join(names)}: it belongs "
-                "to a different sweep; use another --out"
+                f"{path} has columns {','.join(header)[:200]}, expected {','.join(names)}: it "
+                "belongs to a different sweep; use another --out"
             )
         for cells in reader:
             if len(cells) != len(names):
@@ -103,15 +122,13 @@ def read_rows(path: Path, names: list[str]) -> list[dict]:
 
 
 def _atomic_write(path: Path, names: list[str], rows: list[dict]) -> None:
-    tmp = path.with_name(path.name + ".tmp")
-    with tmp.open("w", newline="") as fh:
+    with atomic_path(path) as tmp, tmp.open("w", newline="", encoding="utf-8") as fh:
         writer = csv.writer(fh, lineterminator="\n")
         writer.writerow(names)
         for row in rows:
             writer.writerow([format_cell(row.get(n)) for n in names])
         fh.flush()
         os.fsync(fh.fileno())
-    os.replace(tmp, path)
 
 
 def same_values(row: dict, values: dict) -> bool:
@@ -229,9 +246,11 @@ def check_or_write_spec(directory: Path, description: dict) -> dict:
     description = _normal(description)
     if path.is_file():
         try:
-            old = json.loads(path.read_text())
-        except json.JSONDecodeError:
+            old = json.loads(path.read_text(encoding="utf-8"))
+        except ValueError:  # (JSONDecodeError, UnicodeDecodeError)
             raise InvalidArgument(f"{path} is not valid JSON; use another --out") from None
+        if not isinstance(old, dict):
+            raise InvalidArgument(f"{path} is not a sweep's description; use another --out")
         old_id, new_id = old.get("identity"), description["identity"]
         if old_id != new_id:
             keys = _differences(old_id or {}, new_id)
@@ -247,10 +266,7 @@ def check_or_write_spec(directory: Path, description: dict) -> dict:
 
 def write_spec(directory: Path, description: dict) -> None:
     directory.mkdir(parents=True, exist_ok=True)
-    path = directory / SPEC
-    tmp = path.with_name(path.name + ".tmp")
-    tmp.write_text(json.dumps(_normal(description), indent=2) + "\n")
-    os.replace(tmp, path)
+    write_text(directory / SPEC, json.dumps(_normal(description), indent=2) + "\n")
 
 
 def _differences(a, b, prefix: str = "") -> list[str]:

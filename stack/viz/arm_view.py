@@ -35,9 +35,9 @@ with warnings.catch_warnings():  # meshcat 0.3.2 imports zmq.eventloop.ioloop (d
     import meshcat
     import meshcat.geometry as mg
     from meshcat.animation import Animation
-    from pinocchio.visualize import MeshcatVisualizer
 
 from stack.errors import InvalidArgument, ViewerError
+from stack.viz.confined import ConfinedVisualizer
 from stack.viz.frames import _check_points, _check_run, animation_frames
 from stack.viz.server import MeshcatServer
 from stack.viz.window import close_viewer, connect
@@ -125,9 +125,14 @@ class ArmView:
         self.visual_model = robot.visual_model
         self._data = robot.model.createData()
         self._gdata = pin.GeometryData(self.visual_model)
-        self._viz = MeshcatVisualizer(robot.model, None, self.visual_model)
+        self._viz = ConfinedVisualizer(robot.model, None, self.visual_model,
+                                       roots=robot.mesh_roots)
         self._viz.initViewer(viewer=viewer)
-        self._viz.loadViewerModel(rootNodeName=root, visual_color=color)
+        with warnings.catch_warnings(record=True) as said:
+            warnings.simplefilter("always")
+            self._viz.loadViewerModel(rootNodeName=root, visual_color=color)
+        for w in said:  # Pinocchio's are several lines: one each here
+            warnings.warn(" ".join(str(w.message).split()), w.category, stacklevel=2)
         self._names = {
             g.name: self._viz.getViewerNodeName(g, pin.GeometryType.VISUAL)
             for g in self.visual_model.geometryObjects

@@ -1,0 +1,26 @@
+"""What the scripts print besides their results: each warning as one line on stderr
+(``prog: warning: …``), and no floating-point RuntimeWarning at all (a run that produces NaN
+or inf is reported once, as a divergence with its time and cause, by the runner)."""
+
+from __future__ import annotations
+
+import contextlib
+import sys
+import warnings
+
+import numpy as np
+
+
+@contextlib.contextmanager
+def one_line_warnings(prog: str):
+    """Inside the block: warnings print as ``prog: warning: <message on one line>``;
+    RuntimeWarnings and numpy's floating-point complaints are silent."""
+
+    def show(message, category, filename, lineno, file=None, line=None):
+        text = " ".join(str(message).split())
+        print(f"{prog}: warning: {text}", file=sys.stderr if file is None else file)
+
+    with warnings.catch_warnings(), np.errstate(all="ignore"):
+        warnings.simplefilter("ignore", RuntimeWarning)
+        warnings.showwarning = show
+        yield
