@@ -31,6 +31,8 @@ from stack.log import RunLog
 from stack.reference import sample_reference
 from stack.robot import Robot, load_robot
 from stack.sim import Friction, Mismatch, Plant, simulate, time_grid
+from stack.sim.footprint import check_run_fits
+from stack.sim.runner import step_count
 from stack.task_space import TaskSpace
 from stack.trajectories.registry import SPACES, build_trajectory, trajectory_spec
 
@@ -131,6 +133,8 @@ def build(scenario: Scenario) -> Setup:
     uses_task = cls.space == "task" or traj_space == "task" or s.space == "task"
     task = TaskSpace(robot, s.task) if uses_task or s.task else None
     trajectory = build_trajectory(trajectory_name, robot, task, dict(s.params), defaults)
+    steps = step_count(s.duration, s.dt) + 1  # the memory the run needs, before it is taken
+    check_run_fits(steps, robot.nq, robot.nv, task.m if task else 0, s.log_every)
     t = time_grid(s.duration, s.dt)
     if s.elbow is not None and traj_space != "task":
         raise InvalidArgument(

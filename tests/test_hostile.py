@@ -120,3 +120,184 @@ def test_urdfdom_s_own_words_are_not_muted(tmp_path, capsys):
     line = one_error_line(capsys)
     assert "Pinocchio cannot build a model" in line and "urdfdom:" in line, line
     assert re.search(r"hinge|joint type", line), line
+
+
+# ------------------------------------------------------------------ confinement
+COLLADA = """<?xml version="1.0" encoding="utf-8"?>
+<COLLADA xmlns="http://www.collada.org/2005/11/COLLADASchema" version="1.4.1">
+  <library_images>{images}</library_images>
+  <library_geometries><geometry id="g"><mesh>
+    <source id="p"><float_array id="pa" count="9">0 0 0 0.1 0 0 0 0.1 0</float_array>
+      <technique_common><accessor source="#pa" count="3" stride="3"><param name="X"
+        type="float"/><param name="Y" type="float"/><param name="Z" type="float"/></accessor>
+      </technique_common></source>
+    <vertices id="v"><input semantic="POSITION" source="#p"/></vertices>
+    <triangles count="1"><input semantic="VERTEX" source="#v" offset="0"/><p>0 1 2</p>
+    </triangles></mesh></geometry></library_geometries>
+  <library_visual_scenes><visual_scene id="s"><node id="n"><instance_geometry url="#g"/>
+  </node></visual_scene></library_visual_scenes>
+  <scene><instance_visual_scene url="#s"/></scene>
+</COLLADA>
+"""
+BASE_BOX = '<geometry><box size="0.15 0.15 0.05"/></geometry>'
+SECRET = b"secret-token-4242\n"
+
+
+def with_mesh(uri: str) -> str:
+    return SHIPPED.replace(BASE_BOX, f'<geometry><mesh filename="{uri}"/></geometry>', 1)
+
+
+@pytest.fixture
+def robot_folder(tmp_path):
+    """robot/arm.urdf with its package robot/pkg/meshes; a secret beside robot/, outside it."""
+    (tmp_path / "robot" / "pkg" / "meshes").mkdir(parents=True)
+    (tmp_path / "secret.txt").write_bytes(SECRET)
+    return tmp_path / "robot"
+
+
+def inlined(html: Path, data: bytes) -> bool:
+    """Whether ``data`` is anywhere in the page's meshcat commands (as a base64 data URI)."""
+    import base64
+
+    from tests.test_viz_meshcat import html_commands
+    return base64.b64encode(data).decode() in str(html_commands(html.read_text()))
+
+
+@pytest.mark.parametrize("uri", [
+    "package://pkg/../../secret.txt",
+    "package://pkg/meshes/../../../secret.txt",
+    "{outside}/secret.txt",
+    "file://{outside}/secret.txt",
+    "../secret.txt",
+    "pkg/meshes/link.stl",  # a symbolic link inside, to the file outside
+])
+def test_a_mesh_outside_the_given_folders_is_refused_unread(uri, robot_folder, capsys):
+    outside = robot_folder.parent
+    (robot_folder / "pkg" / "meshes" / "link.stl").symlink_to(outside / "secret.txt")
+    urdf = write(robot_folder, with_mesh(uri.format(outside=outside)))
+    assert main(["--robot", str(urdf), "--package-dir", str(robot_folder), "--space", "joint",
+                 *RUN, "--out", str(robot_folder / "o")]) == 2
+    line = one_error_line(capsys)
+    assert f"names {str(outside / 'secret.txt')!r}" in line
+    assert ("outside the folders a run may read meshes from: "
+            f"{robot_folder} (the --package-dir folders, the URDF's folder") in line
+    assert not (robot_folder / "o").exists()
+
+
+def test_a_mesh_the_user_allows_with_package_dir_is_read(robot_folder, tmp_path):
+    """The way out the message names: the folder that holds it, given as --package-dir."""
+    mesh = tmp_path / "shared" / "box.dae"
+    mesh.parent.mkdir()
+    mesh.write_text(COLLADA.format(images=""))
+    urdf = write(robot_folder, with_mesh(str(mesh)))
+    args = ["--robot", str(urdf), "--space", "joint", *RUN, "--quiet"]
+    assert main([*args, "--out", str(tmp_path / "a")]) == 2
+    assert main([*args, "--package-dir", str(mesh.parent), "--out", str(tmp_path / "b"),
+                 "--html", str(tmp_path / "b.html")]) == 0
+
+
+def test_a_texture_outside_the_folders_is_dropped_with_one_warning(robot_folder, capsys):
+    inside_png = robot_folder / "pkg" / "meshes" / "skin.png"
+    inside_png.write_bytes(b"\x89PNG\r\n\x1a\n inside texture")
+    images = "".join(
+        f'<image id="i{n}"><init_from>{text}</init_from></image>'
+        for n, text in enumerate(["../../../secret.txt", "skin.png",
+                                  str(robot_folder.parent / "secret.txt")]))
+    (robot_folder / "pkg" / "meshes" / "box.dae").write_text(COLLADA.format(images=images))
+    urdf = write(robot_folder, with_mesh("package://pkg/meshes/box.dae"))
+    html = robot_folder / "replay.html"
+    assert main(["--robot", str(urdf), "--package-dir", str(robot_folder), "--space", "joint",
+                 *RUN, "--quiet", "--out", str(robot_folder / "o"), "--html", str(html)]) == 0
+    err = capsys.readouterr().err.strip().splitlines()
+    assert err == [
+        f"track.py: warning: texture {t!r} of box.dae not inlined (outside the mesh folders; "
+        f"allowed: {robot_folder})"
+        for t in ("../../../secret.txt", str(robot_folder.parent / "secret.txt"))
+    ]
+    assert not inlined(html, SECRET)
+    assert inlined(html, inside_png.read_bytes())  # the texture inside is kept
+
+
+def test_a_file_that_is_not_a_mesh_is_one_line_before_the_run(robot_folder, capsys):
+    junk = robot_folder / "pkg" / "meshes" / "junk.stl"
+    junk.write_bytes(bytes(range(256)) * 12)
+    urdf = write(robot_folder, with_mesh("package://pkg/meshes/junk.stl"))
+    out = robot_folder / "o"
+    assert main(["--robot", str(urdf), "--package-dir", str(robot_folder), "--space", "joint",
+                 *RUN, "--out", str(out), "--html", str(robot_folder / "r.html")]) == 2
+    line = one_error_line(capsys)
+    assert line.startswith(f"track.py: error: the visual geometry of {str(urdf)!r} cannot be "
+                           f"built: Could not load resource {junk}")
+    assert not out.exists()  # refused before the run: nothing written
+
+
+# ------------------------------------------------------------------ size guards
+def test_a_run_too_long_for_memory_is_refused_before_allocating(tmp_path, capsys):
+    import tracemalloc
+
+    tracemalloc.start()
+    try:
+        code = main(["--space", "task", "--duration", "1e9", "--no-plot", "--out",
+                     str(tmp_path / "o")])
+        peak = tracemalloc.get_traced_memory()[1]
+    finally:
+        tracemalloc.stop()
+    assert code == 2
+    line = one_error_line(capsys)
+    assert line.startswith("track.py: error: a run of 100,000,000,001 steps needs about 76 TB "
+                           "of memory (reference 52 TB, log 24 TB), more than 50% of the ")
+    assert line.endswith("available: shorten --duration or enlarge --dt (the reference is "
+                         "sampled at every step)")
+    assert peak < 50e6 and not (tmp_path / "o").exists()
+
+
+def test_the_size_guard_names_a_log_every_that_fits(tmp_path, capsys, monkeypatch):
+    import stack.sim.footprint as footprint
+
+    steps = 100_001  # --duration 1000 at dt 0.01 on the 2-DOF arm, task space (m = 2)
+    reference, log = footprint.run_bytes(steps, 2, 2, 2)
+    assert (reference, log) == (8 * 5 * 13 * steps, 8 * 3 * 10 * (steps + 1))
+    available = 2 * (reference + 0.26 * log)  # the log must shrink about 4 times
+    monkeypatch.setattr(footprint, "available_bytes", lambda: available)
+    args = ["--space", "task", "--duration", "1000", "--no-plot"]
+    assert main([*args, "--out", str(tmp_path / "a")]) == 2
+    line = one_error_line(capsys)
+    assert "(reference 52 MB, log 24 MB)" in line
+    every = int(re.search(r"--log-every (\d+) or more", line).group(1))
+    assert every == 4
+    assert main([*args, "--log-every", str(every - 1), "--out", str(tmp_path / "b")]) == 2
+    capsys.readouterr()
+    assert main([*args, "--log-every", str(every), "--quiet", "--out", str(tmp_path / "c")]) == 0
+
+
+# ------------------------------------------------------------------ divergence, said once
+@pytest.mark.parametrize("backend", ["compiled", "python"])
+def test_a_huge_gain_diverges_at_the_first_step_it_leaves_the_bound(backend, tmp_path, capsys):
+    out = tmp_path / "o"
+    assert main(["--space", "joint", "--kp", "1e300", "--backend", backend, *RUN, "--quiet",
+                 "--out", str(out)]) == 1
+    assert one_error_line(capsys) == (
+        "track.py: simulation diverged at t = 0 s: torque command left the bound |τ| < 1e+09 "
+        f"N·m (largest 1.96e+283 N·m); partial log in {out}")
+
+
+NAN_LAW = """\
+import numpy as np
+from stack.controllers import Controller
+
+class Overflowing(Controller):
+    gain_names = ()
+
+    def compute(self, t, q, v, ref):
+        big = np.full(self.robot.nv, 1e308)
+        return big * 10.0 if t > 0.2 else np.sqrt(np.full(self.robot.nv, -1.0 * (t > 0.1)))
+"""
+
+
+def test_numpy_s_runtime_warnings_do_not_reach_stderr(tmp_path, capsys):
+    law = write(tmp_path, NAN_LAW, "overflowing.py")
+    out = tmp_path / "o"
+    assert main(["--space", "joint", "--controller", f"{law}:Overflowing", *RUN, "--quiet",
+                 "--out", str(out)]) == 1
+    line = one_error_line(capsys)  # (numpy warns of sqrt(-1) and of the overflow: silenced)
+    assert line.startswith("track.py: simulation diverged at t = 0.11 s: torque command is NaN")

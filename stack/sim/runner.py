@@ -43,8 +43,8 @@ BLOCK = 65536  # steps simulated at once when the log is thinned
 _NONE_YET = object()  # no command computed yet
 
 
-def time_grid(duration: float, dt: float) -> np.ndarray:
-    """t_k = k·dt for k = 0..N with N = round(duration/dt) [s]."""
+def step_count(duration: float, dt: float) -> int:
+    """N = round(duration/dt): the number of steps of a run [-] (raises for bad values)."""
     if not (dt > 0 and np.isfinite(dt)):
         raise InvalidArgument(f"dt must be a positive time step [s], got {dt}")
     if not (duration > 0 and np.isfinite(duration)):
@@ -52,7 +52,12 @@ def time_grid(duration: float, dt: float) -> np.ndarray:
     n = int(round(duration / dt))
     if n < 1:
         raise InvalidArgument(f"duration {duration} s is shorter than one step dt = {dt} s")
-    return np.arange(n + 1) * dt
+    return n
+
+
+def time_grid(duration: float, dt: float) -> np.ndarray:
+    """t_k = k·dt for k = 0..N with N = round(duration/dt) [s]."""
+    return np.arange(step_count(duration, dt) + 1) * dt
 
 
 def simulate(
