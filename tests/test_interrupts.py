@@ -14,8 +14,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from stack import _files
-from stack.cli import interrupts
+from stack import _files, interrupts
 from stack.cli.track import main
 from stack.log import RunLog
 

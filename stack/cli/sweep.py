@@ -15,7 +15,7 @@ import sys
 import time
 from pathlib import Path
 
-from stack.cli import interrupts
+from stack import interrupts
 from stack.cli.args import (
     EXIT_OK,
     EXIT_USAGE,

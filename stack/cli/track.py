@@ -15,8 +15,9 @@ import sys
 import time
 from pathlib import Path
 
+from stack import interrupts
 from stack._files import probe_writable
-from stack.cli import interrupts, plot_child
+from stack.cli import plot_child
 from stack.cli.args import (
     EXIT_DIVERGED,
     EXIT_OK,

@@ -11,6 +11,7 @@ from pathlib import Path
 
 from stack.controllers.registry import law
 from stack.errors import InvalidArgument
+from stack.interrupts import deferred
 from stack.scenario import DEFAULT_CONTROLLER, Scenario, build
 from stack.sweep import stability
 from stack.sweep.execute import Progress, Task, execute
@@ -132,13 +133,14 @@ def run_sweep(
         execute(pending, workers=workers, dask=dask, on_row=record)
         status = "complete"
     finally:
-        bar.close()
-        store.close()
-        description["status"] = status
-        description["done"] = len(store.rows)
-        if status == "complete":
-            store.finish()
-        write_spec(out, description)
+        with deferred():  # a second Ctrl-C does not cut the closing writes
+            bar.close()
+            store.close()
+            description["status"] = status
+            description["done"] = len(store.rows)
+            if status == "complete":
+                store.finish()
+            write_spec(out, description)
     result.rows = store.sorted_rows()
     if plot:
         from stack.sweep.plots import plot_sweep

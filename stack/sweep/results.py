@@ -25,6 +25,7 @@ import os
 from pathlib import Path
 
 from stack._files import atomic_path, write_text
+from stack.interrupts import deferred
 
 METRICS = (
     "joint_rms",
@@ -193,12 +194,13 @@ class ResultStore:
         """Record a finished point now (journal line flushed to disk)."""
         if self._fh is None:
             self.open()
-        self._writer.writerow([format_cell(row.get(n)) for n in self.names])
-        self._flush()
-        # keep the in-memory row as it reads back from the file (exact round trip)
-        self.rows[row["point"]] = parse_row(
-            {n: format_cell(row.get(n)) for n in self.names}
-        )
+        cells = [format_cell(row.get(n)) for n in self.names]
+        # the line on disk and the count in memory change together: a signal waits for both
+        with deferred():
+            self._writer.writerow(cells)
+            self._flush()
+            # the in-memory row as it reads back from the file (exact round trip)
+            self.rows[row["point"]] = parse_row(dict(zip(self.names, cells)))
 
     def close(self) -> None:
         if self._fh is not None:
