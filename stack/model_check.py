@@ -72,3 +72,94 @@ def check_model(
                 )
             )
     return findings
+
+
+def _dofs(model: pin.Model, j: int) -> slice:
+    """The velocity indices of joint ``j``."""
+    return slice(model.joints[j].idx_v, model.joints[j].idx_v + model.joints[j].nv)
+
+
+SINGULAR_TOL = 1e-12  # a diagonal entry of M below this share of the largest is zero [-]
+
+
+def massless_joints(model: pin.Model, data: pin.Data, q: np.ndarray) -> list[str] | None:
+    """The joints whose diagonal entry of M(q) is zero (they move no mass or inertia about
+    their axis); an empty list when M(q) is singular otherwise; None when it is positive
+    definite (forward dynamics is defined at q)."""
+    M = pin.crba(model, data, q)
+    M = np.triu(M) + np.triu(M, 1).T
+    diag = np.diag(M)
+    zero = diag <= SINGULAR_TOL * max(1.0, float(np.max(np.abs(diag), initial=0.0)))
+    names = []
+    for j in range(1, model.njoints):
+        if np.any(zero[_dofs(model, j)]):
+            names.append(model.names[j])
+    if names:
+        return names
+    try:
+        np.linalg.cholesky(M)
+    except np.linalg.LinAlgError:
+        return []
+    return None
+
+
+def require_dynamics(robot, q: np.ndarray) -> None:
+    """Raise RobotLoadError when M(q) is singular: a torque law's plant cannot be simulated
+    (forward dynamics undefined), which would end as a NaN divergence at the first step."""
+    from stack.errors import RobotLoadError
+
+    model = robot.model
+    data = model.createData()
+    M = pin.crba(model, data, q)
+    g = pin.computeGeneralizedGravity(model, data, q)
+    overflowing = ~(np.isfinite(np.diag(M)) & np.isfinite(g))
+    if np.any(overflowing):
+        named = ", ".join(
+            repr(model.names[j])
+            for j in range(1, model.njoints)
+            if np.any(overflowing[_dofs(model, j)])
+        )
+        heaviest = max(range(1, model.njoints), key=lambda j: model.inertias[j].mass)
+        raise RobotLoadError(
+            f"{robot.name}: the dynamics overflow at the start configuration (M(q) or the "
+            f"gravity torque g(q) is not finite at joint(s) {named}); the numbers are too large "
+            f"to compute with: check the <mass> and <inertia> magnitudes (the heaviest body, "
+            f"moved by joint {model.names[heaviest]!r}, has {model.inertias[heaviest].mass:g} kg)"
+        )
+    joints = massless_joints(model, data, q)
+    if joints is None:
+        return
+    if joints:
+        named = ", ".join(repr(j) for j in joints)
+        raise RobotLoadError(
+            f"{robot.name}: joint(s) {named} move no mass or inertia about their axis, so the "
+            "mass matrix M(q) is singular at the start and forward dynamics is undefined; give "
+            f"the links they move an <inertial> with mass > 0, lock them (--lock "
+            f"{joints[0]}), or pick a kinematic law (see --list-controllers)"
+        )
+    raise RobotLoadError(
+        f"{robot.name}: the mass matrix M(q) is singular at the start configuration, so forward "
+        "dynamics is undefined; check the links' <inertial> elements"
+    )
+
+
+def require_finite(model: pin.Model, source: str) -> None:
+    """Raise RobotLoadError when Pinocchio's model holds numbers that are not finite although
+    each URDF value was (say a lever of 1e308 m, whose square overflows): the joint and the
+    links whose numbers are too large to compute with."""
+    from stack.errors import RobotLoadError
+
+    for j in range(1, model.njoints):
+        inertia_ok = np.all(np.isfinite(model.inertias[j].matrix()))
+        placement_ok = np.all(np.isfinite(model.jointPlacements[j].homogeneous))
+        if inertia_ok and placement_ok:
+            continue
+        links = [
+            f.name for f in model.frames if f.parentJoint == j and f.type == pin.FrameType.BODY
+        ]
+        what = "the inertia of the links it moves" if not inertia_ok else "its placement"
+        raise RobotLoadError(
+            f"URDF {source!r} is not a valid arm: joint {model.names[j]!r}: {what} "
+            f"({', '.join(map(repr, links)) or 'none named'}) overflows: its numbers are too "
+            "large to compute with (check the <origin>, <mass> and <inertia> magnitudes)"
+        )

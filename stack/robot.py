@@ -29,7 +29,7 @@ from stack.errors import (
 )
 from stack.findings import Finding
 from stack.joint_axes import planar_axis
-from stack.model_check import check_model
+from stack.model_check import check_model, require_finite
 from stack.urdf_meshes import allowed_roots, confined_xml, outside_meshes, unresolved_meshes
 from stack.urdf_validate import validate_urdf
 
@@ -381,6 +381,7 @@ def load_robot(
             f"Pinocchio cannot build a model from {str(path)!r}: {' '.join(str(exc).split())}"
             + (f" (urdfdom: {said})" if said else "")
         ) from None
+    require_finite(full_model, str(path))
     full_model.gravity = pin.Motion(GRAVITY if gravity else np.zeros(3), np.zeros(3))
 
     # the catalogue's locks first, then the user's (which add to them)

@@ -28,6 +28,7 @@ from stack.controllers.registry import GAIN_FLAGS, LawSpec, law, make_controller
 from stack.controllers.task import TaskController
 from stack.errors import InvalidArgument
 from stack.log import RunLog
+from stack.model_check import require_dynamics
 from stack.reference import sample_reference
 from stack.robot import Robot, load_robot
 from stack.sim import Friction, Mismatch, Plant, simulate, time_grid
@@ -181,6 +182,8 @@ def build(scenario: Scenario) -> Setup:
     offset = np.atleast_1d(np.asarray(s.q0_offset, dtype=float))
     q0 = q0 + (offset[0] if offset.shape == (1,) else as_vector("q0_offset", offset, robot.nq))
     v0 = _initial(s.v0, reference.v[0], np.zeros(robot.nv), robot.nv, "v0")
+    if cls.command == "torque":  # the plant needs M(q) invertible (forward dynamics)
+        require_dynamics(robot, q0)
     settings = {
         "robot": robot.name,
         "ee_frame": robot.ee_frame,

@@ -301,3 +301,49 @@ def test_numpy_s_runtime_warnings_do_not_reach_stderr(tmp_path, capsys):
                  "--out", str(out)]) == 1
     line = one_error_line(capsys)  # (numpy warns of sqrt(-1) and of the overflow: silenced)
     assert line.startswith("track.py: simulation diverged at t = 0.11 s: torque command is NaN")
+
+
+@pytest.mark.parametrize("space", ["joint", "task"])
+def test_a_joint_that_moves_no_mass_is_named_before_a_torque_run(space, tmp_path, capsys):
+    """Was: "diverged at t = 0 s: torque command is NaN", the cause never named."""
+    text = re.sub(r'<mass value="1.0"/>', '<mass value="0"/>', SHIPPED)
+    assert text != SHIPPED
+    urdf = write(tmp_path, text)
+    assert main(["--robot", str(urdf), "--space", space, *RUN, "--out", str(tmp_path / "o")]) == 2
+    assert one_error_line(capsys) == (
+        "track.py: error: arm: joint(s) 'joint2' move no mass or inertia about their axis, so "
+        "the mass matrix M(q) is singular at the start and forward dynamics is undefined; give "
+        "the links they move an <inertial> with mass > 0, lock them (--lock joint2), or pick a "
+        "kinematic law (see --list-controllers)"
+    )
+    # a kinematic law needs no dynamics: the same arm runs
+    assert main(["--robot", str(urdf), "--space", "joint", "--controller", "kinematic-p",
+                 *RUN, "--quiet", "--out", str(tmp_path / "k")]) == 0
+
+
+def test_a_lever_too_large_to_compute_with_is_named(tmp_path, capsys):
+    """Found by the fuzz test: xyz="1e308 …" is finite, but mass·lever² overflows."""
+    text = SHIPPED.replace('xyz="0.4 0 0"', 'xyz="1e308 1e308 1e308"', 1)
+    assert text != SHIPPED
+    urdf = write(tmp_path, text)
+    assert main(["--robot", str(urdf), "--space", "joint", *RUN]) == 2
+    assert one_error_line(capsys) == (
+        f"track.py: error: URDF {str(urdf)!r} is not a valid arm: joint 'joint2': the inertia "
+        "of the links it moves ('link2', 'tip') overflows: its numbers are too large to "
+        "compute with (check the <origin>, <mass> and <inertia> magnitudes)"
+    )
+
+
+def test_a_mass_too_large_to_compute_with_is_named_before_a_torque_run(tmp_path, capsys):
+    """Found by the fuzz test: <mass value="1e308"/> is finite, but m·g overflows, which ended
+    as "diverged at t = 0 s: torque command is NaN"."""
+    text = SHIPPED.replace('<mass value="1.0"/>', '<mass value="1e308"/>', 1)
+    assert text != SHIPPED
+    urdf = write(tmp_path, text)
+    assert main(["--robot", str(urdf), "--space", "joint", *RUN]) == 2
+    assert one_error_line(capsys) == (
+        "track.py: error: arm: the dynamics overflow at the start configuration (M(q) or the "
+        "gravity torque g(q) is not finite at joint(s) 'joint1', 'joint2'); the numbers are too "
+        "large to compute with: check the <mass> and <inertia> magnitudes (the heaviest body, "
+        "moved by joint 'joint2', has 1e+308 kg)"
+    )
