@@ -27,7 +27,17 @@ import numpy as np  # noqa: E402
 from matplotlib.colors import LogNorm, Normalize  # noqa: E402
 from matplotlib.lines import Line2D  # noqa: E402
 
+from stack._files import atomic_path  # noqa: E402
 from stack.sweep.grid import PARAMETERS  # noqa: E402
+
+
+def _save(fig, path: Path) -> None:
+    """Write the figure as PNG whole or not at all, then free it."""
+    try:
+        with atomic_path(path) as tmp:
+            fig.savefig(tmp, format="png", dpi=110, bbox_inches="tight")
+    finally:
+        plt.close(fig)
 
 
 def axis_label(parameter: str, gain_units: dict | None = None) -> str:
@@ -196,8 +206,7 @@ def plot_heatmap(
            title=title or f"{LABELS.get(metric, metric)} over {px} × {py}{more}")
     _legend(ax, kinds)
     fig.tight_layout()
-    fig.savefig(path, dpi=110, bbox_inches="tight")
-    plt.close(fig)
+    _save(fig, path)
     return path
 
 
@@ -265,8 +274,7 @@ def plot_sensitivity(
         handles_ax, curves = axes[0][0], []
     _legend(handles_ax, kinds, curves)
     fig.tight_layout()
-    fig.savefig(path, dpi=110, bbox_inches="tight")
-    plt.close(fig)
+    _save(fig, path)
     return path
 
 
