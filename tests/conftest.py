@@ -1,4 +1,6 @@
+import subprocess
 import sys
+import time
 from pathlib import Path
 
 import numpy as np
@@ -59,3 +61,22 @@ def three_link(tmp_path_factory):
     path = tmp_path_factory.mktemp("urdf") / "three_link.urdf"
     path.write_text(planar_chain_urdf([0.5, 0.4, 0.3], [2.0, 1.5, 1.0], "three_link"))
     return stack.load_robot(path, home=[0.3, 0.8, 0.6])
+
+
+def signal_when_ready(cmd: list[str], ready, signum: int, wait: float = 60.0):
+    """Start ``cmd``, send it ``signum`` once ``ready()`` holds (or it has exited, or after
+    ``wait`` seconds), and return (exit status, stdout, stderr, whether it was ready); the
+    process is killed and reaped whatever happens."""
+    proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    try:
+        deadline = time.monotonic() + wait
+        while proc.poll() is None and time.monotonic() < deadline and not ready():
+            time.sleep(0.01)
+        was_ready = ready()
+        proc.send_signal(signum)
+        stdout, stderr = proc.communicate(timeout=60)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+            proc.wait()
+    return proc.returncode, stdout, stderr, was_ready

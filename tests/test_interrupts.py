@@ -8,11 +8,11 @@ import os
 import signal
 import subprocess
 import sys
-import time
 from pathlib import Path
 
 import numpy as np
 import pytest
+from conftest import signal_when_ready
 
 from stack import _files, interrupts
 from stack.cli.track import main
@@ -45,23 +45,11 @@ def _signal_mid_run(tmp_path, signum, extra=()):
     law = tmp_path / "marked.py"
     law.write_text(MARKED_LAW.format(mark=str(mark)))
     out = tmp_path / "run"
-    proc = subprocess.Popen(
-        [sys.executable, str(TRACK), "--space", "joint", "--duration", "100000", "--controller",
-         f"{law}:Marked", "--out", str(out), *extra],
-        stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
-    )
-    try:
-        deadline = time.monotonic() + 60
-        while not mark.exists() and proc.poll() is None and time.monotonic() < deadline:
-            time.sleep(0.01)
-        assert mark.exists(), "the run did not reach t = 0.5 s"
-        proc.send_signal(signum)
-        stdout, stderr = proc.communicate(timeout=60)
-    finally:
-        if proc.poll() is None:
-            proc.kill()
-            proc.wait()
-    return proc.returncode, stdout, stderr, out
+    cmd = [sys.executable, str(TRACK), "--space", "joint", "--duration", "100000",
+           "--controller", f"{law}:Marked", "--out", str(out), *extra]
+    code, stdout, stderr, ready = signal_when_ready(cmd, mark.exists, signum)
+    assert ready, "the run did not reach t = 0.5 s"
+    return code, stdout, stderr, out
 
 
 @pytest.mark.parametrize("signum, status, name", [(signal.SIGINT, 130, "SIGINT"),

@@ -5,11 +5,11 @@ import json
 import signal
 import subprocess
 import sys
-import time
 from pathlib import Path
 
 import numpy as np
 import pytest
+from conftest import signal_when_ready
 
 from stack.cli.sweep import main
 from stack.scenario import Scenario
@@ -143,21 +143,13 @@ def _signal_after_two_rows(out: Path, signum: int):
     cmd = [sys.executable, str(SCRIPT), "--space", "joint", "--torque-limit", "none",
            "--grid", "kp=1:20:8", "--grid", "kd=2:20:8", "--duration", "8", "--workers", "2",
            "--no-plot", "--out", str(out)]
-    proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     journal = out / "results.partial.csv"
-    try:
-        deadline = time.monotonic() + 60
-        while time.monotonic() < deadline and proc.poll() is None:
-            if journal.exists() and len(journal.read_text().splitlines()) >= 2:
-                break
-            time.sleep(0.01)
-        proc.send_signal(signum)
-        stdout, stderr = proc.communicate(timeout=60)
-    finally:
-        if proc.poll() is None:
-            proc.kill()
-            proc.wait()
-    return cmd, proc.returncode, stderr, journal
+
+    def two_rows() -> bool:
+        return journal.exists() and len(journal.read_text().splitlines()) >= 2
+
+    code, _, stderr, _ = signal_when_ready(cmd, two_rows, signum)
+    return cmd, code, stderr, journal
 
 
 def test_sigint_keeps_finished_points_and_rerun_completes(tmp_path):
