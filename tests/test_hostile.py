@@ -10,6 +10,7 @@ import pytest
 
 from stack.catalogue import shipped_urdf_dir
 from stack.cli.track import main
+from stack.controllers import kernels
 
 SHIPPED = (shipped_urdf_dir() / "two_link.urdf").read_text()
 ZERO_INERTIA = '<inertia ixx="0" ixy="0" ixz="0" iyy="0" iyz="0" izz="0"/>'
@@ -271,7 +272,11 @@ def test_the_size_guard_names_a_log_every_that_fits(tmp_path, capsys, monkeypatc
 
 
 # ------------------------------------------------------------------ divergence, said once
-@pytest.mark.parametrize("backend", ["compiled", "python"])
+@pytest.mark.parametrize("backend", [
+    pytest.param("compiled", marks=pytest.mark.skipif(kernels.EXTENSION is None,
+                                                      reason=str(kernels.UNAVAILABLE))),
+    "python",
+])
 def test_a_huge_gain_diverges_at_the_first_step_it_leaves_the_bound(backend, tmp_path, capsys):
     out = tmp_path / "o"
     assert main(["--space", "joint", "--kp", "1e300", "--backend", backend, *RUN, "--quiet",
