@@ -83,6 +83,11 @@ def _floor_calls(name: str, robot, task: TaskSpace, q, v, ref: Reference):
                                  pin.crba(m, d, q), pin.nonLinearEffects(m, d, q, v)),
     }
     calls["task-pid-gravity"] = calls["task-pd-gravity"]
+    # the QP laws: their unconstrained counterparts' Pinocchio calls (the QP block below
+    # compares them with the bare ProxQP solve of their matrices)
+    calls["qp-computed-torque"] = lambda: (pin.crba(m, d, q), pin.nonLinearEffects(m, d, q, v))
+    calls["qp-inverse-dynamics"] = calls["operational-space"]
+    calls["qp-resolved-rate"] = calls["resolved-rate"]
     return calls.get(name)
 
 
@@ -91,6 +96,10 @@ LATENCY_TARGET_COMPUTED_TORQUE = 1.5  # … and joint-space computed torque with
 
 
 def latency_target(controller: str) -> float:
+    """The ratio to its floor a law's row should stay within (inf: none in this table; the QP
+    laws' targets are in :func:`qp_latency`'s block)."""
+    if controller.startswith("qp-"):
+        return float("inf")
     return LATENCY_TARGET_COMPUTED_TORQUE if controller == "computed-torque" else LATENCY_TARGET
 
 

@@ -98,6 +98,15 @@ class SimulationDiverged(StackError):
         super().__init__(f"simulation diverged at t = {time:.6g} s: {cause}")
 
 
+class ControlFailed(StackError):
+    """A control law could not compute a command (a QP without a solution): ``time`` [s] and
+    ``cause``. The runner stops the run there, as at a divergence, and keeps the log."""
+
+    def __init__(self, time: float, cause: str):
+        self.time, self.cause = time, cause
+        super().__init__(f"the controller failed at t = {time:.6g} s: {cause}")
+
+
 class RunInterrupted(KeyboardInterrupt):
     """A run stopped by Ctrl-C (or SIGTERM, which the command line turns into this): ``log``
     holds every step done, marked ``interrupted``. A KeyboardInterrupt, so that code which does

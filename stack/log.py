@@ -41,6 +41,7 @@ import numpy as np
 
 from stack._files import atomic_path, write_text
 from stack.errors import SimulationDiverged
+from stack.limits import limit_excess
 from stack.run_files import LOG_FILES
 
 STEADY_FRACTION = 0.1
@@ -66,6 +67,9 @@ class RunLog:
     divergence: dict | None = None
     wall_time: float = float("nan")
     full_metrics: dict | None = None  # a thinned log's: the metrics of every step
+    limits: object = None  # the JointLimits the run is measured against (metrics["limits"])
+    diagnostics: dict | None = None  # a law's per-step record (a QP's), one entry per step
+    diagnostics_summary: dict | None = None
     interrupted: dict | None = None  # {"time", "duration"} [s] of a run stopped by a signal
 
     @classmethod
@@ -117,18 +121,21 @@ class RunLog:
         joint = np.linalg.norm(self.q_ref - self.q, axis=1)
         tracked = None if self.x is None else np.linalg.norm(self.task_errors(), axis=1)
         effort, saturated = 0.0, 0.0
+        tau_held = None
         if self.tau is not None and len(self.t):
             # the torques held over a step: every row but a complete run's last (computed at
             # t_N, never applied), and never a non-finite command
             held = slice(None) if self.diverged else slice(0, len(self.t) - 1)
             tau, tau_cmd = self.tau[held], self.tau_cmd[held]
+            tau_held = tau_cmd
             finite = np.all(np.isfinite(tau), axis=1)
             effort = float(np.sum(tau[finite] ** 2) * self.dt)
             if self.torque_limit is not None:
                 over = np.any(np.abs(tau_cmd) > self.torque_limit, axis=1)
                 saturated = float(np.count_nonzero(over) * self.dt)
         return run_metrics(self.t, joint, tracked, effort, saturated, self.diverged,
-                           kinematic=self.tau is None)
+                           kinematic=self.tau is None,
+                           limits=limit_excess(self.limits, self.dt, self.q, self.v, tau_held))
 
     # ------------------------------------------------------------------ files
     def columns(self) -> tuple[list[str], np.ndarray]:
@@ -158,6 +165,7 @@ class RunLog:
             k: getattr(self, k) for k in ("t", "q", "v", "q_ref", "tau", "tau_cmd", "x", "x_ref")
         }
         arrays = {k: v for k, v in arrays.items() if v is not None}
+        arrays.update(self.diagnostics or {})
         with atomic_path(path) as tmp, open(tmp, "wb") as f:
             np.savez(f, dt=self.dt, settings=json.dumps(self.settings), **arrays)
 
@@ -172,6 +180,7 @@ class RunLog:
             "interrupted": self.interrupted is not None,
             "interruption": self.interrupted,  # {"time" reached, "duration", "signal"} or null
             "steps": int(self.settings.get("steps", len(self.t))),
+            "solver": self.diagnostics_summary,
             "wall_time": self.wall_time,
         }
 
@@ -189,7 +198,7 @@ class RunLog:
 
 
 def run_metrics(t, joint_norm, task_norm, effort: float, saturated_time: float,
-                diverged: bool, *, kinematic: bool = False) -> dict:
+                diverged: bool, *, kinematic: bool = False, limits: dict | None = None) -> dict:
     """summary.json's metrics from the error norms of every step (joint; task, or None), the
     effort [N²·m²·s] and the saturated time [s]: the one formulation, whether the log kept
     every row (RunLog.metrics) or every N-th (the runner's thinned path)."""
@@ -201,6 +210,7 @@ def run_metrics(t, joint_norm, task_norm, effort: float, saturated_time: float,
     out["settling_time"] = settling_time_of(t, tracked)
     out["effort"], out["saturated_time"] = (0.0, 0.0) if kinematic else (effort, saturated_time)
     out["diverged"] = bool(diverged)
+    out["limits"] = limits or {}
     return out
 
 

@@ -25,7 +25,6 @@ from stack.catalogue import ArmDefaults
 from stack.controllers.integral import WithIntegral
 from stack.controllers.plugin import run_users_law
 from stack.controllers.registry import GAIN_FLAGS, LawSpec, law, make_controller, why_no_kernel
-from stack.controllers.task import TaskController
 from stack.errors import InvalidArgument
 from stack.log import RunLog
 from stack.model_check import require_dynamics
@@ -67,6 +66,8 @@ class Scenario:
     gravity: bool = True
     friction: tuple = (0.0, 0.0)  # viscous b [N·m·s/rad], Coulomb c [N·m]
     torque_limit: object = "urdf"  # "urdf", "none" or numbers [N·m]
+    velocity_limit: object = "urdf"  # "urdf", "none" or numbers [rad/s]
+    limit_scale: float = 1.0  # multiplies the URDF's effort and velocity limits [-]
     mass_scale: object = 1.0
     payload: float = 0.0
     position_limits: bool = False
@@ -161,6 +162,8 @@ def build(scenario: Scenario) -> Setup:
         torque_limit=s.torque_limit,
         mismatch=Mismatch(s.mass_scale, s.payload),
         position_limits=s.position_limits,
+        velocity_limit=s.velocity_limit,
+        limit_scale=s.limit_scale,
     )
     if options.get("anti_windup"):
         if plant.torque_limit is None or not np.any(np.isfinite(plant.torque_limit)):
@@ -169,7 +172,9 @@ def build(scenario: Scenario) -> Setup:
                 "has none: give --torque-limit urdf or numbers [N·m]"
             )
         options["torque_limit"] = plant.torque_limit
-    if issubclass(cls, TaskController) and defaults.posture_gains is not None:
+    if cls.uses_limits:
+        options["limits"] = plant.limits
+    if cls.takes_posture and defaults.posture_gains is not None:
         options.update(zip(("kp_posture", "kd_posture"), defaults.posture_gains))
     controller = make_controller(
         spec, robot, task, **_default_gains(s, defaults, spec), backend=s.backend,
@@ -182,6 +187,7 @@ def build(scenario: Scenario) -> Setup:
     offset = np.atleast_1d(np.asarray(s.q0_offset, dtype=float))
     q0 = q0 + (offset[0] if offset.shape == (1,) else as_vector("q0_offset", offset, robot.nq))
     v0 = _initial(s.v0, reference.v[0], np.zeros(robot.nv), robot.nv, "v0")
+    _require_inside(robot, plant.limits, q0)
     if cls.command == "torque":  # the plant needs M(q) invertible (forward dynamics)
         require_dynamics(robot, q0)
     settings = {
@@ -205,6 +211,8 @@ def build(scenario: Scenario) -> Setup:
         "duration": s.duration,
         "friction": {"b": list(plant.friction.b), "c": list(plant.friction.c)},
         "torque_limit": None if plant.torque_limit is None else plant.torque_limit.tolist(),
+        "velocity_limit": plant.limits.v_max.tolist(),
+        "limit_scale": s.limit_scale,
         "mismatch": {"mass_scale": s.mass_scale, "payload": s.payload},
         "initial_state": {"q0": q0.tolist(), "v0": v0.tolist()},
         "seed": s.seed,
@@ -255,6 +263,23 @@ def _refuse_plant_options(s: Scenario, controller: str) -> None:
         raise InvalidArgument(
             f"controller {controller!r} commands joint velocities (a kinematic plant, no "
             f"dynamics): {', '.join(given)} would have no effect; drop them or pick a torque law"
+        )
+
+
+def _require_inside(robot: Robot, limits, q0: np.ndarray) -> None:
+    """A start outside the joint position limits is refused, naming the joints."""
+    if robot.nq != robot.nv:
+        return
+    outside = limits.outside(q0)
+    if len(outside):
+        names = robot.joint_names
+        listed = "; ".join(
+            f"{names[i]!r} at {q0[i]:.6g}, limits [{limits.q_min[i]:.6g}, {limits.q_max[i]:.6g}]"
+            for i in outside[:5]
+        )
+        raise InvalidArgument(
+            f"the start q0 is outside the joint position limits [rad or m]: {listed}; give a "
+            "--q0 inside them"
         )
 
 

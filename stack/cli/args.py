@@ -182,6 +182,17 @@ def add_run_arguments(p: argparse.ArgumentParser) -> dict:
         help="'urdf' (the effort limits, default), 'none', or limits [N·m], scalar or comma list",
     )
     sim.add_argument(
+        "--velocity-limit",
+        metavar="V",
+        help="'urdf' (the URDF's velocity limits, default), 'none', or limits [rad/s], scalar or comma list: what the QP laws keep and every run is measured against (summary.json metrics.limits)",
+    )
+    sim.add_argument(
+        "--limit-scale",
+        type=float,
+        metavar="S",
+        help="multiply the URDF's effort and velocity limits by S (default 1; position limits are not scaled)",
+    )
+    sim.add_argument(
         "--mismatch",
         nargs=2,
         metavar=("MASS_SCALE", "PAYLOAD"),
@@ -275,6 +286,7 @@ def scenario_from_args(args) -> Scenario:
         "elbow",
         "position_limits",
         "log_every",
+        "limit_scale",
     ):
         value = getattr(args, name)
         if value is not None:
@@ -302,6 +314,16 @@ def scenario_from_args(args) -> Scenario:
             raise InvalidArgument(
                 f"--torque-limit {text!r}: give 'urdf' (the effort limits), 'none', or limits "
                 "[N·m], one value or a comma list"
+            ) from None
+    if args.velocity_limit is not None:
+        text = args.velocity_limit.strip()
+        try:
+            changes["velocity_limit"] = (text if text in ("urdf", "none")
+                                         else parse_numbers(text))
+        except InvalidArgument:
+            raise InvalidArgument(
+                f"--velocity-limit {text!r}: give 'urdf' (the URDF's velocity limits), 'none', "
+                "or limits [rad/s], one value or a comma list"
             ) from None
     if args.mismatch:
         changes["mass_scale"] = parse_numbers(args.mismatch[0])

@@ -73,6 +73,10 @@ class Controller(ABC):
     needs : the reference fields it reads, e.g. ``("q", "v", "a")``.
     gain_names : its gains, the constructor arguments :meth:`set_gains` sets.
     gain_units : each gain's unit, e.g. ``{"kp": "1/s²"}``, for labels (may be left empty).
+    takes_posture : its constructor takes ``kp_posture``, ``kd_posture`` (a redundant arm's
+        posture gains, which the arm's defaults then give).
+    uses_limits : its constructor takes ``limits`` (:class:`~stack.limits.JointLimits`), which
+        a run gives as the plant's.
     """
 
     name: str = ""
@@ -81,6 +85,8 @@ class Controller(ABC):
     needs: tuple[str, ...] = ("q", "v", "a")
     gain_names: tuple[str, ...] = ()
     gain_units: dict[str, str] = {}
+    takes_posture: bool = False
+    uses_limits: bool = False
 
     def __init_subclass__(cls, **kwargs):
         super().__init_subclass__(**kwargs)

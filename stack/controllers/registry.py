@@ -23,6 +23,7 @@ from stack.controllers.cascade import Backstepping
 from stack.controllers.joint import ComputedTorque, FeedForward, PDGravity, PIDGravity
 from stack.controllers.kinematic import KinematicOpenLoop, KinematicP, KinematicPI, ResolvedRate
 from stack.controllers.plugin import build_users_law, is_plugin, load_law_class, source_file
+from stack.controllers.qp import QPComputedTorque, QPInverseDynamics, QPResolvedRate
 from stack.controllers.task import (
     OperationalSpace,
     TaskFeedForward,
@@ -142,6 +143,12 @@ LAWS: dict[str, LawSpec] = _rows(
         kernel=True,
         flags=(("kp", "k1"), ("kd", "k2")),
     ),
+    LawSpec(QPComputedTorque, "joint-space computed torque as a QP under the joint limits (ProxQP)",
+            tuned="joint"),
+    LawSpec(QPInverseDynamics,
+            "task-space inverse dynamics as a QP under the joint limits (ProxQP)", tuned="task"),
+    LawSpec(QPResolvedRate, "resolved-rate (differential IK) as a QP under the joint position "
+            "and velocity limits (ProxQP)"),
 )
 
 

@@ -40,6 +40,7 @@ class TaskController(Controller):
 
     space = "task"
     needs = ("x", "dx", "ddx")
+    takes_posture = True
 
     def __init__(self, robot: Robot, task: TaskSpace, kp_posture=10.0, kd_posture=None):
         super().__init__(robot)

@@ -7,8 +7,10 @@ Friction (plant only: no controller models it)
     with an amplitude of about c·dt/M per step.
 
 Torque saturation
-    The applied torque is the command clipped to ±limit: the URDF's effort limits (``"urdf"``;
-    joints with no limit stay unlimited), a user vector, or none.
+    The applied torque is the command clipped to ±limit: the URDF's effort limits (``"urdf"``,
+    times ``limit_scale``; joints with no limit stay unlimited), a user vector, or none. The
+    velocity limits (``velocity_limit``, the same choices) are not enforced by the plant: a
+    run is measured against them (:class:`~stack.limits.JointLimits`, ``Plant.limits``).
 
 Joint position limits
     With ``position_limits=True`` a joint that crosses a finite limit is put back on it and its
@@ -30,6 +32,7 @@ import pinocchio as pin
 
 from stack._checks import as_vector
 from stack.errors import InvalidArgument
+from stack.limits import JointLimits, resolve_limit
 from stack.robot import Robot
 
 
@@ -89,22 +92,12 @@ def perturbed_model(robot: Robot, mismatch: Mismatch) -> pin.Model:
     return model
 
 
-def resolve_torque_limit(robot: Robot, torque_limit) -> np.ndarray | None:
-    """``"urdf"`` → the effort limits (inf where absent), None/"none" → None, else a vector."""
+def resolve_torque_limit(robot: Robot, torque_limit, scale: float = 1.0) -> np.ndarray | None:
+    """``"urdf"`` → the effort limits × ``scale`` (inf where absent), None/"none" → None,
+    else a vector [N·m]."""
     if torque_limit is None or (isinstance(torque_limit, str) and torque_limit == "none"):
         return None
-    if isinstance(torque_limit, str):
-        if torque_limit != "urdf":
-            raise InvalidArgument(
-                f"torque limit {torque_limit!r}: give 'urdf', 'none' or numbers [N·m]"
-            )
-        return robot.torque_limit
-    limit = np.asarray(torque_limit, dtype=float)
-    limit = np.full(robot.nv, float(limit)) if limit.ndim == 0 else limit
-    limit = as_vector("torque limit", limit, robot.nv)
-    if np.any(limit <= 0):
-        raise InvalidArgument(f"torque limits must be positive [N·m], got {limit}")
-    return limit
+    return resolve_limit("torque", torque_limit, robot.torque_limit, scale, robot.nv, "N·m")
 
 
 class Plant:
@@ -118,6 +111,8 @@ class Plant:
         torque_limit="urdf",
         mismatch: Mismatch | None = None,
         position_limits: bool = False,
+        velocity_limit="urdf",
+        limit_scale: float = 1.0,
     ):
         self.robot = robot
         self.mismatch = mismatch or Mismatch()
@@ -133,7 +128,10 @@ class Plant:
             if self._friction_on
             else partial(pin.aba, self.model, self.data)
         )
-        self.torque_limit = resolve_torque_limit(robot, torque_limit)
+        self.torque_limit = resolve_torque_limit(robot, torque_limit, limit_scale)
+        # the limits a run is measured against (and a QP law keeps): the same torque limits
+        self.limits = JointLimits.of(robot, torque=torque_limit, velocity=velocity_limit,
+                                     scale=limit_scale)
         self.position_limits = position_limits
         # q ⊕ dq on the configuration manifold: plain addition when nq = nv
         self.integrate = np.add if robot.nq == robot.nv else self._integrate_manifold

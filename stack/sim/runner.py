@@ -30,7 +30,8 @@ from itertools import repeat
 import numpy as np
 
 from stack.controllers.base import Controller
-from stack.errors import InvalidArgument, RunInterrupted
+from stack.errors import ControlFailed, InvalidArgument, RunInterrupted
+from stack.limits import ExcessMeter
 from stack.log import RunLog, run_metrics
 from stack.reference import Reference, ReferenceArrays
 from stack.sim.integrators import INTEGRATORS, STEPS, step_kinematic
@@ -98,7 +99,7 @@ def simulate(
         log = RunLog.allocate(t, robot.nq, robot.nv, reference.q, torque=not loop.kinematic,
                               x_ref=reference.x if task is not None else None, dt=dt,
                               torque_limit=loop.limit, settings=settings,
-                              task_error=task_error)
+                              task_error=task_error, limits=plant.limits)
         if not loop.kinematic and loop.saturate is None:
             log.tau = log.tau_cmd  # applied = commanded: one array serves both columns
         start = time.perf_counter()
@@ -112,6 +113,10 @@ def simulate(
     else:
         log, stop = _simulate_thinned(loop, task, robot, q, v, int(log_every), settings,
                                       task_error)
+    diagnostics = getattr(controller, "diagnostics", None)
+    if diagnostics is not None:  # a law's own per-step record (a QP law's solver state)
+        log.diagnostics = diagnostics()
+        log.diagnostics_summary = controller.diagnostics_summary()
     if stop is not None:
         reached = float(log.t[-1]) if len(log.t) else 0.0
         log.interrupted = {"time": reached, "duration": float(t[-1])}
@@ -203,6 +208,8 @@ class _Loop:
                 rows, divergence = self.commands_in_bound(k0, rows, divergence, TAU_CMD)
         except KeyboardInterrupt as exc:  # the rows before step k are whole
             rows, stop = k - k0, exc
+        except ControlFailed as exc:  # no command at step k: the run ends before it
+            rows, divergence = k - k0, {"time": float(t[k]), "cause": exc.cause}
         except (ValueError, TypeError):
             if u is not _NONE_YET and np.shape(u) != (self.robot.nv,):
                 raise InvalidArgument(
@@ -265,6 +272,7 @@ def _simulate_thinned(loop: _Loop, task, robot, q, v, every: int, settings, task
     kept = {name: [] for name in ("q", "v", "tau", "tau_cmd", "x")}
     joint_norm, task_norm = np.empty(n), np.empty(n) if m else None
     effort, saturated, done = 0.0, 0, 0
+    excess = ExcessMeter(loop.plant.limits, loop.dt)
     divergence = stop = None
     wall = 0.0
     for k0 in range(0, n, BLOCK):
@@ -286,14 +294,17 @@ def _simulate_thinned(loop: _Loop, task, robot, q, v, every: int, settings, task
         joint_norm[span] = np.linalg.norm(block.q_ref - block.q, axis=1)
         if m:
             task_norm[span] = np.linalg.norm(block.task_errors(), axis=1)
+        tau_held = None
         if not kinematic:
             # held torques: every row but a complete run's last (computed at t_N, never applied)
             held = rows if (divergence is not None or stop is not None or k1 < n) else rows - 1
             tau, tau_cmd = block.tau[:held], block.tau_cmd[:held]
+            tau_held = tau_cmd
             finite = np.all(np.isfinite(tau), axis=1)
             effort += float(np.sum(tau[finite] ** 2) * loop.dt)
             if loop.limit is not None:
                 saturated += int(np.count_nonzero(np.any(np.abs(tau_cmd) > loop.limit, axis=1)))
+        excess.add(block.q, block.v, tau_held)
         rows_kept = keep[span].copy()
         if rows and (divergence is not None or stop is not None):
             rows_kept[-1] = True  # the last step done is kept, as a complete run's last
@@ -313,10 +324,10 @@ def _simulate_thinned(loop: _Loop, task, robot, q, v, every: int, settings, task
                  tau_cmd=arrays["tau_cmd"] if not kinematic else None,
                  x=arrays["x"] if m else None, x_ref=reference.x[rows_all] if m else None,
                  dt=loop.dt, torque_limit=loop.limit, task_error=task_error,
-                 divergence=divergence, wall_time=wall)
+                 divergence=divergence, wall_time=wall, limits=loop.plant.limits)
     log.full_metrics = run_metrics(t[:done], joint_norm[:done],
                                    None if not m else task_norm[:done], effort,
                                    saturated * loop.dt, divergence is not None,
-                                   kinematic=kinematic)
+                                   kinematic=kinematic, limits=excess.result())
     log.settings = dict(settings, log_every=every, logged_rows=int(len(rows_all)), steps=done)
     return log, stop

@@ -1,0 +1,360 @@
+"""Limits as constraints: quadratic programs solved with ProxQP (``proxsuite``) at every step.
+
+With e = x_d − x (or q_d − q), ė its rate, the limits of :class:`~stack.limits.JointLimits`
+and the acceleration bounds a_lo ≤ a ≤ a_hi that keep the position and velocity limits over
+the next period (:func:`~stack.limits.acceleration_bounds`, after Del Prete, RA-L 2018):
+
+- ``qp-inverse-dynamics`` (task space), decision variable a [rad/s²]:
+      min ½‖J a − (ẍ_d + Kd ė + Kp e − J̇ v)‖² + ½ ε ‖a‖²
+      s.t. τ_min ≤ M a + n ≤ τ_max,   a_lo ≤ a ≤ a_hi,         τ = M a + n
+  On a redundant arm a strict two-level hierarchy: the solution a₁ above, then
+      min ½‖a − a_posture‖²  s.t. J a = J a₁ and the same constraints,
+  a_posture = Kp_n (q_home − q) − Kd_n v (a second QP where a constraint binds; without one
+  the closed form a = a_posture + J⁺(ẍ* − J a_posture)). A weighted posture (one QP) was
+  tried and dropped: whenever a constraint bound, it traded the posture away and the arm
+  drifted (UR5 fast circle: 27 mm RMS at weight 1e-3 against 9.9 mm for the clipped law).
+- ``qp-computed-torque`` (joint space): the same with the cost ½‖a − (a_d + Kd ė + Kp e)‖².
+- ``qp-resolved-rate`` (kinematic), decision variable q̇ [rad/s]:
+      min ½‖J q̇ − (ẋ_d + Kp e)‖² + ½ λ ‖q̇‖²
+      s.t. max(−v_max, (q_min − q)/dt) ≤ q̇ ≤ min(v_max, (q_max − q)/dt)
+
+Where the minimiser of the cost alone meets every constraint it is the QP's solution (a convex
+QP, all multipliers zero), so it is taken without calling the solver: then the torque laws give
+the operational-space and computed-torque torques. Otherwise ProxQP solves the QP, warm-started
+from its previous solution. When the torque bounds and the acceleration bounds cannot all hold
+(a state the torque limits cannot keep viable), the acceleration bounds are relaxed by a slack
+s ≥ 0 with an exact (linear) penalty, a_lo − s ≤ a ≤ a_hi + s, cost + w_slack·Σs: the torque
+bounds never are, so the command never exceeds its limit. A solve that fails even so is a
+:class:`~stack.errors.ControlFailed` naming the time and ProxQP's status, never a NaN torque.
+
+Each step's outcome is recorded (:meth:`QPLaw.diagnostics`): ``status`` (0 the cost's
+minimiser was feasible, 1 solved by ProxQP, 2 solved with the acceleration bounds relaxed),
+ProxQP's ``iterations``, the number of ``active`` inequality constraints and the ``solve_us``
+[µs] of the solve.
+"""
+
+from __future__ import annotations
+
+import time
+from typing import NamedTuple
+
+import numpy as np
+import pinocchio as pin
+
+from stack._checks import as_gain
+from stack._pin import mass_matrix
+from stack.controllers.base import Controller
+from stack.errors import ControlFailed
+from stack.limits import JointLimits, acceleration_bounds
+from stack.reference import Reference
+from stack.robot import Robot
+from stack.task_space import RCOND, TaskSpace, damped_pinv
+
+EPS_ABS = 1e-10  # ProxQP's absolute tolerance on the KKT residuals
+REGULARISATION = 1e-12  # ε, relative to the trace of JᵀJ [-]
+POSTURE_REGULARISATION = 1e-6  # a redundant arm's first level: ε ‖a − a_posture‖², relative
+W_SLACK = 1e3  # exact penalty on relaxed acceleration bounds (above their multipliers)
+W_SLACK_QUADRATIC = 1e-3  # keeps the relaxed QP strictly convex
+# ProxQP's primal-infeasibility threshold: its default (1e-4) declared the (always feasible)
+# relaxed QP infeasible on Panda states where the multipliers were large
+EPS_PRIMAL_INF = 1e-9
+MAX_ITER = 200  # ProxQP outer iterations before a solve counts as failed
+MAX_ITER_IN = 200  # and inner iterations per outer one
+# the share of each position range and velocity limit the QPs keep in reserve for the plant's
+# integration error (the bounds are exact for an acceleration held over the period, the plant's
+# acceleration varies within it)
+MARGIN = 1e-3
+DAMPING = 1e-6  # λ of qp-resolved-rate [-]
+ACTIVE_TOL = 1e-9  # a multiplier above this marks an active constraint
+STATUS = {0: "unconstrained minimiser feasible", 1: "solved", 2: "solved, bounds relaxed"}
+
+
+class Problem(NamedTuple):
+    """One QP as solved: min ½ xᵀHx + gᵀx s.t. A x = b, l ≤ C x ≤ u, lb ≤ x ≤ ub (None: no
+    such rows), its solution x and multipliers y (equalities) and z (rows of C, then the box;
+    None where the cost's minimiser was feasible: all zero). Tests check it against the KKT
+    conditions, independently of the solver."""
+
+    H: np.ndarray
+    g: np.ndarray
+    A: np.ndarray | None
+    b: np.ndarray | None
+    C: np.ndarray | None
+    l: np.ndarray | None
+    u: np.ndarray | None
+    lb: np.ndarray
+    ub: np.ndarray
+    x: np.ndarray
+    y: np.ndarray | None
+    z: np.ndarray | None
+
+
+class DenseQP:
+    """One ProxQP dense QP of fixed size (n variables, n_eq equality rows, n_in inequality
+    rows and a box on x), set up at its first solve and warm-started from the last after."""
+
+    def __init__(self, n: int, n_eq: int, n_in: int):
+        import proxsuite
+
+        self.qp = proxsuite.proxqp.dense.QP(n, n_eq, n_in, True)
+        settings = self.qp.settings
+        settings.eps_abs, settings.eps_rel = EPS_ABS, 0.0
+        settings.eps_primal_inf = EPS_PRIMAL_INF
+        settings.max_iter, settings.max_iter_in = MAX_ITER, MAX_ITER_IN
+        settings.initial_guess = proxsuite.proxqp.InitialGuess.WARM_START_WITH_PREVIOUS_RESULT
+        self.ready = False
+
+    def solve(self, H, g, A, b, C, l, u, lb, ub) -> tuple[Problem, str, int]:
+        """Solve; returns (the problem with its solution, ProxQP's status name, iterations)."""
+        if self.ready:
+            self.qp.update(H, g, A, b, C, l, u, lb, ub, update_preconditioner=False)
+        else:
+            self.qp.init(H, g, A, b, C, l, u, lb, ub)
+            self.ready = True
+        self.qp.solve()
+        r = self.qp.results
+        problem = Problem(H, g, A, b, C, l, u, lb, ub, r.x.copy(), r.y.copy(), r.z.copy())
+        return problem, r.info.status.name, int(r.info.iter)
+
+
+def _damping(J: np.ndarray) -> float:
+    """μ added to JᵀJ near a singular configuration, as :func:`~stack.task_space.
+    damped_inverse_spd` damps J Jᵀ: 0 while its smallest eigenvalue w is above RCOND·w_max,
+    (1 − (w/threshold)²)·threshold below (bounded accelerations at the singularity)."""
+    w = np.linalg.eigvalsh(J @ J.T)
+    threshold = RCOND * max(w[-1], np.finfo(float).tiny)
+    return 0.0 if w[0] >= threshold else (1.0 - (max(w[0], 0.0) / threshold) ** 2) * threshold
+
+
+def _solved(status: str) -> bool:
+    return status == "PROXQP_SOLVED"
+
+
+def _active(problem: Problem) -> int:
+    return int(np.count_nonzero(np.abs(problem.z) > ACTIVE_TOL))
+
+
+class QPLaw(Controller):
+    """What the QP laws share: the limits, the per-step record and the last problem solved
+    (``last``, a :class:`Problem`; None after a relaxed solve)."""
+
+    uses_limits = True
+
+    def __init__(self, robot: Robot, limits: JointLimits | None = None):
+        super().__init__(robot)
+        self.limits = limits if limits is not None else JointLimits.of(robot)
+        self.kept = self.limits.tightened(MARGIN)  # what the constraints keep
+        self._record: list[tuple[int, int, int, float]] = []
+        self.last: Problem | None = None
+
+    def reset(self, dt: float) -> None:
+        super().reset(dt)
+        self._record = []
+
+    def diagnostics(self) -> dict[str, np.ndarray]:
+        """One entry per control step: status, iterations, active constraints, solve_us."""
+        record = np.array(self._record, dtype=float).reshape(-1, 4)
+        return {"qp_status": record[:, 0].astype(np.int8),
+                "qp_iterations": record[:, 1].astype(np.int32),
+                "qp_active": record[:, 2].astype(np.int32), "qp_solve_us": record[:, 3]}
+
+    def diagnostics_summary(self) -> dict:
+        d = self.diagnostics()
+        n = len(d["qp_status"])
+        if not n:
+            return {"steps": 0}
+        solved = d["qp_status"] > 0
+        return {
+            "steps": n,
+            "status_counts": {STATUS[k]: int(np.count_nonzero(d["qp_status"] == k))
+                              for k in STATUS},
+            "iterations": {"mean": float(d["qp_iterations"].mean()),
+                           "max": int(d["qp_iterations"].max())},
+            "active": {"steps": int(np.count_nonzero(d["qp_active"])),
+                       "max": int(d["qp_active"].max())},
+            "solve_us": {"mean_of_solves": float(d["qp_solve_us"][solved].mean())
+                         if solved.any() else 0.0,
+                         "max": float(d["qp_solve_us"].max())},
+        }
+
+    def _fail(self, t: float, status: str, iterations: int) -> ControlFailed:
+        return ControlFailed(
+            t, f"the QP of {self.name} has no solution (ProxQP: {status} after {iterations} "
+            "iterations)")
+
+
+class _AccelerationQP(QPLaw):
+    """The torque QP in a: cost ½ aᵀ H a + gᵀ a, torque rows M a + n, acceleration box; on a
+    redundant arm a second level (posture) under the first level's task acceleration."""
+
+    def __init__(self, robot: Robot, limits: JointLimits | None = None, levels: int = 1,
+                 m: int = 0):
+        super().__init__(robot, limits)
+        nv = robot.nv
+        self._qp = DenseQP(nv, 0, nv)
+        self._second = DenseQP(nv, m, nv) if levels == 2 else None
+        self._relaxed = DenseQP(2 * nv, 0, 3 * nv)
+        self._eye = np.eye(nv)
+
+    def _torque(self, t, q, v, H, g, M, n, a=None, posture=None) -> np.ndarray:
+        """τ = M a + n for the QP's solution a. ``a``: the cost's minimiser where known (with
+        ``posture``, the two levels' unconstrained solution); ``posture`` = (J, a_posture):
+        solve the second level, min ½‖a − a_posture‖² keeping J a of the first."""
+        tau_max = self.limits.tau_max
+        a_lo, a_hi = acceleration_bounds(q, v, self.dt, self.kept)
+        start = time.perf_counter()
+        if a is None:
+            a = np.linalg.solve(H, -g)
+        tau = M @ a + n
+        l, u = -tau_max - n, tau_max - n
+        if (a_lo - a).max() <= 0 and (a - a_hi).max() <= 0 and (abs(tau) - tau_max).max() <= 0:
+            self._record.append((0, 0, 0, (time.perf_counter() - start) * 1e6))
+            self.last = Problem(H, g, None, None, M, l, u, a_lo, a_hi, a, None, None)
+            return tau
+        problem, status, iterations = self._qp.solve(H, g, None, None, M, l, u, a_lo, a_hi)
+        code = 1
+        if not _solved(status):  # torque and acceleration bounds in conflict
+            problem, status, iterations = self._solve_relaxed(H, g, M, l, u, a_lo, a_hi)
+            if not _solved(status):
+                raise self._fail(t, status, iterations)
+            code = 2
+        elif posture is not None:
+            J, a_posture = posture
+            second, status2, more = self._second.solve(
+                self._eye, -a_posture, J, J @ problem.x, M, l, u, a_lo, a_hi)
+            iterations += more
+            if _solved(status2):
+                problem = second
+        self._record.append((code, iterations, _active(problem),
+                             (time.perf_counter() - start) * 1e6))
+        a = problem.x[: self.robot.nv]
+        self.last = problem if code == 1 else None
+        # feasible to ProxQP's tolerance: the torque within it of its bound, then clipped
+        return np.clip(M @ a + n, -tau_max, tau_max)
+
+    def _solve_relaxed(self, H, g, M, l, u, lb, ub):
+        """[a, s]: a_lo − s ≤ a ≤ a_hi + s, s ≥ 0, cost + W_SLACK Σ s; torque rows hard."""
+        nv = self.robot.nv
+        eye, zero = np.eye(nv), np.zeros((nv, nv))
+        H2 = np.block([[H, zero], [zero, np.eye(nv) * W_SLACK_QUADRATIC]])
+        g2 = np.concatenate([g, np.full(nv, W_SLACK)])
+        C2 = np.block([[M, zero], [eye, -eye], [eye, eye]])
+        inf = np.full(nv, np.inf)
+        l2 = np.concatenate([l, -inf, lb])
+        u2 = np.concatenate([u, ub, inf])
+        lb2 = np.concatenate([-inf, np.zeros(nv)])
+        ub2 = np.concatenate([inf, inf])
+        return self._relaxed.solve(H2, g2, None, None, C2, l2, u2, lb2, ub2)
+
+
+class QPComputedTorque(_AccelerationQP):
+    """Joint-space computed torque as a QP under torque, position and velocity limits."""
+
+    name = "qp-computed-torque"
+    gain_names = ("kp", "kd")
+    gain_units = {"kp": "1/s²", "kd": "1/s"}
+
+    def __init__(self, robot: Robot, kp=4.0, kd=4.0, limits: JointLimits | None = None):
+        super().__init__(robot, limits)
+        self.set_gains(kp=kp, kd=kd)
+        self._H = np.eye(robot.nv)
+
+    def compute(self, t, q, v, ref: Reference) -> np.ndarray:
+        model, data = self.model, self.data
+        a_star = ref.a + self._kd(ref.v - v) + self._kp(pin.difference(model, q, ref.q))
+        M = mass_matrix(model, data, q)
+        n = pin.nonLinearEffects(model, data, q, v)
+        return self._torque(t, q, v, self._H, -a_star, M, n, a=a_star)
+
+
+class QPInverseDynamics(_AccelerationQP):
+    """Task-space inverse dynamics (operational-space control) as a QP under the limits."""
+
+    name = "qp-inverse-dynamics"
+    space = "task"
+    needs = ("x", "dx", "ddx")
+    takes_posture = True
+    gain_names = ("kp", "kd")
+    gain_units = {"kp": "1/s²", "kd": "1/s"}
+
+    def __init__(self, robot: Robot, task: TaskSpace, kp=4.0, kd=4.0, kp_posture=10.0,
+                 kd_posture=None, limits: JointLimits | None = None):
+        self.redundant = task.m < robot.nv
+        super().__init__(robot, limits, levels=2 if self.redundant else 1, m=task.m)
+        self.task = task
+        self.set_gains(kp=kp, kd=kd)
+        kp_n = as_gain("kp_posture", kp_posture, robot.nv)
+        kd_n = as_gain("kd_posture", 2 * np.sqrt(np.diag(kp_n)) if kd_posture is None
+                       else kd_posture, robot.nv)
+        self._kp_n, self._kd_n = np.diag(kp_n).copy(), np.diag(kd_n).copy()
+        self.q_home = robot.home.copy()
+
+    def compute(self, t, q, v, ref: Reference) -> np.ndarray:
+        model, data = self.model, self.data
+        st = self.task.evaluate(model, data, q, v)
+        J = st.J
+        a_x = ref.ddx + self._kd(ref.dx - st.dx) + self._kp(self.task.error(ref.x, st.x)) - st.dJ_v
+        H = J.T @ J
+        M = mass_matrix(model, data, q)
+        n = pin.nonLinearEffects(model, data, q, v)
+        if not self.redundant:
+            H.flat[:: self.robot.nv + 1] += max(REGULARISATION * H.trace(), _damping(J))
+            return self._torque(t, q, v, H, -(J.T @ a_x), M, n)
+        # the first level regularised towards the posture (not towards a = 0), so that where
+        # it is all there is (a relaxed step) the self-motion is the posture's, not arbitrary
+        a_posture = self._kp_n * pin.difference(model, q, self.q_home) - self._kd_n * v
+        eps = max(POSTURE_REGULARISATION * H.trace(), _damping(J))
+        H.flat[:: self.robot.nv + 1] += eps
+        g = -(J.T @ a_x) - eps * a_posture
+        # the two levels without constraints: the task exactly, the posture in its null space
+        a = a_posture + damped_pinv(J) @ (a_x - J @ a_posture)
+        return self._torque(t, q, v, H, g, M, n, a=a, posture=(J, a_posture))
+
+
+class QPResolvedRate(QPLaw):
+    """Resolved-rate (differential IK) as a QP under joint velocity and position limits."""
+
+    name = "qp-resolved-rate"
+    command = "velocity"
+    space = "task"
+    needs = ("x", "dx")
+    gain_names = ("kp",)
+    gain_units = {"kp": "1/s"}
+
+    def __init__(self, robot: Robot, task: TaskSpace, kp=4.0, damping=DAMPING,
+                 limits: JointLimits | None = None):
+        super().__init__(robot, limits)
+        self.task = task
+        self.set_gains(kp=kp)
+        self.damping = float(damping)
+        self._zero = np.zeros(robot.nv)
+        self._qp = DenseQP(robot.nv, 0, 0)
+
+    def bounds(self, q: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """The joint velocities [rad/s] that keep |q̇| ≤ v_max and q + q̇ dt inside the limits
+        (a start outside a limit: back towards it, beyond v_max if need be)."""
+        lim, dt = self.kept, self.dt
+        lo = np.maximum(-lim.v_max, (lim.q_min - q) / dt)
+        hi = np.minimum(lim.v_max, (lim.q_max - q) / dt)
+        return np.minimum(lo, hi), np.maximum(hi, lo)
+
+    def compute(self, t, q, v, ref: Reference) -> np.ndarray:
+        st = self.task.evaluate(self.model, self.data, q, self._zero)
+        J = st.J
+        target = ref.dx + self._kp(self.task.error(ref.x, st.x))
+        H = J.T @ J
+        H.flat[:: self.robot.nv + 1] += self.damping
+        g = -(J.T @ target)
+        lo, hi = self.bounds(q)
+        start = time.perf_counter()
+        qdot = np.linalg.solve(H, -g)
+        if (lo - qdot).max() <= 0 and (qdot - hi).max() <= 0:
+            self._record.append((0, 0, 0, (time.perf_counter() - start) * 1e6))
+            self.last = Problem(H, g, None, None, None, None, None, lo, hi, qdot, None, None)
+            return qdot
+        problem, status, iterations = self._qp.solve(H, g, None, None, None, None, None, lo, hi)
+        if not _solved(status):
+            raise self._fail(t, status, iterations)
+        self._record.append((1, iterations, _active(problem), (time.perf_counter() - start) * 1e6))
+        self.last = problem
+        return np.clip(problem.x, lo, hi)  # feasible to ProxQP's tolerance: exactly inside
