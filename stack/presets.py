@@ -1,4 +1,5 @@
-"""The report's experiments E1–E12 as scenarios (``--preset report-eN``).
+"""The report's experiments E1–E12 as scenarios (``--preset report-eN``), and the limits
+presets of the QP laws (``--preset limits-…``).
 
 Each uses the report's arm, gravity, initial state, gains, dt, duration, the ``report``
 integrator and no torque limit, so each reproduces the report's own method to rounding error.
@@ -71,6 +72,22 @@ PRESETS: dict[str, dict] = {
     ),
 }
 
+# Limits as constraints (qp-* laws; --controller operational-space or computed-torque gives the
+# classic law on the same run): a start 0.3 rad off a 2 rad/s circle, torque and velocity
+# limits scaled down so that the operational-space law saturates while it converges
+_LIMITS = dict(space="task", trajectory="circle", params={"omega": 2.0}, q0_offset=0.3,
+               dt=0.002, duration=10.0, controller="qp-inverse-dynamics")
+PRESETS.update({
+    "limits-ur5-circle": dict(_LIMITS, robot="ur5", limit_scale=0.5),
+    # (Panda's velocity limits off: with them the operational-space law also breaks its
+    # velocity limits by up to 5.5 rad/s, and the comparison would be of two different tasks)
+    "limits-panda-circle": dict(_LIMITS, robot="panda", limit_scale=0.3, velocity_limit="none"),
+    # a joint sine of 2.5 rad about home on joint 4, whose range is [−3.07, −0.07] rad
+    "limits-panda-joint": dict(robot="panda", space="joint", trajectory="sine",
+                               params={"amplitude": [0, 0, 0, 2.5, 0, 0, 0], "omega": 1.0},
+                               dt=0.002, duration=10.0, controller="qp-computed-torque"),
+})
+
 PRESET_HELP = {
     "report-e1": "kinematic open loop on the unit arm: the 0.1 rad offset stays",
     "report-e2": "kinematic P, λ = 4: the offset shrinks by (1 − λ dt) = 0.6 per step",
@@ -84,6 +101,12 @@ PRESET_HELP = {
     "report-e10": "task-space computed torque, Kp = Kd = 4, g = 0: converges to the circle",
     "report-e11": "task PD + gravity compensation, Kp = Kd = 4: a tracking lag remains",
     "report-e12": "task PID + gravity, Kp = 16, Kd = 8, Ki = 0.5: smaller lag, integral winds up",
+    "limits-ur5-circle": "UR5, limits × 0.5, 0.3 rad off a 2 rad/s circle: QP inverse dynamics "
+                         "(operational space saturates)",
+    "limits-panda-circle": "Panda, effort limits × 0.3, 0.3 rad off a 2 rad/s circle: QP "
+                           "inverse dynamics (operational space saturates)",
+    "limits-panda-joint": "Panda joint 4 asked 2.5 rad about home, past both of its position "
+                          "limits: QP computed torque stops it at them",
 }
 
 

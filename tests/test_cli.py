@@ -90,7 +90,7 @@ def test_joint_space_run(tmp_path):
     assert not list(tmp_path.glob("*.png"))  # --no-plot
 
 
-@pytest.mark.parametrize("name", sorted(PRESETS))
+@pytest.mark.parametrize("name", sorted(n for n in PRESETS if n.startswith("report-")))
 def test_every_preset_runs_end_to_end(tmp_path, name):
     assert main(["--preset", name, "--out", str(tmp_path), "--no-plot", "--quiet"]) == 0
     summary = json.loads((tmp_path / "summary.json").read_text())

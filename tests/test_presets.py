@@ -12,10 +12,13 @@ from stack.sim import Plant, simulate, time_grid
 from stack.task_space import TaskSpace
 
 
+REPORT = [name for name in PRESETS if name.startswith("report-")]
+
+
 @pytest.fixture(scope="module")
 def runs():
-    """Every preset run once: name → (log, setup)."""
-    return {name: run(preset(name)) for name in PRESETS}
+    """Every report preset run once: name → (log, setup)."""
+    return {name: run(preset(name)) for name in REPORT}
 
 
 def joint_error(log):
@@ -27,7 +30,7 @@ def task_norm(log):
 
 
 def test_every_experiment_is_a_preset(runs):
-    assert sorted(PRESETS) == sorted(f"report-e{i}" for i in range(1, 13))
+    assert sorted(REPORT) == sorted(f"report-e{i}" for i in range(1, 13))
     for name, (log, setup) in runs.items():
         assert not log.diverged, name
         assert setup.settings["preset"] == name

@@ -244,7 +244,8 @@ def listing(args) -> str | None:
                      "stack.controllers.Controller), or package.module:Class")
         return "\n".join(lines)
     if args.list_presets:
-        return "\n".join(f"{name:11s} {PRESET_HELP[name]}" for name in PRESETS)
+        width = max(map(len, PRESETS))
+        return "\n".join(f"{name:{width}s} {PRESET_HELP[name]}" for name in PRESETS)
     if args.list_trajectories:
         lines = []
         for name, spec in TRAJECTORIES.items():
