@@ -126,6 +126,33 @@ def _damping(J: np.ndarray) -> float:
     return 0.0 if w[0] >= threshold else (1.0 - (max(w[0], 0.0) / threshold) ** 2) * threshold
 
 
+def polish_box(H: np.ndarray, g: np.ndarray, lo: np.ndarray, hi: np.ndarray, x: np.ndarray,
+               z: np.ndarray) -> tuple[np.ndarray, np.ndarray] | None:
+    """The exact minimiser of ½ xᵀHx + gᵀx on lo ≤ x ≤ hi, given ProxQP's solution ``x`` and
+    box multipliers ``z``: its active set (entries on or beyond a bound, or with a multiplier)
+    fixed, the rest from H_ff x_f = −g_f − H_fa x_a.
+    Returns (x, box multipliers z) when that point is feasible and its multipliers have the
+    right signs (z > 0 at an upper, < 0 at a lower bound), else None (keep ProxQP's).
+
+    ProxQP stops on KKT residuals of EPS_ABS; where the cost's curvature is only the damping
+    (self-motion, λ = 1e-6) that leaves x up to EPS_ABS/λ ≈ 1e-4 from the minimiser, which
+    a warm start then carries along a run."""
+    tol = 1e-9 * max(1.0, float(np.max(np.abs(x))))
+    upper = (x >= hi - tol) | (z > ACTIVE_TOL)
+    lower = ((x <= lo + tol) | (z < -ACTIVE_TOL)) & ~upper
+    fixed = upper | lower
+    out = np.where(upper, hi, np.where(lower, lo, x))
+    free = ~fixed
+    if free.any():
+        rhs = -g[free] - H[np.ix_(free, fixed)] @ out[fixed]
+        out[free] = np.linalg.solve(H[np.ix_(free, free)], rhs)
+    z = -(H @ out + g)  # stationarity: H x + g + z = 0
+    z[free] = 0.0
+    ok = (np.all(out[free] >= lo[free] - tol) and np.all(out[free] <= hi[free] + tol)
+          and np.all(z[upper & ~lower] >= -tol) and np.all(z[lower & ~upper] <= tol))
+    return (out, z) if ok else None
+
+
 def _solved(status: str) -> bool:
     return status == "PROXQP_SOLVED"
 
@@ -146,6 +173,7 @@ class QPLaw(Controller):
         self.kept = self.limits.tightened(MARGIN)  # what the constraints keep
         self._record: list[tuple[int, int, int, float]] = []
         self.last: Problem | None = None
+        self.solved: list[Problem] = []  # the QPs ProxQP solved at the last step (bench)
 
     def reset(self, dt: float) -> None:
         super().reset(dt)
@@ -210,6 +238,7 @@ class _AccelerationQP(QPLaw):
         if (a_lo - a).max() <= 0 and (a - a_hi).max() <= 0 and (abs(tau) - tau_max).max() <= 0:
             self._record.append((0, 0, 0, (time.perf_counter() - start) * 1e6))
             self.last = Problem(H, g, None, None, M, l, u, a_lo, a_hi, a, None, None)
+            self.solved = []
             return tau
         problem, status, iterations = self._qp.solve(H, g, None, None, M, l, u, a_lo, a_hi)
         code = 1
@@ -218,13 +247,15 @@ class _AccelerationQP(QPLaw):
             if not _solved(status):
                 raise self._fail(t, status, iterations)
             code = 2
-        elif posture is not None:
+        self.solved = [problem]
+        if code == 1 and posture is not None:
             J, a_posture = posture
             second, status2, more = self._second.solve(
                 self._eye, -a_posture, J, J @ problem.x, M, l, u, a_lo, a_hi)
             iterations += more
             if _solved(status2):
                 problem = second
+                self.solved.append(second)
         self._record.append((code, iterations, _active(problem),
                              (time.perf_counter() - start) * 1e6))
         a = problem.x[: self.robot.nv]
@@ -351,10 +382,15 @@ class QPResolvedRate(QPLaw):
         if (lo - qdot).max() <= 0 and (qdot - hi).max() <= 0:
             self._record.append((0, 0, 0, (time.perf_counter() - start) * 1e6))
             self.last = Problem(H, g, None, None, None, None, None, lo, hi, qdot, None, None)
+            self.solved = []
             return qdot
         problem, status, iterations = self._qp.solve(H, g, None, None, None, None, None, lo, hi)
+        self.solved = [problem]
         if not _solved(status):
             raise self._fail(t, status, iterations)
+        polished = polish_box(H, g, lo, hi, problem.x, problem.z)
+        if polished is not None:
+            problem = problem._replace(x=polished[0], z=polished[1])
         self._record.append((1, iterations, _active(problem), (time.perf_counter() - start) * 1e6))
         self.last = problem
         return np.clip(problem.x, lo, hi)  # feasible to ProxQP's tolerance: exactly inside
