@@ -12,12 +12,19 @@ import os
 import platform
 import time
 import tracemalloc
-from collections.abc import Callable
 
 import numpy as np
 import pinocchio as pin
 
+from stack._timing import best_time, best_times  # noqa: F401 (best_time: the bench API)
 from stack.batch import BatchPlant, make_batch_controller, simulate_batch
+from stack.bench_qp import (
+    format_pink,
+    format_qp,
+    preset_runs,
+    qp_latency,
+    resolved_rate_vs_pink,
+)
 from stack.controllers.registry import LAWS, make_controller
 from stack.presets import preset
 from stack.reference import Reference
@@ -25,26 +32,6 @@ from stack.robot import load_robot
 from stack.scenario import Scenario, build
 from stack.sim import simulate
 from stack.task_space import LWA, TaskSpace
-
-
-def best_time(f: Callable[[], object], number: int, repeats: int = 5) -> float:
-    """Best per-call time [µs] of ``f`` over ``repeats`` batches of ``number`` calls."""
-    return best_times([f], number, repeats)[0]
-
-
-def best_times(fs: list[Callable[[], object]], number: int, repeats: int = 5) -> list[float]:
-    """Best per-call time [µs] of each of ``fs``, their batches interleaved so that a slow
-    spell of the machine falls on all of them alike."""
-    for f in fs:
-        f()
-    best = [np.inf] * len(fs)
-    for _ in range(repeats):
-        for i, f in enumerate(fs):
-            start = time.perf_counter()
-            for _ in range(number):
-                f()
-            best[i] = min(best[i], (time.perf_counter() - start) / number)
-    return [b * 1e6 for b in best]
 
 
 def _floor_calls(name: str, robot, task: TaskSpace, q, v, ref: Reference):
@@ -350,6 +337,9 @@ def run_all(quick: bool = False) -> dict:
                            duration=0.5 if quick else 2.0),
         "growth_nv": growth_nv(duration=0.5 if quick else 1.0),
         "whole_process": whole_process(repeats=3 if quick else 5),
+        "qp_latency": qp_latency(number=300 if quick else 1000),
+        "qp_presets": preset_runs(repeats=1 if quick else 3),
+        "qp_vs_pink": resolved_rate_vs_pink(number=100 if quick else 300),
     }
 
 
@@ -402,4 +392,8 @@ def format_tables(results: dict) -> str:
     for r in results["growth_nv"]:
         lines.append(f"{r['arm']:9s} nv {r['nv']}  floor {r['floor_us']:7.2f} ours "
                      f"{r['ours_us']:7.2f} ratio {r['ratio']:5.2f}")
+    if results.get("qp_latency"):
+        lines += format_qp(results["qp_latency"], results.get("qp_presets", []))
+    if "qp_vs_pink" in results:
+        lines += format_pink(results["qp_vs_pink"])
     return "\n".join(lines)

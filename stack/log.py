@@ -11,7 +11,10 @@ commanded joint velocity.
 ``summary.json``: ``metrics`` → ``joint`` (and ``task`` where a task space is used), each with
 ``rms``, ``max``, ``final``, ``steady_state`` (norms of the error vector [rad] or [m]), and
 ``metrics.settling_time`` [s], ``metrics.effort`` [N²·m²·s], ``metrics.saturated_time`` [s],
-``metrics.diverged``; ``settings``; ``divergence`` (time and cause, or null); ``interrupted``
+``metrics.diverged``, ``metrics.limits`` (``position``, ``velocity``, ``torque`` → ``time_beyond``
+[s] and ``max_excess`` [rad, rad/s, N·m]: the plant's state and the commanded torque against
+the run's :class:`~stack.limits.JointLimits`); ``solver`` (a QP law's record, or null);
+``settings``; ``divergence`` (time and cause, or null); ``interrupted``
 (true for a run stopped by SIGINT or SIGTERM, whose log holds the steps done) and
 ``interruption`` (``time`` reached, ``duration`` asked [s], ``signal``; or null); ``steps``;
 ``version``.

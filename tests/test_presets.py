@@ -11,7 +11,6 @@ from stack.scenario import run
 from stack.sim import Plant, simulate, time_grid
 from stack.task_space import TaskSpace
 
-
 REPORT = [name for name in PRESETS if name.startswith("report-")]
 
 

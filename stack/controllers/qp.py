@@ -48,7 +48,7 @@ from stack.errors import ControlFailed
 from stack.limits import JointLimits, acceleration_bounds
 from stack.reference import Reference
 from stack.robot import Robot
-from stack.task_space import RCOND, TaskSpace, damped_pinv
+from stack.task_space import RCOND, TaskSpace
 
 EPS_ABS = 1e-10  # ProxQP's absolute tolerance on the KKT residuals
 REGULARISATION = 1e-12  # ε, relative to the trace of JᵀJ [-]
@@ -117,11 +117,11 @@ class DenseQP:
         return problem, r.info.status.name, int(r.info.iter)
 
 
-def _damping(J: np.ndarray) -> float:
-    """μ added to JᵀJ near a singular configuration, as :func:`~stack.task_space.
-    damped_inverse_spd` damps J Jᵀ: 0 while its smallest eigenvalue w is above RCOND·w_max,
-    (1 − (w/threshold)²)·threshold below (bounded accelerations at the singularity)."""
-    w = np.linalg.eigvalsh(J @ J.T)
+def _damping(JJt: np.ndarray) -> float:
+    """μ added near a singular configuration, as :func:`~stack.task_space.damped_inverse_spd`
+    damps J Jᵀ (given): 0 while its smallest eigenvalue w is above RCOND·w_max, else
+    (1 − (w/threshold)²)·threshold (bounded accelerations at the singularity)."""
+    w = np.linalg.eigvalsh(JJt)
     threshold = RCOND * max(w[-1], np.finfo(float).tiny)
     return 0.0 if w[0] >= threshold else (1.0 - (max(w[0], 0.0) / threshold) ** 2) * threshold
 
@@ -326,19 +326,23 @@ class QPInverseDynamics(_AccelerationQP):
         J = st.J
         a_x = ref.ddx + self._kd(ref.dx - st.dx) + self._kp(self.task.error(ref.x, st.x)) - st.dJ_v
         H = J.T @ J
+        JJt = J @ J.T
+        mu = _damping(JJt)
         M = mass_matrix(model, data, q)
         n = pin.nonLinearEffects(model, data, q, v)
         if not self.redundant:
-            H.flat[:: self.robot.nv + 1] += max(REGULARISATION * H.trace(), _damping(J))
+            H.flat[:: self.robot.nv + 1] += max(REGULARISATION * H.trace(), mu)
             return self._torque(t, q, v, H, -(J.T @ a_x), M, n)
         # the first level regularised towards the posture (not towards a = 0), so that where
         # it is all there is (a relaxed step) the self-motion is the posture's, not arbitrary
         a_posture = self._kp_n * pin.difference(model, q, self.q_home) - self._kd_n * v
-        eps = max(POSTURE_REGULARISATION * H.trace(), _damping(J))
+        eps = max(POSTURE_REGULARISATION * H.trace(), mu)
         H.flat[:: self.robot.nv + 1] += eps
         g = -(J.T @ a_x) - eps * a_posture
-        # the two levels without constraints: the task exactly, the posture in its null space
-        a = a_posture + damped_pinv(J) @ (a_x - J @ a_posture)
+        # the two levels without constraints: the task exactly (J⁺ = Jᵀ(J Jᵀ + μ I)⁻¹, μ = 0
+        # away from singularities), the posture in its null space
+        JJt.flat[:: len(JJt) + 1] += mu
+        a = a_posture + J.T @ np.linalg.solve(JJt, a_x - J @ a_posture)
         return self._torque(t, q, v, H, g, M, n, a=a, posture=(J, a_posture))
 
 
