@@ -113,6 +113,12 @@ class DenseQP:
             self.ready = True
         self.qp.solve()
         r = self.qp.results
+        if r.info.status.name != "PROXQP_SOLVED":
+            # a warm start from a distant solution, or the first problem's preconditioner,
+            # can fail where a cold start succeeds: once more from scratch
+            self.qp.init(H, g, A, b, C, l, u, lb, ub)
+            self.qp.solve(np.zeros(len(g)), None, None)
+            r = self.qp.results
         problem = Problem(H, g, A, b, C, l, u, lb, ub, r.x.copy(), r.y.copy(), r.z.copy())
         return problem, r.info.status.name, int(r.info.iter)
 
