@@ -7,7 +7,10 @@ the next period (:func:`~stack.limits.acceleration_bounds`, after Del Prete, RA-
 - ``qp-inverse-dynamics`` (task space), decision variable a [rad/s²]:
       min ½‖J a − (ẍ_d + Kd ė + Kp e − J̇ v)‖² + ½ ε ‖a‖²
       s.t. τ_min ≤ M a + n ≤ τ_max,   a_lo ≤ a ≤ a_hi,         τ = M a + n
-  On a redundant arm a strict two-level hierarchy: the solution a₁ above, then
+  with ε = max(1e-12 tr(JᵀJ), μ), μ the damping of a near-singular J (0 away from it). On a
+  redundant arm a strict two-level hierarchy: the solution a₁ above (its regularisation
+  ε ‖a − a_posture‖², ε = max(1e-6 tr(JᵀJ), μ), so that a relaxed step's self-motion is the
+  posture's), then
       min ½‖a − a_posture‖²  s.t. J a = J a₁ and the same constraints,
   a_posture = Kp_n (q_home − q) − Kd_n v (a second QP where a constraint binds; without one
   the closed form a = a_posture + J⁺(ẍ* − J a_posture)). A weighted posture (one QP) was
