@@ -205,21 +205,29 @@ def plot_task_errors(log: RunLog, path: Path, metrics: dict) -> Path:
     return _save(fig, path)
 
 
-def plot_run(log: RunLog, directory: str | Path) -> list[Path]:
-    """Every plot that applies to ``log``, as PNG files in ``directory``."""
+def plot_jobs(log: RunLog, directory: str | Path) -> list:
+    """The plots that apply to ``log``, each a callable that draws one PNG file in
+    ``directory`` and returns its path (:func:`plot_run` calls them all; the plotting child
+    of the command line shares them between two processes)."""
     directory = Path(directory)
     metrics = log.metrics()
-    # a title at a fixed height: matplotlib's automatic one measures every tick label first
-    with rc_context(RC):
-        paths = [
-            plot_joints(log, directory / JOINTS, metrics),
-            plot_joint_errors(log, directory / JOINT_ERRORS, metrics),
-        ]
-        if log.tau is not None:
-            paths.append(plot_torques(log, directory / TORQUES, metrics))
-        if log.x is not None:
-            paths += [
-                plot_task_path(log, directory / TASK_PATH, metrics),
-                plot_task_errors(log, directory / TASK_ERRORS, metrics),
-            ]
-    return paths
+    jobs = [(plot_joints, JOINTS), (plot_joint_errors, JOINT_ERRORS)]
+    if log.tau is not None:
+        jobs.append((plot_torques, TORQUES))
+    if log.x is not None:
+        jobs += [(plot_task_path, TASK_PATH), (plot_task_errors, TASK_ERRORS)]
+
+    def job(plot, name):
+        def draw() -> Path:
+            # a title at a fixed height: matplotlib's automatic one measures every tick
+            # label first
+            with rc_context(RC):
+                return plot(log, directory / name, metrics)
+        return draw
+
+    return [job(plot, name) for plot, name in jobs]
+
+
+def plot_run(log: RunLog, directory: str | Path) -> list[Path]:
+    """Every plot that applies to ``log``, as PNG files in ``directory``."""
+    return [draw() for draw in plot_jobs(log, directory)]

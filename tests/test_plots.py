@@ -60,6 +60,8 @@ def test_every_plot_is_written_in_and_out_of_process(task_log, tmp_path):
     assert [p.name for p in paths] == names
     for p in paths:
         assert p.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n" and p.stat().st_size > 10_000
+        # drawn by the child or by its second process (every other plot): the same image
+        assert p.read_bytes() == (tmp_path / p.name).read_bytes(), p.name
     assert child.pid is None  # waited for: no zombie left
 
 

@@ -7,8 +7,10 @@ finished log through a pipe, waits for it to write the PNG files and returns the
 raises the OSError it met. Where there is no ``fork`` (or one child cannot be made), the
 plots are drawn in this process instead, with the same result.
 
-The child ends with ``os._exit`` (no exit handlers of the parent run in it) as soon as its
-job is done, when the parent closes the pipe without sending a log, or when the parent dies.
+The child draws every other plot in a second process it forks once matplotlib is imported
+(:func:`_draw_shared`), so that two cores draw at once. Each ends with ``os._exit`` (no exit
+handlers of the parent run in it) as soon as its job is done, when the parent closes the pipe
+without sending a log, or when the parent dies.
 """
 
 from __future__ import annotations
@@ -25,7 +27,7 @@ def _child(jobs: int, results: int) -> None:  # pragma: no cover - runs in the f
     status = 1
     gc.disable()  # a short life that makes many objects: collecting them only costs time
     try:
-        from stack.plots import plot_run  # the import this child exists to do early
+        from stack.plots import plot_jobs  # the import this child exists to do early
 
         with os.fdopen(jobs, "rb") as pipe:
             job = pipe.read()
@@ -34,8 +36,7 @@ def _child(jobs: int, results: int) -> None:  # pragma: no cover - runs in the f
             return
         log, directory = pickle.loads(job)
         try:
-            paths = plot_run(log, directory)
-            answer = ("ok", [str(p) for p in paths])
+            answer = ("ok", _draw_shared(plot_jobs(log, directory)))
         except OSError as exc:
             answer = ("oserror", (exc.errno, exc.strerror, exc.filename))
         with os.fdopen(results, "wb") as pipe:
@@ -45,6 +46,49 @@ def _child(jobs: int, results: int) -> None:  # pragma: no cover - runs in the f
         status = 1
     finally:
         os._exit(status)
+
+
+def _draw_shared(jobs: list) -> list[str]:  # pragma: no cover - runs in the forked child
+    """Draw the plots, every other one in a second process forked from this one (matplotlib
+    imported already, so it costs no import): two cores draw at once. The paths come back in
+    the jobs' order; an OSError in either process is raised here."""
+    if len(jobs) < 2:
+        return [str(draw()) for draw in jobs]
+    read, write = os.pipe()
+    try:
+        pid = os.fork()
+    except OSError:
+        os.close(read)
+        os.close(write)
+        return [str(draw()) for draw in jobs]
+    if pid == 0:  # the second process
+        os.close(read)
+        status = 1
+        try:
+            try:
+                answer = ("ok", [str(draw()) for draw in jobs[1::2]])
+            except OSError as exc:
+                answer = ("oserror", (exc.errno, exc.strerror, exc.filename))
+            with os.fdopen(write, "wb") as pipe:
+                pipe.write(pickle.dumps(answer))
+            status = 0
+        finally:
+            os._exit(status)
+    os.close(write)
+    try:
+        mine = [str(draw()) for draw in jobs[0::2]]
+    finally:
+        with os.fdopen(read, "rb") as pipe:
+            data = pipe.read()
+        os.waitpid(pid, 0)
+    if not data:
+        raise OSError(0, "the second plotting process failed")
+    kind, value = pickle.loads(data)
+    if kind == "oserror":
+        raise OSError(*value)
+    paths = [""] * len(jobs)
+    paths[0::2], paths[1::2] = mine, value
+    return paths
 
 
 class PlotChild:
