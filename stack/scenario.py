@@ -64,7 +64,8 @@ class Scenario:
     dt: float = 0.01
     integrator: str = "rk4"
     gravity: bool = True
-    friction: tuple = (0.0, 0.0)  # viscous b [N·m·s/rad], Coulomb c [N·m]
+    friction: object = (0.0, 0.0)  # viscous b [N·m·s/rad], Coulomb c [N·m]; or "urdf"
+    compensate_friction: bool = False  # torque laws add the plant's friction model
     torque_limit: object = "urdf"  # "urdf", "none" or numbers [N·m]
     velocity_limit: object = "urdf"  # "urdf", "none" or numbers [rad/s]
     limit_scale: float = 1.0  # multiplies the URDF's effort and velocity limits [-]
@@ -158,7 +159,7 @@ def build(scenario: Scenario) -> Setup:
         options["anti_windup"] = s.anti_windup
     plant = Plant(
         robot,
-        friction=Friction.make(robot.nv, *s.friction),
+        friction=Friction.of(robot, s.friction),
         torque_limit=s.torque_limit,
         mismatch=Mismatch(s.mass_scale, s.payload),
         position_limits=s.position_limits,
@@ -188,6 +189,13 @@ def build(scenario: Scenario) -> Setup:
     q0 = q0 + (offset[0] if offset.shape == (1,) else as_vector("q0_offset", offset, robot.nq))
     v0 = _initial(s.v0, reference.v[0], np.zeros(robot.nv), robot.nv, "v0")
     _require_inside(robot, plant.limits, q0)
+    if s.compensate_friction:
+        if cls.command != "torque":
+            raise InvalidArgument(
+                f"--compensate-friction adds a torque; controller {controller_name!r} commands "
+                "joint velocities: pick a torque law"
+            )
+        controller.friction_compensation = plant.friction
     if cls.command == "torque":  # the plant needs M(q) invertible (forward dynamics)
         require_dynamics(robot, q0)
     settings = {
@@ -209,7 +217,9 @@ def build(scenario: Scenario) -> Setup:
         "trajectory_params": dict(s.params),
         "gravity": s.gravity,
         "duration": s.duration,
-        "friction": {"b": list(plant.friction.b), "c": list(plant.friction.c)},
+        "friction": {"b": list(plant.friction.b), "c": list(plant.friction.c),
+                     "source": "urdf" if s.friction == "urdf" else "given",
+                     "compensated": s.compensate_friction},
         "torque_limit": None if plant.torque_limit is None else plant.torque_limit.tolist(),
         "velocity_limit": plant.limits.v_max.tolist(),
         "limit_scale": s.limit_scale,
@@ -249,7 +259,8 @@ def simulate_setup(setup: Setup, progress=None) -> RunLog:
 def _refuse_plant_options(s: Scenario, controller: str) -> None:
     """A kinematic law drives the joint velocities directly: plant options would be ignored."""
     given = []
-    if any(np.any(np.asarray(f, dtype=float) != 0) for f in s.friction):
+    if s.friction == "urdf" or any(np.any(np.asarray(f, dtype=float) != 0)
+                                   for f in s.friction):
         given.append("friction")
     if np.any(np.asarray(s.mass_scale, dtype=float) != 1.0) or s.payload != 0.0:
         given.append("mismatch")

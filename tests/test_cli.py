@@ -139,7 +139,8 @@ def test_per_axis_gains_and_friction_and_mismatch(tmp_path):
     assert code == 0
     s = json.loads((tmp_path / "summary.json").read_text())["settings"]
     assert s["gains"] == {"kp": [4.0, 9.0], "kd": [4.0, 6.0]}
-    assert s["friction"] == {"b": [0.5, 0.5], "c": [0.0, 0.0]}
+    assert s["friction"] == {"b": [0.5, 0.5], "c": [0.0, 0.0], "source": "given",
+                             "compensated": False}
     assert s["mismatch"] == {"mass_scale": 1.2, "payload": 0.5}
 
 

@@ -172,9 +172,14 @@ def add_run_arguments(p: argparse.ArgumentParser) -> dict:
     )
     sim.add_argument(
         "--friction",
-        nargs=2,
-        metavar=("B", "C"),
-        help="plant friction unknown to the controller: viscous B [N·m·s/rad] and Coulomb C [N·m], scalars or comma lists",
+        nargs="+",
+        metavar="B C",
+        help="plant friction: viscous B [N·m·s/rad] and Coulomb C [N·m], scalars or comma lists; or 'urdf': the URDF's <dynamics damping friction> (default none)",
+    )
+    sim.add_argument(
+        "--compensate-friction",
+        action="store_true",
+        help="torque laws add the plant's friction model to their command: B v + C tanh(v / 0.01 rad/s) (unknown to them otherwise)",
     )
     sim.add_argument(
         "--torque-limit",
@@ -306,7 +311,17 @@ def scenario_from_args(args) -> Scenario:
             if name == "q0":
                 changes["q0_offset"] = 0.0
     if args.friction:
-        changes["friction"] = tuple(parse_numbers(x) for x in args.friction)
+        if args.friction == ["urdf"]:
+            changes["friction"] = "urdf"
+        elif len(args.friction) == 2:
+            changes["friction"] = tuple(parse_numbers(x) for x in args.friction)
+        else:
+            raise InvalidArgument(
+                f"--friction takes two values B C (viscous [N·m·s/rad], Coulomb [N·m]) or "
+                f"'urdf'; got {' '.join(args.friction)!r}"
+            )
+    if args.compensate_friction:
+        changes["compensate_friction"] = True
     if args.torque_limit is not None:
         text = args.torque_limit.strip()
         try:

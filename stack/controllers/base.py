@@ -103,6 +103,8 @@ class Controller(ABC):
         self._dt = 0.0
         self._gain_matrices: dict[str, np.ndarray] = {}
         self.kernel = None  # a compiled kernel of this law, or None: compute runs in Python
+        # a Friction whose model_torque(v) step adds to the command (--compensate-friction)
+        self.friction_compensation = None
 
     # ------------------------------------------------------------------ the law
     @abstractmethod
@@ -112,9 +114,20 @@ class Controller(ABC):
     @property
     def step(self) -> Callable[[float, np.ndarray, np.ndarray, Reference], np.ndarray]:
         """``compute`` on the chosen backend: the kernel's when there is one, else the Python
-        body. Take it once per run and call it at every step (the simulator does)."""
+        body, plus ``friction_compensation.model_torque(v)`` where that is set
+        (``--compensate-friction``). Take it once per run and call it at every step (the
+        simulator does)."""
         kernel = self.kernel
-        return self.compute if kernel is None else kernel.compute
+        body = self.compute if kernel is None else kernel.compute
+        friction = getattr(self, "friction_compensation", None)
+        if friction is None:
+            return body
+        model_torque = friction.model_torque
+
+        def compensated(t, q, v, ref):
+            return body(t, q, v, ref) + model_torque(v)
+
+        return compensated
 
     @property
     def backend(self) -> str:

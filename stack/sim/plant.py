@@ -1,10 +1,12 @@
 """The simulated arm: forward dynamics by ABA on a possibly perturbed copy of the robot.
 
-Friction (plant only: no controller models it)
-    τ_f = b ⊙ v + c ⊙ sign(v), b [N·m·s/rad], c [N·m], per joint. At v = 0 the Coulomb term is
-    zero (sign(0) = 0): there is no stiction model, so a joint at rest under a torque below c
-    starts to move, and with explicit integration the Coulomb term can chatter around v = 0
-    with an amplitude of about c·dt/M per step.
+Friction (unknown to the controller unless ``--compensate-friction``)
+    τ_f = b ⊙ v + c ⊙ sign(v), b [N·m·s/rad], c [N·m], per joint: given, or the URDF's
+    ``<dynamics damping="b" friction="c"/>`` (:meth:`Friction.of` with ``"urdf"``). A
+    compensating law adds b v + c tanh(v / SMOOTHING) (:meth:`Friction.model_torque`). At
+    v = 0 the plant's Coulomb term is zero (sign(0) = 0): there is no stiction model, so a
+    joint at rest under a torque below c starts to move, and with explicit integration the
+    Coulomb term can chatter around v = 0 with an amplitude of about c·dt/M per step.
 
 Torque saturation
     The applied torque is the command clipped to ±limit: the URDF's effort limits (``"urdf"``,
@@ -35,6 +37,8 @@ from stack.errors import InvalidArgument
 from stack.limits import JointLimits, resolve_limit
 from stack.robot import Robot
 
+SMOOTHING = 0.01  # [rad/s]: the compensated Coulomb term is c·tanh(v / SMOOTHING)
+
 
 @dataclass(frozen=True)
 class Friction:
@@ -50,8 +54,23 @@ class Friction:
             raise InvalidArgument(f"friction must be non-negative, got b = {b}, c = {c}")
         return cls(b.copy(), c.copy())
 
+    @classmethod
+    def of(cls, robot: Robot, friction) -> Friction:
+        """``"urdf"``: the URDF's ``<dynamics damping friction>`` (Pinocchio's
+        ``model.damping``, ``model.friction``; 0 where absent); else (b, c) as :meth:`make`."""
+        if isinstance(friction, str):
+            if friction != "urdf":
+                raise InvalidArgument(f"friction {friction!r}: give 'urdf' or two values B C")
+            return cls.make(robot.nv, robot.model.damping.copy(), robot.model.friction.copy())
+        return cls.make(robot.nv, *friction)
+
     def torque(self, v: np.ndarray) -> np.ndarray:
         return self.b * v + self.c * np.sign(v)
+
+    def model_torque(self, v: np.ndarray) -> np.ndarray:
+        """What a controller compensates: b v + c tanh(v / SMOOTHING), the Coulomb term
+        smoothed near v = 0 (a sign would chatter at rest)."""
+        return self.b * v + self.c * np.tanh(v / SMOOTHING)
 
     @property
     def active(self) -> bool:
