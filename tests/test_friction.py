@@ -90,3 +90,21 @@ def test_friction_flags_on_the_command_line(tmp_path, capsys):
                  str(tmp_path / "c")]) == 2
     err = capsys.readouterr().err
     assert "--compensate-friction adds a torque" in err and "\n" == err[-1] and err.count("\n") == 1
+
+
+def test_a_sweep_takes_urdf_friction_but_not_beside_a_friction_grid(tmp_path, capsys):
+    from stack.cli.sweep import main as sweep
+
+    urdf = with_dynamics(tmp_path, 0.5, 0.3)
+    base = ["--robot", urdf, "--space", "joint", "--duration", "1", "--no-plot", "--quiet",
+            "--friction", "urdf"]
+    assert sweep([*base, "--grid", "kp=1:4:2", "--grid", "friction_b=0:1:2", "--out",
+                  str(tmp_path / "a")]) == 2
+    assert "a friction_b or friction_c grid sets the plant's friction: drop --friction urdf" \
+        in capsys.readouterr().err
+    assert not (tmp_path / "a").exists()
+    assert sweep([*base, "--compensate-friction", "--grid", "kp=1:4:2", "--out",
+                  str(tmp_path / "b")]) == 0
+    spec = json.loads((tmp_path / "b" / "sweep.json").read_text())
+    assert spec["identity"]["scenario"]["friction"] == "urdf"
+    assert spec["identity"]["scenario"]["compensate_friction"] is True

@@ -15,7 +15,7 @@ from stack.interrupts import deferred
 from stack.scenario import DEFAULT_CONTROLLER, Scenario, build
 from stack.sweep import stability
 from stack.sweep.execute import Progress, Task, execute
-from stack.sweep.grid import GAINS, SweepSpec
+from stack.sweep.grid import GAINS, SweepSpec, apply_point
 from stack.sweep.results import ResultStore, check_or_write_spec, columns, write_spec
 
 
@@ -53,6 +53,9 @@ def validate(base: Scenario, spec: SweepSpec):
             raise InvalidArgument(
                 f"cannot sweep {', '.join(missing)}: controller {name!r} takes {takes}"
             )
+    swept_friction = [p for p in spec.parameters if p in ("friction_b", "friction_c")]
+    if swept_friction and isinstance(base.friction, str):
+        apply_point(base, dict.fromkeys(swept_friction, 0.0), 0)  # raises, naming the way out
     return build(base)
 
 

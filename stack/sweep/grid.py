@@ -212,7 +212,13 @@ class SweepSpec:
 def apply_point(base: Scenario, values: dict, seed: int) -> Scenario:
     """``base`` with a point's swept values (and its seed) applied."""
     changes: dict = {"seed": seed}
-    b, c = base.friction
+    sets_friction = "friction_b" in values or "friction_c" in values
+    if sets_friction and isinstance(base.friction, str):
+        raise InvalidArgument(
+            "a friction_b or friction_c grid sets the plant's friction: drop --friction "
+            f"{base.friction} (or give --friction B C for the half it does not sweep)"
+        )
+    b, c = base.friction if sets_friction else (None, None)
     for name, value in values.items():
         if name in _FIELDS:
             changes[name] = value
@@ -220,6 +226,6 @@ def apply_point(base: Scenario, values: dict, seed: int) -> Scenario:
             b = value
         elif name == "friction_c":
             c = value
-    if "friction_b" in values or "friction_c" in values:
+    if sets_friction:
         changes["friction"] = (b, c)
     return base.replace(**changes)
