@@ -14,6 +14,7 @@ commanded joint velocity.
 ``metrics.diverged``, ``metrics.limits`` (``position``, ``velocity``, ``torque`` → ``time_beyond``
 [s] and ``max_excess`` [rad, rad/s, N·m]: the plant's state and the commanded torque against
 the run's :class:`~stack.limits.JointLimits`); ``solver`` (a QP law's record, or null);
+``adaptation`` (the adaptive law's final estimate, with its error where the plant is known);
 ``settings``; ``divergence`` (time and cause, or null); ``interrupted``
 (true for a run stopped by SIGINT or SIGTERM, whose log holds the steps done) and
 ``interruption`` (``time`` reached, ``duration`` asked [s], ``signal``; or null); ``steps``;
@@ -73,6 +74,7 @@ class RunLog:
     limits: object = None  # the JointLimits the run is measured against (metrics["limits"])
     diagnostics: dict | None = None  # a law's per-step record (a QP's), one entry per step
     diagnostics_summary: dict | None = None
+    diagnostics_name: str = "solver"  # summary.json's key for it: "solver", "adaptation"
     interrupted: dict | None = None  # {"time", "duration"} [s] of a run stopped by a signal
 
     @classmethod
@@ -183,7 +185,8 @@ class RunLog:
             "interrupted": self.interrupted is not None,
             "interruption": self.interrupted,  # {"time" reached, "duration", "signal"} or null
             "steps": int(self.settings.get("steps", len(self.t))),
-            "solver": self.diagnostics_summary,
+            "solver": None,
+            self.diagnostics_name: self.diagnostics_summary,
             "wall_time": self.wall_time,
         }
 

@@ -88,6 +88,13 @@ PRESETS.update({
                                dt=0.002, duration=10.0, controller="qp-computed-torque"),
 })
 
+# an unknown model: the report's E6 on a plant 30 % heavier with a 0.5 kg payload
+# (--controller computed-torque --kp 4 --kd 4 for the classic law on the same plant)
+PRESETS["adaptive-e6"] = dict(
+    _SINE, controller="adaptive-computed-torque", kp=4.0, kd=10.0, q0=[0.0, np.pi / 12],
+    mass_scale=1.3, payload=0.5,
+)
+
 PRESET_HELP = {
     "report-e1": "kinematic open loop on the unit arm: the 0.1 rad offset stays",
     "report-e2": "kinematic P, λ = 4: the offset shrinks by (1 − λ dt) = 0.6 per step",
@@ -107,6 +114,8 @@ PRESET_HELP = {
                            "inverse dynamics (operational space saturates)",
     "limits-panda-joint": "Panda joint 4 asked 2.5 rad about home, past both of its position "
                           "limits: QP computed torque stops it at them",
+    "adaptive-e6": "E6 on a plant 30 % heavier with a 0.5 kg payload: adaptive computed torque "
+                   "(Λ = 4 1/s, K_D = 10 N·m·s/rad) estimates the parameters online",
 }
 
 

@@ -189,6 +189,10 @@ def build(scenario: Scenario) -> Setup:
     q0 = q0 + (offset[0] if offset.shape == (1,) else as_vector("q0_offset", offset, robot.nq))
     v0 = _initial(s.v0, reference.v[0], np.zeros(robot.nv), robot.nv, "v0")
     _require_inside(robot, plant.limits, q0)
+    if hasattr(controller, "true_parameters"):  # an adaptive law: what it should find
+        from stack.controllers.adaptive import parameters_of
+
+        controller.true_parameters = parameters_of(plant.model)
     if s.compensate_friction:
         if cls.command != "torque":
             raise InvalidArgument(

@@ -230,7 +230,7 @@ def test_a_file_without_a_class_and_an_unknown_name_say_what_to_give(capsys):
     assert "names a file but no class: give my_law.py:ClassName" in capsys.readouterr().err
     assert track_main([*RUN, "--controller", "pd-gravty"]) == 2
     err = capsys.readouterr().err
-    assert "unknown controller 'pd-gravty'; valid controllers: backstepping" in err
+    assert "unknown controller 'pd-gravty'; valid controllers: adaptive-computed-torque, " in err
     assert err.rstrip().endswith("or a law of your own: FILE.py:Class")
 
 

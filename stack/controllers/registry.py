@@ -18,6 +18,7 @@ import hashlib
 from dataclasses import dataclass
 
 from stack.controllers import kernels
+from stack.controllers.adaptive import AdaptiveComputedTorque
 from stack.controllers.base import BACKENDS, Controller
 from stack.controllers.cascade import Backstepping
 from stack.controllers.joint import ComputedTorque, FeedForward, PDGravity, PIDGravity
@@ -143,6 +144,8 @@ LAWS: dict[str, LawSpec] = _rows(
         kernel=True,
         flags=(("kp", "k1"), ("kd", "k2")),
     ),
+    LawSpec(AdaptiveComputedTorque, "adaptive computed torque (Slotine–Li): the inertial "
+            "parameters estimated online", flags=(("kp", "lam"),)),
     LawSpec(QPComputedTorque, "joint-space computed torque as a QP under the joint limits (ProxQP)",
             tuned="joint"),
     LawSpec(QPInverseDynamics,

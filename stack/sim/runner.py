@@ -117,6 +117,7 @@ def simulate(
     if diagnostics is not None:  # a law's own per-step record (a QP law's solver state)
         log.diagnostics = diagnostics()
         log.diagnostics_summary = controller.diagnostics_summary()
+        log.diagnostics_name = getattr(controller, "diagnostics_name", "solver")
     if stop is not None:
         reached = float(log.t[-1]) if len(log.t) else 0.0
         log.interrupted = {"time": reached, "duration": float(t[-1])}
