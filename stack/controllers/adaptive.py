@@ -22,9 +22,9 @@ Projection: after each update every body's mass is kept ≥ 0 (a negative mass i
 thing an unprojected estimate reaches on a light link); the inertias themselves are not
 projected onto the physically consistent set.
 
-Λ [1/s] is ``--kp``, K_D [N·m·s/rad] is ``--kd``; Γ (one scalar, the adaptation gain on every
-parameter) is the constructor's ``gamma``. The initial estimate is the controller's (nominal)
-model.
+Λ [1/s] is ``--kp`` (default 10), K_D [N·m·s/rad] is ``--kd`` (default 20 1/s × each joint's
+diagonal of M(q_home)); Γ (one scalar, the adaptation gain on every parameter) is the
+constructor's ``gamma`` (default 1). The initial estimate is the controller's (nominal) model.
 """
 
 from __future__ import annotations
@@ -32,11 +32,15 @@ from __future__ import annotations
 import numpy as np
 import pinocchio as pin
 
+from stack._pin import mass_matrix
 from stack.controllers.base import Controller
 from stack.reference import Reference
 from stack.robot import Robot
 
 GAMMA = 1.0  # adaptation gain Γ (× identity) [parameter units² per (N·m·rad/s·s)]
+# the default K_D: 20 1/s times each joint's diagonal of M at home [N·m·s/rad] (a K_D in
+# torque units that suits a shoulder makes a light wrist unstable at dt = 10 ms)
+KD_PER_INERTIA = 20.0
 
 
 def parameters_of(model: pin.Model) -> np.ndarray:
@@ -53,8 +57,10 @@ class AdaptiveComputedTorque(Controller):
     gain_units = {"lam": "1/s", "kd": "N·m·s/rad"}
     diagnostics_name = "adaptation"  # summary.json's key for diagnostics_summary()
 
-    def __init__(self, robot: Robot, lam=4.0, kd=10.0, gamma=GAMMA):
+    def __init__(self, robot: Robot, lam=10.0, kd=None, gamma=GAMMA):
         super().__init__(robot)
+        if kd is None:  # scaled by each joint's inertia: a light wrist gets a light K_D
+            kd = KD_PER_INERTIA * np.diag(mass_matrix(robot.model, self.data, robot.home))
         self.set_gains(lam=lam, kd=kd)
         self.gamma = float(gamma)
         if not (self.gamma > 0 and np.isfinite(self.gamma)):
