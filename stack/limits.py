@@ -70,10 +70,6 @@ class JointLimits:
                    resolve_limit("torque", torque, urdf_tau, scale, nv, "N·m"),
                    _positive("a_max", a_max, nv))
 
-    @property
-    def has_position(self) -> bool:
-        return bool(np.any(np.isfinite(self.q_min) | np.isfinite(self.q_max)))
-
     def tightened(self, fraction: float) -> JointLimits:
         """The limits with ``fraction`` of each finite position range taken off both ends and
         of each velocity limit: a reserve for what a discrete-time bound cannot see (the
