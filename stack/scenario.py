@@ -26,6 +26,7 @@ from stack.controllers.integral import WithIntegral
 from stack.controllers.plugin import run_users_law
 from stack.controllers.registry import GAIN_FLAGS, LawSpec, law, make_controller, why_no_kernel
 from stack.errors import InvalidArgument
+from stack.limits import JointLimits
 from stack.log import RunLog
 from stack.model_check import require_dynamics
 from stack.reference import sample_reference
@@ -135,7 +136,10 @@ def build(scenario: Scenario) -> Setup:
     traj_space = trajectory_spec(trajectory_name).space
     uses_task = cls.space == "task" or traj_space == "task" or s.space == "task"
     task = TaskSpace(robot, s.task) if uses_task or s.task else None
-    trajectory = build_trajectory(trajectory_name, robot, task, dict(s.params), defaults)
+    limits = JointLimits.of(robot, torque=s.torque_limit, velocity=s.velocity_limit,
+                            scale=s.limit_scale)  # (the plant's, for a reference timed by them)
+    trajectory = build_trajectory(trajectory_name, robot, task, dict(s.params), defaults,
+                                  limits=limits)
     steps = step_count(s.duration, s.dt) + 1  # the memory the run needs, before it is taken
     check_run_fits(steps, robot.nq, robot.nv, task.m if task else 0, s.log_every)
     t = time_grid(s.duration, s.dt)
@@ -219,6 +223,8 @@ def build(scenario: Scenario) -> Setup:
         "anti_windup": s.anti_windup,
         "trajectory": trajectory_name,
         "trajectory_params": dict(s.params),
+        # a timed path's duration, peak ratios to the limits and solver status
+        "trajectory_info": getattr(trajectory, "info", None),
         "gravity": s.gravity,
         "duration": s.duration,
         "friction": {"b": list(plant.friction.b), "c": list(plant.friction.c),

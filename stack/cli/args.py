@@ -59,6 +59,29 @@ def parse_numbers(text: str) -> float | list[float]:
     return values[0] if len(values) == 1 else values
 
 
+def parse_waypoints(text: str) -> list[list[float]]:
+    """'0,1;2,3' → [[0, 1], [2, 3]]; a CSV file's rows likewise (one waypoint a row)."""
+    path = Path(text)
+    try:
+        is_file = ";" not in text and path.is_file()
+    except OSError:  # (a name too long for a file: a list of numbers)
+        is_file = False
+    if is_file:
+        try:
+            rows = [line for line in path.read_text().splitlines() if line.strip()]
+        except (OSError, UnicodeDecodeError) as exc:
+            raise InvalidArgument(f"--waypoints: cannot read {text!r}: {exc}") from None
+    else:
+        rows = [row for row in text.split(";") if row.strip()]
+    out = []
+    for i, row in enumerate(rows, start=1):
+        values = parse_numbers(row)
+        out.append([values] if isinstance(values, float) else values)
+        if not out[-1]:
+            raise InvalidArgument(f"--waypoints: waypoint {i} is empty")
+    return out
+
+
 def parse_param(text: str) -> tuple[str, object]:
     key, sep, value = text.partition("=")
     if not sep or not key:
@@ -134,6 +157,22 @@ def add_run_arguments(p: argparse.ArgumentParser) -> dict:
         metavar="KEY=VALUE",
         action="append",
         help="a trajectory parameter, e.g. radius=0.2 or goal=0.5,1.0 (repeatable)",
+    )
+    ref.add_argument(
+        "--waypoints",
+        metavar="Q1;Q2;…",
+        help="joint waypoints for --trajectory waypoints: comma lists [rad] separated by ';', or a CSV file with one waypoint a row",
+    )
+    ref.add_argument(
+        "--timing",
+        choices=("toppra", "fixed"),
+        help="how --trajectory waypoints is timed: 'toppra' (time-optimal under the velocity and torque limits, default) or 'fixed' (in --param tf=T seconds)",
+    )
+    ref.add_argument(
+        "--torque-margin",
+        type=float,
+        metavar="F",
+        help="fraction of each torque limit toppra leaves for feedback (default 0.1)",
     )
     ref.add_argument(
         "--list-trajectories",
@@ -302,6 +341,11 @@ def scenario_from_args(args) -> Scenario:
             changes[name] = parse_numbers(getattr(args, name))
     if args.param:
         changes["params"] = {**base.params, **dict(parse_param(p) for p in args.param)}
+    waypoint_options = {"points": args.waypoints and parse_waypoints(args.waypoints),
+                        "timing": args.timing, "margin": args.torque_margin}
+    waypoint_options = {k: v for k, v in waypoint_options.items() if v is not None}
+    if waypoint_options:
+        changes["params"] = {**changes.get("params", base.params), **waypoint_options}
     for name in ("q0", "v0"):
         text = getattr(args, name)
         if text is not None:

@@ -28,16 +28,18 @@ from stack.trajectories.joint import Cubic, MinimumJerk, Sine, report_joint_sine
 from stack.trajectories.task import Circle, FixedOrientation, Line, report_circle
 
 __all__ = ["SPACES", "TRAJECTORIES", "TrajectorySpec", "build_trajectory", "trajectory_spec"]
-_SCALARS = ("omega", "tf", "radius")  # parameters that take one number
+_SCALARS = ("omega", "tf", "radius", "margin")  # parameters that take one number
 
 
 class Arm(NamedTuple):
-    """What a builder reads of the arm: the robot, its task space (task references, or None)
-    and its run defaults."""
+    """What a builder reads of the arm: the robot, its task space (task references, or None),
+    its run defaults and the run's joint limits (a reference timed under them; None: the
+    URDF's)."""
 
     robot: Robot
     task: TaskSpace | None
     defaults: ArmDefaults
+    limits: object = None
 
 
 @dataclass(frozen=True)
@@ -69,6 +71,38 @@ def _sine(arm: Arm, p: dict) -> Trajectory:
     amplitude = _per_joint("sine", "amplitude", amplitude, nv)
     offset = _home_angles(robot) if p["offset"] is None else as_vector("offset", p["offset"], nv)
     return Sine(offset, amplitude, np.full(nv, p["omega"]), np.zeros(nv))
+
+
+TIMINGS = ("toppra", "fixed")
+
+
+def _waypoints(arm: Arm, p: dict) -> Trajectory:
+    from stack.limits import JointLimits
+    from stack.trajectories.waypoints import (
+        FixedTimeSpline,
+        ToppraTrajectory,
+        check_waypoints,
+    )
+
+    robot = arm.robot
+    limits = arm.limits if arm.limits is not None else JointLimits.of(robot)
+    if p["points"] is None:
+        raise InvalidArgument("trajectory 'waypoints' needs --waypoints \"q1;q2;…\" (or a CSV "
+                              "file), each waypoint nv joint values [rad]")
+    w = check_waypoints(p["points"], robot.nv, limits.q_min, limits.q_max)
+    if p["timing"] not in TIMINGS:
+        raise InvalidArgument(f"unknown timing {p['timing']!r}; valid timings: "
+                              f"{', '.join(TIMINGS)}")
+    if p["timing"] == "fixed":
+        if p["tf"] is None:
+            raise InvalidArgument("--timing fixed needs the path's duration: --param tf=T [s]")
+        return FixedTimeSpline(w, p["tf"])
+    if p["tf"] is not None:
+        raise InvalidArgument("--timing toppra finds the duration itself: drop --param tf, "
+                              "or give --timing fixed")
+    margin = _scalar("waypoints", "margin", p["margin"])
+    a_max = None if p["amax"] is None else _per_joint("waypoints", "amax", p["amax"], robot.nv)
+    return ToppraTrajectory(robot.model, w, limits.v_max, limits.tau_max, a_max, margin)
 
 
 def _start_goal(arm: Arm, p: dict, name: str) -> tuple[np.ndarray, np.ndarray]:
@@ -146,6 +180,11 @@ TRAJECTORIES: dict[str, TrajectorySpec] = _rows(
                    _cubic),
     TrajectorySpec("min-jerk", "joint", {"start": None, "goal": None, "tf": 8.0},
                    "minimum-jerk from start (default home) to goal [rad] in tf [s]", _min_jerk),
+    TrajectorySpec("waypoints", "joint",
+                   {"points": None, "timing": "toppra", "tf": None, "margin": 0.1, "amax": None},
+                   "a C² spline through --waypoints, timed by toppra under the velocity, "
+                   "torque (held back by --torque-margin) and optional acceleration (amax) "
+                   "limits, or --timing fixed in tf [s]", _waypoints),
     TrajectorySpec("report-cubic", "joint", {},
                    "the report's kinematic reference: cubic from IK(1, 1) to IK(−1, 1.5), 8 s",
                    _report_cubic),
@@ -171,7 +210,7 @@ def trajectory_spec(name: str) -> TrajectorySpec:
 
 
 def build_trajectory(name: str, robot: Robot, task: TaskSpace | None, params: dict,
-                     defaults: ArmDefaults = GENERIC) -> Trajectory:
+                     defaults: ArmDefaults = GENERIC, limits=None) -> Trajectory:
     """Build reference ``name`` for ``robot`` with ``params`` (unknown parameters raise)."""
     spec = trajectory_spec(name)
     unknown = sorted(set(params) - set(spec.params))
@@ -192,7 +231,7 @@ def build_trajectory(name: str, robot: Robot, task: TaskSpace | None, params: di
             if path.dim != 3:  # the report's planar circle: its sampling names the mismatch
                 return path
             return FixedOrientation(path, pin.exp3(task.x(robot.home)[3:]))
-    return spec.build(Arm(robot, task, defaults), p)
+    return spec.build(Arm(robot, task, defaults, limits), p)
 
 
 def _scalar(trajectory: str, key: str, value) -> float:
