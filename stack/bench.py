@@ -25,6 +25,7 @@ from stack.bench_qp import (
     qp_latency,
     resolved_rate_vs_pink,
 )
+from stack.bench_traj import format_traj, retarget_time, toppra_time
 from stack.controllers.registry import LAWS, make_controller
 from stack.presets import preset
 from stack.reference import Reference
@@ -345,6 +346,8 @@ def run_all(quick: bool = False) -> dict:
         "qp_latency": qp_latency(number=300 if quick else 1000),
         "qp_presets": preset_runs(repeats=1 if quick else 3),
         "qp_vs_pink": resolved_rate_vs_pink(number=100 if quick else 300),
+        "toppra": toppra_time(repeats=1 if quick else 3),
+        "retarget": retarget_time(number=300 if quick else 2000),
     }
 
 
@@ -401,4 +404,6 @@ def format_tables(results: dict) -> str:
         lines += format_qp(results["qp_latency"], results.get("qp_presets", []))
     if "qp_vs_pink" in results:
         lines += format_pink(results["qp_vs_pink"])
+    if "toppra" in results or "retarget" in results:
+        lines += format_traj(results.get("toppra", {}), results.get("retarget", {}))
     return "\n".join(lines)

@@ -165,8 +165,8 @@ def add_run_arguments(p: argparse.ArgumentParser) -> dict:
     )
     ref.add_argument(
         "--timing",
-        choices=("toppra", "fixed"),
-        help="how --trajectory waypoints is timed: 'toppra' (time-optimal under the velocity and torque limits, default) or 'fixed' (in --param tf=T seconds)",
+        choices=("toppra", "ruckig", "fixed"),
+        help="how --trajectory waypoints is timed: 'toppra' (time-optimal under the velocity and torque limits, default), 'ruckig' (jerk-limited, each waypoint reached at rest) or 'fixed' (in --param tf=T seconds)",
     )
     ref.add_argument(
         "--torque-margin",

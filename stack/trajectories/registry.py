@@ -73,7 +73,7 @@ def _sine(arm: Arm, p: dict) -> Trajectory:
     return Sine(offset, amplitude, np.full(nv, p["omega"]), np.zeros(nv))
 
 
-TIMINGS = ("toppra", "fixed")
+TIMINGS = ("toppra", "ruckig", "fixed")
 
 
 def _waypoints(arm: Arm, p: dict) -> Trajectory:
@@ -100,6 +100,18 @@ def _waypoints(arm: Arm, p: dict) -> Trajectory:
     if p["tf"] is not None:
         raise InvalidArgument("--timing toppra finds the duration itself: drop --param tf, "
                               "or give --timing fixed")
+    if p["timing"] == "ruckig":
+        from stack.limits import MAX_ACCELERATION
+        from stack.trajectories.online import JERK, RuckigTrajectory
+
+        if not np.all(np.isfinite(limits.v_max)):
+            raise InvalidArgument("--timing ruckig needs finite velocity limits: give "
+                                  "--velocity-limit values [rad/s]")
+        amax = MAX_ACCELERATION if p["amax"] is None else p["amax"]
+        jmax = JERK if p["jmax"] is None else p["jmax"]
+        return RuckigTrajectory(w[0], w[1:], limits.v_max,
+                                _per_joint("waypoints", "amax", amax, robot.nv),
+                                _per_joint("waypoints", "jmax", jmax, robot.nv))
     margin = _scalar("waypoints", "margin", p["margin"])
     a_max = None if p["amax"] is None else _per_joint("waypoints", "amax", p["amax"], robot.nv)
     return ToppraTrajectory(robot.model, w, limits.v_max, limits.tau_max, a_max, margin)
@@ -181,10 +193,13 @@ TRAJECTORIES: dict[str, TrajectorySpec] = _rows(
     TrajectorySpec("min-jerk", "joint", {"start": None, "goal": None, "tf": 8.0},
                    "minimum-jerk from start (default home) to goal [rad] in tf [s]", _min_jerk),
     TrajectorySpec("waypoints", "joint",
-                   {"points": None, "timing": "toppra", "tf": None, "margin": 0.1, "amax": None},
+                   {"points": None, "timing": "toppra", "tf": None, "margin": 0.1, "amax": None,
+                    "jmax": None},
                    "a C² spline through --waypoints, timed by toppra under the velocity, "
                    "torque (held back by --torque-margin) and optional acceleration (amax) "
-                   "limits, or --timing fixed in tf [s]", _waypoints),
+                   "limits; or --timing ruckig: jerk-limited rest-to-rest segments (amax "
+                   "default 10 rad/s², jmax 100 rad/s³); or --timing fixed in tf [s]",
+                   _waypoints),
     TrajectorySpec("report-cubic", "joint", {},
                    "the report's kinematic reference: cubic from IK(1, 1) to IK(−1, 1.5), 8 s",
                    _report_cubic),
