@@ -108,3 +108,31 @@ def test_waypoints_on_the_command_line(tmp_path, capsys):
         assert main([*run_, *extra, "--out", str(tmp_path / "c")]) == 2, extra
         err = capsys.readouterr().err
         assert words in err and err.count("\n") == 1, err
+
+
+def test_task_space_waypoints_are_followed_through_ik_along_the_path(tmp_path, capsys):
+    run_ = ["--space", "task", "--trajectory", "waypoints", "--duration", "4", "--no-plot",
+            "--quiet"]
+    points = "0.5,0.1,0.3;0.45,0.2,0.35;0.55,0.0,0.4;0.5,0.1,0.3"
+    assert main(["--robot", "ur5", *run_, "--waypoints", points, "--out",
+                 str(tmp_path / "a")]) == 0
+    summary = json.loads((tmp_path / "a" / "summary.json").read_text())
+    assert summary["metrics"]["task"]["final"] < 1e-5  # on the last waypoint [m]
+    assert summary["metrics"]["task"]["max"] < 0.02  # started on the path, followed it
+    targets = np.array([[float(x) for x in row.split(",")] for row in points.split(";")])
+    _, setup = run(Scenario(robot="ur5", space="task", trajectory="waypoints", duration=1.0,
+                            params={"points": targets.tolist(), "space": "task"}))
+    joint = setup.trajectory.waypoints  # the IK of each, which the joint path goes through
+    for q, target in zip(joint, targets):
+        assert np.max(np.abs(setup.task.x(q) - target)) < 1e-9
+    for robot, pts, words in (
+        ("ur5", "0.5,0.1,0.3;3,0.2,0.35", "task waypoint 2 [3.0, 0.2, 0.35] m: IK from "
+                                         "waypoint 1 does not reach it"),
+        ("two_link", "0.4,0.5;0.9,0.0", "task waypoint 2 [0.9, 0.0] m"),  # at full reach
+        ("two_link", "0.4,0.5;0.1", "waypoints have rows of [2, 1] values: give at least 2 "
+                                    "waypoints of 2 task coordinates [m] each"),
+    ):
+        assert main(["--robot", robot, *run_, "--waypoints", pts, "--out",
+                     str(tmp_path / "b")]) == 2
+        err = capsys.readouterr().err
+        assert words in err and err.count("\n") == 1, err

@@ -161,7 +161,7 @@ def add_run_arguments(p: argparse.ArgumentParser) -> dict:
     ref.add_argument(
         "--waypoints",
         metavar="Q1;Q2;…",
-        help="joint waypoints for --trajectory waypoints: comma lists [rad] separated by ';', or a CSV file with one waypoint a row",
+        help="waypoints for --trajectory waypoints: comma lists separated by ';', or a CSV file with one waypoint a row; joint values [rad], or with --space task the task's coordinates [m] (mapped by IK along the path)",
     )
     ref.add_argument(
         "--timing",
@@ -343,6 +343,8 @@ def scenario_from_args(args) -> Scenario:
         changes["params"] = {**base.params, **dict(parse_param(p) for p in args.param)}
     waypoint_options = {"points": args.waypoints and parse_waypoints(args.waypoints),
                         "timing": args.timing, "margin": args.torque_margin}
+    if args.waypoints and (args.space or base.space) == "task":
+        waypoint_options["space"] = "task"  # --space task: the waypoints are task coordinates
     waypoint_options = {k: v for k, v in waypoint_options.items() if v is not None}
     if waypoint_options:
         changes["params"] = {**changes.get("params", base.params), **waypoint_options}

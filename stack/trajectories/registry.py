@@ -82,6 +82,7 @@ def _waypoints(arm: Arm, p: dict) -> Trajectory:
         FixedTimeSpline,
         ToppraTrajectory,
         check_waypoints,
+        joint_waypoints,
     )
 
     robot = arm.robot
@@ -89,7 +90,12 @@ def _waypoints(arm: Arm, p: dict) -> Trajectory:
     if p["points"] is None:
         raise InvalidArgument("trajectory 'waypoints' needs --waypoints \"q1;q2;…\" (or a CSV "
                               "file), each waypoint nv joint values [rad]")
-    w = check_waypoints(p["points"], robot.nv, limits.q_min, limits.q_max)
+    if p["space"] not in SPACES:
+        raise InvalidArgument(f"waypoints space {p['space']!r}; valid: {', '.join(SPACES)}")
+    points = p["points"]
+    if p["space"] == "task":  # task coordinates [m]: a joint path by IK along them
+        points = joint_waypoints(arm.task or TaskSpace(robot), points)
+    w = check_waypoints(points, robot.nv, limits.q_min, limits.q_max)
     if p["timing"] not in TIMINGS:
         raise InvalidArgument(f"unknown timing {p['timing']!r}; valid timings: "
                               f"{', '.join(TIMINGS)}")
@@ -194,7 +200,7 @@ TRAJECTORIES: dict[str, TrajectorySpec] = _rows(
                    "minimum-jerk from start (default home) to goal [rad] in tf [s]", _min_jerk),
     TrajectorySpec("waypoints", "joint",
                    {"points": None, "timing": "toppra", "tf": None, "margin": 0.1, "amax": None,
-                    "jmax": None},
+                    "jmax": None, "space": "joint"},
                    "a C² spline through --waypoints, timed by toppra under the velocity, "
                    "torque (held back by --torque-margin) and optional acceleration (amax) "
                    "limits; or --timing ruckig: jerk-limited rest-to-rest segments (amax "

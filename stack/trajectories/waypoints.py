@@ -41,17 +41,23 @@ def chord_parameters(waypoints: np.ndarray) -> np.ndarray:
     return s / s[-1]
 
 
+def _rows(points, width: int, what: str) -> np.ndarray:
+    """``points`` as an (n ≥ 2, width) float array, or InvalidArgument saying what to give."""
+    try:
+        rows = np.asarray(points, dtype=float)
+    except (TypeError, ValueError):  # rows of different lengths
+        lengths = [len(np.atleast_1d(row)) for row in points]
+        raise InvalidArgument(f"waypoints have rows of {lengths} values: give at least 2 "
+                              f"waypoints of {width} {what} each") from None
+    if rows.ndim != 2 or rows.shape[1] != width or len(rows) < 2:
+        raise InvalidArgument(f"waypoints have shape {rows.shape}: give at least 2 waypoints "
+                              f"of {width} {what} each")
+    return rows
+
+
 def check_waypoints(waypoints, nv: int, q_min=None, q_max=None) -> np.ndarray:
     """Waypoints as an (n, nv) array, at least two, finite, inside the position limits."""
-    try:
-        w = np.asarray(waypoints, dtype=float)
-    except (TypeError, ValueError):
-        raise InvalidArgument("waypoints: give rows of numbers, one waypoint a row") from None
-    if w.ndim != 2 or w.shape[1] != nv or len(w) < 2:
-        raise InvalidArgument(
-            f"waypoints have shape {w.shape}: give at least 2 waypoints of {nv} joint values "
-            "[rad] each"
-        )
+    w = _rows(waypoints, nv, "joint values [rad]")
     if not np.all(np.isfinite(w)):
         raise InvalidArgument("waypoints must be finite numbers [rad]")
     if q_min is not None:
@@ -63,6 +69,51 @@ def check_waypoints(waypoints, nv: int, q_min=None, q_max=None) -> np.ndarray:
                 f"[{q_min[j]:.6g}, {q_max[j]:.6g}]"
             )
     return w
+
+
+SINGULAR = 1e-3  # σ_min/σ_max of J below this: the path crosses a singularity [-]
+CROSSING_CHECKS = 20  # configurations checked between two waypoints for a singularity
+
+
+def _conditioning(task, data, q) -> float:
+    J = task.evaluate(task.robot.model, data, q, np.zeros(task.robot.nv)).J
+    sv = np.linalg.svd(J, compute_uv=False)
+    return float(sv[-1] / max(sv[0], np.finfo(float).tiny))
+
+
+def joint_waypoints(task, points) -> np.ndarray:
+    """Task-space waypoints [m] (the task's coordinates, one waypoint a row) as joint ones:
+    IK of each seeded with the previous one's solution (the first with home) and no random
+    restart, so that the joint path follows one branch. Refuses, naming the waypoint, one IK
+    cannot reach from there, or where the path (each waypoint and CROSSING_CHECKS joint
+    configurations between two) comes within SINGULAR of a singularity."""
+    from stack.errors import NotConverged
+    from stack.kinematics import ik_dls
+
+    robot = task.robot
+    x = _rows(points, task.m, "task coordinates [m]")
+    data = robot.model.createData()
+    q, out = robot.home.copy(), []
+    for i, target in enumerate(x):
+        try:
+            q = ik_dls(task, target, q, restarts=0)
+        except NotConverged as exc:
+            raise InvalidArgument(
+                f"task waypoint {i + 1} {np.round(target, 6).tolist()} m: IK from "
+                f"{'home' if i == 0 else f'waypoint {i}'} does not reach it: {exc}"
+            ) from None
+        out.append(q.copy())
+    for i in range(len(out)):
+        span = [out[i]] if i == 0 else [out[i - 1] + s * (out[i] - out[i - 1])
+                                        for s in np.linspace(0, 1, CROSSING_CHECKS + 1)[1:]]
+        for qq in span:
+            if _conditioning(task, data, qq) < SINGULAR:
+                where = f"waypoint {i + 1}" if i == 0 else f"between waypoints {i} and {i + 1}"
+                raise InvalidArgument(
+                    f"the task path comes within {SINGULAR:g} of a singularity {where} "
+                    "(σ_min/σ_max of J): move the waypoints away from it"
+                )
+    return np.array(out)
 
 
 class FixedTimeSpline(Trajectory):
