@@ -224,7 +224,7 @@ def build(scenario: Scenario) -> Setup:
         "trajectory": trajectory_name,
         "trajectory_params": dict(s.params),
         # a timed path's duration, peak ratios to the limits and solver status
-        "trajectory_info": getattr(trajectory, "info", None),
+        "trajectory_info": _trajectory_info(trajectory, robot, limits, reference, t),
         "gravity": s.gravity,
         "duration": s.duration,
         "friction": {"b": list(plant.friction.b), "c": list(plant.friction.c),
@@ -285,6 +285,21 @@ def _refuse_plant_options(s: Scenario, controller: str) -> None:
             f"controller {controller!r} commands joint velocities (a kinematic plant, no "
             f"dynamics): {', '.join(given)} would have no effect; drop them or pick a torque law"
         )
+
+
+def _trajectory_info(trajectory, robot: Robot, limits: JointLimits, reference, t
+                     ) -> dict | None:
+    """A timed path's record (``info``), with the peak ratios of its sampled reference to the
+    limits where its timing did not measure them (fixed, ruckig)."""
+    info = getattr(trajectory, "info", None)
+    if info is None or "peak_ratios" in info:
+        return info
+    from stack.trajectories.waypoints import peak_ratios
+
+    moving = t <= trajectory.duration  # (at rest on the last waypoint after it)
+    return {**info, "peak_ratios": peak_ratios(robot.model, reference.q[moving],
+                                               reference.v[moving], reference.a[moving],
+                                               limits.v_max, limits.tau_max)}
 
 
 def _require_inside(robot: Robot, limits, q0: np.ndarray) -> None:

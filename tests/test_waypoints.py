@@ -81,6 +81,9 @@ def test_computed_torque_tracks_the_toppra_path_unsaturated_where_fixed_timing_f
                                         "tf": info["duration"]}))
     limits = fixed.metrics()["limits"]
     assert limits["velocity"]["time_beyond"] > 0 or fixed.metrics()["saturated_time"] > 0
+    # the fixed timing's record says so before the run: its reference breaks a limit
+    ratios = fixed.settings["trajectory_info"]["peak_ratios"]
+    assert max(ratios["velocity"], ratios["torque"]) > 1.0
 
 
 def test_waypoints_on_the_command_line(tmp_path, capsys):

@@ -41,6 +41,19 @@ def chord_parameters(waypoints: np.ndarray) -> np.ndarray:
     return s / s[-1]
 
 
+def peak_ratios(model: pin.Model, q, v, a, v_max, tau_max, a_max=None) -> dict:
+    """The largest |v|/v_max, |τ|/τ_max (τ = rnea(q, v, a)) and, where ``a_max`` is given,
+    |a|/a_max over the rows of q, v, a (a limit of inf: ratio 0)."""
+    data = model.createData()
+    tau = np.array([pin.rnea(model, data, q[i], v[i], a[i]) for i in range(len(q))])
+    with np.errstate(divide="ignore", invalid="ignore"):
+        out = {"velocity": float(np.nanmax(np.abs(v) / v_max)),
+               "torque": float(np.nanmax(np.abs(tau) / tau_max))}
+        if a_max is not None:
+            out["acceleration"] = float(np.nanmax(np.abs(a) / a_max))
+    return out
+
+
 def _rows(points, width: int, what: str) -> np.ndarray:
     """``points`` as an (n ≥ 2, width) float array, or InvalidArgument saying what to give."""
     try:
@@ -160,7 +173,7 @@ class ToppraTrajectory(Trajectory):
         self.waypoints = w
         if not 0.0 <= torque_margin < 1.0:
             raise InvalidArgument(f"--torque-margin must be in [0, 1), got {torque_margin}")
-        self.model, self._data = model, model.createData()
+        self.model = model
         self.v_max, self.tau_max = np.asarray(v_max, float), np.asarray(tau_max, float)
         self.a_max = None if a_max is None else np.broadcast_to(np.asarray(a_max, float),
                                                                 (self.dim,)).copy()
@@ -209,15 +222,7 @@ class ToppraTrajectory(Trajectory):
     def peak_ratios(self, samples: int = CHECK_SAMPLES) -> dict:
         """The largest |v|/v_max, |a|/a_max and |τ|/τ_max over dense samples (τ = rnea)."""
         t = np.linspace(0.0, self.toppra_duration * self.scale, samples)
-        q, v, a = self._raw(t)
-        tau = np.array([pin.rnea(self.model, self._data, q[i], v[i], a[i])
-                        for i in range(len(t))])
-        with np.errstate(divide="ignore", invalid="ignore"):
-            out = {"velocity": float(np.nanmax(np.abs(v) / self.v_max)),
-                   "torque": float(np.nanmax(np.abs(tau) / self.tau_max))}
-            if self.a_max is not None:
-                out["acceleration"] = float(np.nanmax(np.abs(a) / self.a_max))
-        return out
+        return peak_ratios(self.model, *self._raw(t), self.v_max, self.tau_max, self.a_max)
 
     def _stretch_until_within(self, margin: float) -> dict:
         for _ in range(MAX_STRETCHES):
