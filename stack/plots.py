@@ -26,7 +26,7 @@ JOINTS, JOINT_ERRORS, TORQUES, TASK_PATH, TASK_ERRORS = PLOT_FILES
 
 MAX_POINTS = 4000  # per line: more than a 880-pixel-wide axis can show
 DPI = 110
-LIMIT_STYLE = {"color": "0.35", "lw": 0.9, "ls": (0, (6, 3))}  # torque limits: grey dashes
+LIMIT_STYLE = {"color": "0.35", "lw": 0.9, "ls": (0, (6, 3))}  # limits: grey dashes
 RC = {"axes.titley": 1.0}  # titles at a fixed height (no search)
 TICKS = 5  # at most this many tick intervals an axis: each label costs a text layout
 
@@ -120,12 +120,36 @@ def _series(log: RunLog, *columns: np.ndarray):
     return t, np.split(stacked, np.cumsum(widths)[:-1], axis=1)
 
 
+NEAR_LIMIT = 0.1  # a position limit is drawn where the run comes within this share of it
+
+
+def limits_in_view(log: RunLog) -> list[tuple[int, float]]:
+    """(joint index, limit [rad]) of the position limits a run's q or q_ref comes near
+    (within NEAR_LIMIT of the joint's range), which the joints plot draws."""
+    lim = getattr(log, "limits", None)
+    if lim is None or log.q.shape[1] != len(lim.q_min) or not len(log.t):
+        return []
+    out = []
+    for i in range(log.q.shape[1]):
+        lo, hi = lim.q_min[i], lim.q_max[i]
+        if not (np.isfinite(lo) and np.isfinite(hi)):
+            continue
+        near = NEAR_LIMIT * (hi - lo)
+        values = np.concatenate([log.q[:, i], log.q_ref[:, i]])
+        for bound, reached in ((lo, values.min() <= lo + near), (hi, values.max() >= hi - near)):
+            if reached:
+                out.append((i, float(bound)))
+    return out
+
+
 def plot_joints(log: RunLog, path: Path, metrics: dict) -> Path:
     fig, ax = _figure()
     t, (q, q_ref) = _series(log, log.q, log.q_ref)
     for i in range(q.shape[1]):
         (line,) = ax.plot(t, q[:, i], label=f"q{i + 1}")
         ax.plot(t, q_ref[:, i], "--", color=line.get_color(), label=f"q{i + 1} ref")
+    for n, (_, bound) in enumerate(limits_in_view(log)):  # the limits the run comes near
+        ax.axhline(bound, **LIMIT_STYLE, label="position limits" if n == 0 else None)
     ax.set(xlabel="t [s]", ylabel="joint angle [rad]", title=_title(log, "joints", metrics))
     _legend(ax, ncol=2)
     ax.grid(True)

@@ -116,3 +116,14 @@ def test_a_run_that_fails_leaves_no_plotting_child(tmp_path, capsys):
     assert main(["--trajectory", "circle", "--param", "size=2", "--out", str(tmp_path)]) == 2
     assert "no parameter size" in capsys.readouterr().err
     assert set(_children()) <= before
+
+
+def test_the_joints_plot_draws_the_position_limits_a_run_comes_near(task_log, tmp_path):
+    from stack.plots import limits_in_view
+    from stack.presets import preset
+
+    assert limits_in_view(task_log) == []  # the 2-DOF arm's ±2π limits are far away
+    log, _ = run(preset("limits-panda-joint").replace(duration=4.0))
+    assert limits_in_view(log) == [(3, -3.0718), (3, -0.0698)]  # joint 4, both of its limits
+    paths = plot_run(log, tmp_path)
+    assert (tmp_path / "joints.png") in paths
