@@ -121,6 +121,25 @@ def _series(log: RunLog, *columns: np.ndarray):
 
 
 NEAR_LIMIT = 0.1  # a position limit is drawn where the run comes within this share of it
+BAND = {"color": "0.93", "zorder": 0, "lw": 0}  # the region beyond every torque limit
+
+
+def _beyond_bands(ax, bounds) -> None:
+    """Shade what lies beyond the outermost of ``bounds`` in view, above the largest
+    positive-side and below the smallest (beyond every limit drawn, so no joint may be
+    there), keeping the view. (Not on the joints plot: one joint's position limit is not
+    another's.)"""
+    bounds = np.asarray(bounds, dtype=float)
+    if not bounds.size:
+        return
+    bottom, top = ax.get_ylim()
+    centre = 0.5 * (bottom + top)
+    above, below = bounds[bounds >= centre], bounds[bounds < centre]
+    if above.size and above.max() < top:
+        ax.axhspan(above.max(), top, **BAND)
+    if below.size and below.min() > bottom:
+        ax.axhspan(bottom, below.min(), **BAND)
+    ax.set_ylim(bottom, top)
 
 
 def limits_in_view(log: RunLog) -> list[tuple[int, float]]:
@@ -180,6 +199,9 @@ def plot_torques(log: RunLog, path: Path, metrics: dict) -> Path:
                 ax.axhline(sign * log.torque_limit[i], **LIMIT_STYLE,
                            label=None if limited else "± limits")
                 limited = True
+    if log.torque_limit is not None:
+        finite = log.torque_limit[np.isfinite(log.torque_limit)]
+        _beyond_bands(ax, np.concatenate([finite, -finite]))
     ax.set(xlabel="t [s]", ylabel="torque [N·m]", title=_title(log, "torques", metrics))
     _legend(ax)
     ax.grid(True)

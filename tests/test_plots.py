@@ -127,3 +127,16 @@ def test_the_joints_plot_draws_the_position_limits_a_run_comes_near(task_log, tm
     assert limits_in_view(log) == [(3, -3.0718), (3, -0.0698)]  # joint 4, both of its limits
     paths = plot_run(log, tmp_path)
     assert (tmp_path / "joints.png") in paths
+
+
+def test_what_lies_beyond_every_torque_limit_is_shaded():
+    from stack.plots import _beyond_bands, _figure
+
+    fig, ax = _figure()
+    ax.plot([0, 1], [-200, 200])
+    view = ax.get_ylim()
+    _beyond_bands(ax, [150, 28, -150, -28])
+    spans = [p for p in ax.patches]
+    assert len(spans) == 2 and ax.get_ylim() == view  # above +150 and below −150, same view
+    heights = sorted(p.get_y() for p in spans)
+    assert np.isclose(heights[0], view[0]) and np.isclose(heights[1], 150)

@@ -139,3 +139,13 @@ def test_task_space_waypoints_are_followed_through_ik_along_the_path(tmp_path, c
                      str(tmp_path / "b")]) == 2
         err = capsys.readouterr().err
         assert words in err and err.count("\n") == 1, err
+
+
+def test_toppra_with_acceleration_limits_keeps_them_too():
+    robot = stack.load_robot("panda")
+    trajectory = ToppraTrajectory(robot.model, waypoints(robot, n=5), robot.model.velocityLimit,
+                                  robot.torque_limit, a_max=2.0)
+    t = np.linspace(0.0, trajectory.duration, 20000)
+    a = trajectory.sample_many(t).second_derivative
+    assert np.max(np.abs(a)) <= 2.0 * (1 + 1e-6)
+    assert trajectory.info["peak_ratios"]["acceleration"] > 0.99  # the binding limit
