@@ -100,11 +100,15 @@ def test_waypoints_on_the_command_line(tmp_path, capsys):
     assert a["settings"]["trajectory_info"]["duration"] == b["settings"]["trajectory_info"][
         "duration"]
     assert a["settings"]["trajectory_info"]["status"].startswith("Ok")
+    # --timing fixed --duration T: the path takes the run's T
+    assert main([*run_, "--waypoints", text, "--timing", "fixed", "--out",
+                 str(tmp_path / "f")]) == 0
+    info = json.loads((tmp_path / "f" / "summary.json").read_text())["settings"]
+    assert info["trajectory_info"]["duration"] == 3.0 and info["trajectory_params"]["tf"] == 3.0
     for extra, words in (
         ([], "needs --waypoints"),
         (["--waypoints", "0,0;1,1"], "give at least 2 waypoints of 6 joint values"),
         (["--waypoints", text.replace(text.split(",")[2], "9", 1)], "outside its limits"),
-        (["--waypoints", text, "--timing", "fixed"], "--timing fixed needs the path's duration"),
         (["--waypoints", f"{text};{text.split(';')[-1]}"], "are the same point"),
         (["--waypoints", text, "--torque-margin", "1.5"], "--torque-margin must be in [0, 1)"),
     ):

@@ -345,6 +345,9 @@ def scenario_from_args(args) -> Scenario:
                         "timing": args.timing, "margin": args.torque_margin}
     if args.waypoints and (args.space or base.space) == "task":
         waypoint_options["space"] = "task"  # --space task: the waypoints are task coordinates
+    given = changes.get("params", base.params)
+    if args.timing == "fixed" and "tf" not in given and args.duration is not None:
+        waypoint_options["tf"] = args.duration  # --timing fixed --duration T: the path in T
     waypoint_options = {k: v for k, v in waypoint_options.items() if v is not None}
     if waypoint_options:
         changes["params"] = {**changes.get("params", base.params), **waypoint_options}
