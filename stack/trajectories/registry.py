@@ -101,7 +101,8 @@ def _waypoints(arm: Arm, p: dict) -> Trajectory:
                               f"{', '.join(TIMINGS)}")
     if p["timing"] == "fixed":
         if p["tf"] is None:
-            raise InvalidArgument("--timing fixed needs the path's duration: --param tf=T [s]")
+            raise InvalidArgument("--timing fixed needs the path's duration: --duration T or "
+                                  "--param tf=T [s]")
         return FixedTimeSpline(w, p["tf"])
     if p["tf"] is not None:
         raise InvalidArgument("--timing toppra finds the duration itself: drop --param tf, "
