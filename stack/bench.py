@@ -76,11 +76,10 @@ def _floor_calls(name: str, robot, task: TaskSpace, q, v, ref: Reference):
     calls["qp-computed-torque"] = lambda: (pin.crba(m, d, q), pin.nonLinearEffects(m, d, q, v))
     calls["qp-inverse-dynamics"] = calls["operational-space"]
     calls["qp-resolved-rate"] = calls["resolved-rate"]
-    # the adaptive law: its three regressor evaluations (Y by polarisation)
+    # the adaptive law: its two regressor evaluations (Y by polarisation)
     calls["adaptive-computed-torque"] = lambda: (
-        pin.computeJointTorqueRegressor(m, d, q, zero, ref.a),
-        pin.computeJointTorqueRegressor(m, d, q, v + ref.v, zero),
-        pin.computeJointTorqueRegressor(m, d, q, v - ref.v, zero))
+        pin.computeJointTorqueRegressor(m, d, q, v + ref.v, ref.a),
+        pin.computeJointTorqueRegressor(m, d, q, v - ref.v, ref.a))
     return calls.get(name)
 
 

@@ -8,13 +8,15 @@ a_r = a_d + Λ ė and the sliding variable s = ė + Λ e = v_r − v:
 where θ holds every body's ten dynamic parameters (m, m·c, the inertia about the joint frame:
 Pinocchio's ``Inertia.toDynamicParameters`` order) and Y θ = M(q) a_r + C(q, v) v_r + g(q).
 Pinocchio's regressor Y_p(q, v, a) (``computeJointTorqueRegressor``: Y_p θ = rnea(q, v, a))
-gives Y by polarisation, as the Christoffel C(q, v) v_r is the symmetric bilinear form of
-c(q, v) = C(q, v) v:
+gives Y by polarisation, as the Christoffel C(q, v) v_r is the symmetric bilinear form
+B(v, v_r) of c(q, v) = C(q, v) v = B(v, v):
 
     Y(q, v, v_r, a_r) = Y_p(q, 0, a_r) + ¼ [Y_p(q, v + v_r, 0) − Y_p(q, v − v_r, 0)]
+                      = 2 Y_p(q, (v + v_r)/(2√2), a_r) − Y_p(q, (v − v_r)/2, a_r)
 
-(gravity cancels in the difference; Pinocchio's ``computeCoriolisMatrix`` is that C, to
-1e-15, and Ṁ − 2C is skew-symmetric as the stability proof needs). With the Lyapunov function
+(the second form, two calls instead of three, is the one computed; Pinocchio's
+``computeCoriolisMatrix`` is that C, to 1e-15, and Ṁ − 2C is skew-symmetric as the stability
+proof needs). With the Lyapunov function
 V = ½ sᵀ M s + ½ θ̃ᵀ Γ⁻¹ θ̃, V̇ = −sᵀ K_D s ≤ 0 in continuous time; the update here is explicit
 Euler over the control period, with θ̂ used, then updated.
 
@@ -41,6 +43,7 @@ GAMMA = 1.0  # adaptation gain Γ (× identity) [parameter units² per (N·m·ra
 # the default K_D: 20 1/s times each joint's diagonal of M at home [N·m·s/rad] (a K_D in
 # torque units that suits a shoulder makes a light wrist unstable at dt = 10 ms)
 KD_PER_INERTIA = 20.0
+_SQRT8_INV = 1.0 / np.sqrt(8.0)
 
 
 def parameters_of(model: pin.Model) -> np.ndarray:
@@ -70,7 +73,6 @@ class AdaptiveComputedTorque(Controller):
         self.theta_nominal = parameters_of(robot.model)
         self.theta = self.theta_nominal.copy()
         self._masses = np.arange(0, len(self.theta), 10)  # the mass entry of every body
-        self._zero = np.zeros(robot.nv)
         self._history: list[np.ndarray] = []
         self.true_parameters: np.ndarray | None = None  # the plant's, where a run knows them
 
@@ -80,12 +82,13 @@ class AdaptiveComputedTorque(Controller):
         self._history = []
 
     def regressor(self, q, v, v_r, a_r) -> np.ndarray:
-        """Y(q, v, v_r, a_r): Y θ = M(q) a_r + C(q, v) v_r + g(q)."""
-        model, data, zero = self.model, self.data, self._zero
-        Y = pin.computeJointTorqueRegressor(model, data, q, zero, a_r).copy()
-        plus = pin.computeJointTorqueRegressor(model, data, q, v + v_r, zero).copy()
-        minus = pin.computeJointTorqueRegressor(model, data, q, v - v_r, zero)
-        return Y + 0.25 * (plus - minus)
+        """Y(q, v, v_r, a_r): Y θ = M(q) a_r + C(q, v) v_r + g(q), from two regressor calls:
+        Y = 2 Y_p(q, (v + v_r)/(2√2), a_r) − Y_p(q, (v − v_r)/2, a_r). With c(x) = B(x, x)
+        the bilinear Coriolis form, 2 c((v + v_r)/(2√2)) − c((v − v_r)/2) = B(v, v_r), and
+        the acceleration and gravity parts add up to one each (2 − 1)."""
+        model, data = self.model, self.data
+        Y = 2.0 * pin.computeJointTorqueRegressor(model, data, q, (v + v_r) * _SQRT8_INV, a_r)
+        return Y - pin.computeJointTorqueRegressor(model, data, q, 0.5 * (v - v_r), a_r)
 
     def compute(self, t, q, v, ref: Reference) -> np.ndarray:
         e = pin.difference(self.model, q, ref.q)
