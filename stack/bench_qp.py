@@ -118,8 +118,9 @@ def format_qp(latency: list[dict], runs: list[dict]) -> list[str]:
                      f"{r['classic_us']:8.1f}  {target}")
     missed = [f"{r['arm']}/{r['controller']}" for r in latency if r["target_us"] and (
         r["bound_us"] > r["target_us"] or r["ratio"] > r["ratio_target"])]
-    lines.append("every QP row within its targets" if not missed
-                 else "over target: " + ", ".join(missed))
+    if latency:
+        lines.append("every QP row within its targets" if not missed
+                     else "over target: " + ", ".join(missed))
     if runs:
         lines += ["", "limits presets, whole closed loop (law + plant, RK4) [µs per step]",
                   f"{'preset':20s} {'controller':20s} {'µs/step':>8s} {'rms':>9s} "

@@ -136,8 +136,16 @@ def build(scenario: Scenario) -> Setup:
     traj_space = trajectory_spec(trajectory_name).space
     uses_task = cls.space == "task" or traj_space == "task" or s.space == "task"
     task = TaskSpace(robot, s.task) if uses_task or s.task else None
-    limits = JointLimits.of(robot, torque=s.torque_limit, velocity=s.velocity_limit,
-                            scale=s.limit_scale)  # (the plant's, for a reference timed by them)
+    plant = Plant(
+        robot,
+        friction=Friction.of(robot, s.friction),
+        torque_limit=s.torque_limit,
+        mismatch=Mismatch(s.mass_scale, s.payload),
+        position_limits=s.position_limits,
+        velocity_limit=s.velocity_limit,
+        limit_scale=s.limit_scale,
+    )
+    limits = plant.limits  # the run's limits: what a timed reference keeps, too
     trajectory = build_trajectory(trajectory_name, robot, task, dict(s.params), defaults,
                                   limits=limits)
     steps = step_count(s.duration, s.dt) + 1  # the memory the run needs, before it is taken
@@ -161,15 +169,6 @@ def build(scenario: Scenario) -> Setup:
                 "pid-gravity and task-pid-gravity"
             )
         options["anti_windup"] = s.anti_windup
-    plant = Plant(
-        robot,
-        friction=Friction.of(robot, s.friction),
-        torque_limit=s.torque_limit,
-        mismatch=Mismatch(s.mass_scale, s.payload),
-        position_limits=s.position_limits,
-        velocity_limit=s.velocity_limit,
-        limit_scale=s.limit_scale,
-    )
     if options.get("anti_windup"):
         if plant.torque_limit is None or not np.any(np.isfinite(plant.torque_limit)):
             raise InvalidArgument(

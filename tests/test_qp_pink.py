@@ -48,8 +48,15 @@ its active set (``stack.controllers.qp.polish_box``), and the run matches pink t
 from __future__ import annotations
 
 import numpy as np
+
+# pin-pink (and qpsolvers with it) is in the test extra: a missing one is an error here, not a
+# skip, so that the comparison cannot drop out of CI unnoticed
+import pink  # noqa: E402
 import pinocchio as pin
 import pytest
+import qpsolvers  # noqa: E402
+from pink.limits import ConfigurationLimit, VelocityLimit  # noqa: E402
+from pink.tasks import Task  # noqa: E402
 
 import stack
 from stack.controllers.qp import MARGIN
@@ -57,13 +64,7 @@ from stack.controllers.registry import make_controller
 from stack.reference import Reference
 from stack.task_space import TaskSpace
 
-pink = pytest.importorskip("pink")
-qpsolvers = pytest.importorskip("qpsolvers")
-if "proxqp" not in qpsolvers.available_solvers:
-    pytest.skip("qpsolvers has no proxqp backend", allow_module_level=True)
-
-from pink.limits import ConfigurationLimit, VelocityLimit  # noqa: E402
-from pink.tasks import Task  # noqa: E402
+assert "proxqp" in qpsolvers.available_solvers, "qpsolvers finds no proxqp (proxsuite) backend"
 
 DT = 0.01  # control period [s]
 TOL = 1e-6  # |q̇_ours − q̇_pink| [rad/s]
@@ -309,7 +310,8 @@ def test_closed_loop_rollout_into_a_limit(robot):
     """Along one closed-loop run (q ← q + q̇ dt with our q̇; nothing is timed) joint 0 reaches
     its kept upper limit and stays on it, never beyond; at every state of the run a law built
     afresh (ProxQP cold-started, as pink's solve is) agrees with pink to TOL, including the
-    states on the limit (bound (q_max' − q)/dt = 0)."""
+    states on the limit (bound (q_max' − q)/dt = 0), and so does the run's own law,
+    warm-started from the step before."""
     kp = 4.0
     c = law(robot, kp)
     other = Pink(c)
@@ -319,26 +321,13 @@ def test_closed_loop_rollout_into_a_limit(robot):
         mine = ours(c, q, x_d)
         lo, hi, _, _ = box(c, q)
         assert np.all(mine >= lo) and np.all(mine <= hi)
-        np.testing.assert_allclose(ours(law(robot, kp), q, x_d), other.qdot(q, x_d, kp),
-                                   rtol=0, atol=TOL)
+        theirs = other.qdot(q, x_d, kp)
+        np.testing.assert_allclose(ours(law(robot, kp), q, x_d), theirs, rtol=0, atol=TOL)
+        np.testing.assert_allclose(mine, theirs, rtol=0, atol=TOL)  # warm-started
         q = q + mine * DT
         assert q[0] <= c.kept.q_max[0] + 1e-12
         at_limit += q[0] >= c.kept.q_max[0] - 1e-9
     assert at_limit >= 10  # the position bound was active for a good part of the run
-
-
-def test_closed_loop_warm_started_law_matches_pink(robot):
-    """The same run, the law's own (warm-started) q̇ at every step against pink to TOL."""
-    kp = 4.0
-    c = law(robot, kp)
-    other = Pink(c)
-    q, x_d = rollout_start(c)
-    worst = 0.0
-    for _ in range(ROLLOUT_STEPS):
-        mine = ours(c, q, x_d)
-        worst = max(worst, float(np.abs(mine - other.qdot(q, x_d, kp)).max()))
-        q = q + mine * DT
-    assert worst <= TOL, f"max |q̇_ours − q̇_pink| = {worst:.2e} rad/s"
 
 
 def benchmark_states(robot):
