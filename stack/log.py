@@ -6,7 +6,9 @@ File contract (other scripts read these names; keep them stable)
 ``tau1..taun`` (applied), ``tau_cmd1..tau_cmdn``, ``q_ref1..q_refn`` and, where a task space
 is used, ``x1..xm``, ``x_ref1..x_refm``: 1-based, SI units, full double precision (17
 significant digits). For kinematic runs the tau columns are absent and ``v`` holds the
-commanded joint velocity.
+commanded joint velocity. An interactive run (``--interactive``) adds ``target1..m`` (the
+page's target: task [m] or joint [rad]), each gain's diagonal (``kp1..``, ``kd1..``, ...) and
+``f_ext1..3`` (the push at the end effector, world frame [N]).
 
 ``summary.json``: ``metrics`` → ``joint`` (and ``task`` where a task space is used), each with
 ``rms``, ``max``, ``final``, ``steady_state`` (norms of the error vector [rad] or [m]), and
@@ -18,7 +20,8 @@ the run's :class:`~stack.limits.JointLimits`); ``solver`` (a QP law's record, or
 ``settings``; ``divergence`` (time and cause, or null); ``interrupted``
 (true for a run stopped by SIGINT or SIGTERM, whose log holds the steps done) and
 ``interruption`` (``time`` reached, ``duration`` asked [s], ``signal``; or null); ``steps``;
-``version``.
+``version``; an interactive run adds ``interactive`` (the pacing's figures and the page's
+events, :mod:`stack.live`).
 
 A log thinned to every N-th step (``log_every``) keeps the last step too, and its metrics are
 those of every step (``full_metrics``, computed by the runner as it streams).
@@ -76,6 +79,8 @@ class RunLog:
     diagnostics_summary: dict | None = None
     diagnostics_name: str = "solver"  # summary.json's key for it: "solver", "adaptation"
     interrupted: dict | None = None  # {"time", "duration"} [s] of a run stopped by a signal
+    extra: dict | None = None  # more columns, name → (K,) or (K, n): an interactive run's
+    extra_summary: dict | None = None  # more summary.json keys (an interactive run's record)
 
     @classmethod
     def allocate(cls, t, nq, nv, q_ref, *, torque: bool, x_ref=None, **kw) -> RunLog:
@@ -157,6 +162,10 @@ class RunLog:
             m = self.x.shape[1]
             names += [f"x{i}" for i in range(1, m + 1)] + [f"x_ref{i}" for i in range(1, m + 1)]
             blocks += [self.x, self.x_ref]
+        for name, values in (self.extra or {}).items():
+            values = np.asarray(values, dtype=float).reshape(len(self.t), -1)
+            names += [f"{name}{i}" for i in range(1, values.shape[1] + 1)]
+            blocks.append(values)
         return names, np.hstack(blocks)
 
     def save_csv(self, path: str | Path) -> None:
@@ -171,6 +180,7 @@ class RunLog:
         }
         arrays = {k: v for k, v in arrays.items() if v is not None}
         arrays.update(self.diagnostics or {})
+        arrays.update(self.extra or {})
         with atomic_path(path) as tmp, open(tmp, "wb") as f:
             np.savez(f, dt=self.dt, settings=json.dumps(self.settings), **arrays)
 
@@ -188,6 +198,7 @@ class RunLog:
             "solver": None,
             self.diagnostics_name: self.diagnostics_summary,
             "wall_time": self.wall_time,
+            **(self.extra_summary or {}),
         }
 
     def save(self, directory: str | Path) -> Path:

@@ -61,12 +61,29 @@ def build_parser(prog: str = "track.py") -> argparse.ArgumentParser:
         help="show the run live in a browser: prints the URL to open; at a terminal keeps serving the replay until Ctrl-C",
     )
     viz.add_argument(
+        "--interactive",
+        action="store_true",
+        help="drive the arm from a browser page in real time: sliders for the target and the "
+        "gains, push, pause/resume and reset buttons, live readouts; prints the URL; runs "
+        "until Ctrl-C, the page closing, or --duration when given (without a terminal: "
+        "--duration, default 30 s); then saves the session like any run",
+    )
+    viz.add_argument(
+        "--push-force",
+        type=float,
+        nargs=3,
+        metavar=("FX", "FY", "FZ"),
+        help="--interactive's push at the end effector, world frame [N], for 0.1 s (default a "
+        "fifth of the arm's weight, downwards)",
+    )
+    viz.add_argument(
         "--html",
         metavar="FILE",
         help="write the run as one self-contained HTML replay (no server, no network); a bare file name goes into the run's output folder, a path stays a path",
     )
     viz.add_argument(
-        "--speed", type=float, metavar="X", help="playback speed for --viz, × real time (default 1)"
+        "--speed", type=float, metavar="X",
+        help="playback speed for --viz, and the pace of --interactive, × real time (default 1)"
     )
     viz.add_argument(
         "--zmq-url",
@@ -262,11 +279,30 @@ def _main(argv, prog: str, outputs: dict) -> int:
         scenario = scenario_from_args(args)
         if args.speed is not None and not args.speed > 0:
             raise InvalidArgument(f"--speed must be positive, got {args.speed}")
+        _check_interactive(args)
         check_output_paths(args)
     except StackError as exc:
         print(f"{prog}: error: {exc}", file=sys.stderr)
         return EXIT_USAGE
     out_dir = Path(args.out) if args.out else default_out_dir(scenario)
+    if args.interactive:
+        from stack.cli.live import run_interactive
+
+        def write(log, folder):
+            plots = None if args.no_plot else plot_child.start()
+            try:
+                _write_outputs(log, folder, args.overwrite, plots)
+            finally:
+                if plots is not None:
+                    plots.cancel()
+            outputs["dir"] = folder
+
+        def browser_outputs(log, setup, folder):
+            if args.html:
+                _browser(args, log, setup, folder)
+
+        return run_interactive(prog, args, scenario, out_dir, write, browser_outputs,
+                               given_duration=args.duration is not None)
     # the plots' process imports matplotlib while this one simulates (see plot_child)
     plots = None if args.no_plot else plot_child.start()
     try:
@@ -311,6 +347,18 @@ def _main(argv, prog: str, outputs: dict) -> int:
         print(f"{prog}: {log.divergence_error()}; partial log in {out_dir}", file=sys.stderr)
         return EXIT_DIVERGED
     return EXIT_OK
+
+
+def _check_interactive(args) -> None:
+    if args.push_force is not None and not args.interactive:
+        raise InvalidArgument("--push-force is the push of --interactive; add --interactive")
+    if not args.interactive:
+        return
+    if args.viz:
+        raise InvalidArgument("--interactive shows the run live already; drop --viz")
+    if args.zmq_url:
+        raise InvalidArgument("--interactive starts its own server (its page sends the "
+                              "controls back); drop --zmq-url")
 
 
 def _write_outputs(log, out_dir: Path, overwrite: bool, plots=None) -> None:

@@ -42,13 +42,19 @@ from stack.viz.frames import _check_points, _check_run, animation_frames
 from stack.viz.server import MeshcatServer
 from stack.viz.window import close_viewer, connect
 
-__all__ = ["ArmView", "default_camera"]
+__all__ = ["ArmView", "default_camera", "framing", "scene_scale"]
 
 SCENE_ROOT_ROTATION = np.array(  # three.js world ← meshcat world: Rx(-pi/2)
     [[1.0, 0.0, 0.0, 0.0], [0.0, 0.0, 1.0, 0.0], [0.0, -1.0, 0.0, 0.0], [0.0, 0.0, 0.0, 1.0]]
 )
 _LOOP_ONCE = 2200  # THREE.LoopOnce
 _LOOP_REPEAT = 2201  # THREE.LoopRepeat
+
+
+def _three(point) -> list[float]:
+    """A world point (x, y, z) [m] in three.js's y-up frame: (x, z, −y)."""
+    p = np.asarray(point, dtype=float).reshape(3)
+    return [float(p[0]), float(p[2]), float(-p[1])]
 
 
 class _SetAnimation:
@@ -73,21 +79,66 @@ class _SetAnimation:
 
 
 # ===================================================================== the arm
-def default_camera(robot) -> np.ndarray:
-    """A camera position that frames the arm [m]: its reach times (0.8, −1.7, 0.8).
+VIEW_DIRECTION = np.array([0.8, -1.7, 0.8]) / np.linalg.norm([0.8, -1.7, 0.8])  # from −y
+FOV = 75.0  # meshcat's camera: vertical field of view [deg]
+FRAME_CONTROL = "frame the arm"  # the panel button that frames the view again
 
-    The reach is the sum of the joint offsets along the chain to the end effector (0.9 m for
-    ``two_link``); the camera looks at the world origin, from −y (the planar arms move in
-    the world x–z plane).
+
+def arm_points(robot, q=None) -> np.ndarray:
+    """World points that outline the arm at ``q`` (default home) [m]: every joint origin and
+    the end-effector frame."""
+    model, data = robot.model, robot.model.createData()
+    q = robot.home if q is None else q
+    pin.forwardKinematics(model, data, q)
+    fid = robot.ee_frame_id
+    points = [data.oMi[j].translation for j in range(model.njoints)]
+    points.append(pin.updateFramePlacement(model, data, fid).translation)
+    return np.array(points)
+
+
+def scene_scale(robot) -> float:
+    """The arm's size [m]: the largest distance between two points of :func:`arm_points`
+    (at least 0.1 m); markers and path widths are drawn in proportion to it."""
+    p = arm_points(robot)
+    return max(0.1, float(np.max(np.linalg.norm(p[:, None] - p[None], axis=2))))
+
+
+def framing(robot, points=None) -> tuple[np.ndarray, np.ndarray]:
+    """(camera position, the point it looks at) [m, world] that frame the arm and ``points``.
+
+    The target is the centre of the bounding box of the arm at home (:func:`arm_points`),
+    padded by a tenth of its size for the links' thickness, and of ``points`` (a path, K × 3);
+    the camera looks at it from −y and above (:data:`VIEW_DIRECTION`), at the distance where
+    the bounding sphere fills the vertical field of view (:data:`FOV`).
     """
-    model = robot.model
-    reach = float(np.linalg.norm(model.frames[robot.ee_frame_id].placement.translation))
-    j = model.frames[robot.ee_frame_id].parentJoint
-    while j > 0:
-        reach += float(np.linalg.norm(model.jointPlacements[j].translation))
-        j = model.parents[j]
-    reach = max(reach, 0.3)
-    return reach * np.array([0.8, -1.7, 0.8])
+    p = arm_points(robot)
+    if points is not None and len(points):
+        p = np.vstack([p, np.asarray(points, dtype=float)])
+    lo, hi = p.min(axis=0), p.max(axis=0)
+    centre = 0.5 * (lo + hi)
+    radius = 0.5 * float(np.linalg.norm(hi - lo)) + 0.1 * scene_scale(robot)
+    distance = radius / np.sin(np.radians(FOV) / 2.0)
+    return centre + distance * VIEW_DIRECTION, centre
+
+
+def default_camera(robot) -> np.ndarray:
+    """The camera position of :func:`framing` for the arm alone [m]."""
+    return framing(robot)[0]
+
+
+class _Marker:
+    """A sphere at the scene path ``name``, moved by its transform."""
+
+    def __init__(self, viewer, name: str, radius: float, color: int, opacity: float = 1.0):
+        self.node = viewer[name]
+        material = mg.MeshLambertMaterial(color=color, opacity=opacity,
+                                          transparent=opacity < 1.0)
+        self.node.set_object(mg.Sphere(radius), material)
+
+    def place(self, position) -> None:
+        T = np.eye(4)
+        T[:3, 3] = position
+        self.node.set_transform(T)
 
 
 class ArmView:
@@ -100,12 +151,15 @@ class ArmView:
         a :class:`MeshcatServer`, or a ZMQ URL.
     root : the scene node under ``/meshcat`` that holds the arm.
     color : an RGBA colour (0..1) for every geometry instead of the URDF's materials.
-    camera : ``"auto"`` (a view of the arm's reach from −y, :func:`default_camera`), a world
-        position [m] (see :meth:`set_camera`), or None to leave meshcat's camera.
+    camera : ``"auto"`` (:meth:`frame`: the camera looks at the arm from −y, at a distance
+        for its size), a world position [m] (see :meth:`set_camera`), or None to leave
+        meshcat's camera.
 
     Attributes
     ----------
     node_paths : geometry name → its full scene path (``/meshcat/<root>/visuals/<name>``).
+    scale : the arm's size [m] (:func:`scene_scale`): paths and markers are drawn in
+        proportion to it, so they show on a 2-link arm and a 7-DOF arm alike.
     """
 
     def __init__(self, robot, viewer, *, root: str = "arm", color=None, camera="auto"):
@@ -141,9 +195,10 @@ class ArmView:
         self._trace_points = np.zeros((0, 3))
         self.q = None
         self.display(robot.home)
+        self.scale = scene_scale(robot)
         if isinstance(camera, str) and camera == "auto":
-            camera = default_camera(robot)
-        if camera is not None:
+            self.frame()
+        elif camera is not None:
             self.set_camera(camera)
 
     # ------------------------------------------------------------- kinematics
@@ -192,9 +247,13 @@ class ArmView:
         self.set_visible(True)
 
     def _line(self, name: str, points: np.ndarray, color: int) -> None:
+        """A polyline, and its points as dots a hundredth of the arm's size across (WebGL
+        draws every line one pixel wide, too thin to see beside a large arm)."""
         pts = points if len(points) > 1 else np.vstack([points, points])
         geometry = mg.PointsGeometry(np.ascontiguousarray(pts.T, dtype=np.float32))
         self.viewer[name].set_object(mg.Line(geometry, mg.LineBasicMaterial(color=color)))
+        dots = mg.PointsMaterial(size=0.01 * self.scale, color=color)
+        self.viewer[f"{name}_dots"].set_object(mg.Points(geometry, dots))
 
     def set_desired_path(self, points, color: int = 0x2CA02C) -> None:
         """Draw the desired end-effector path: a polyline through world points (K, 3) [m]."""
@@ -203,6 +262,7 @@ class ArmView:
     def clear_desired_path(self) -> None:
         """Remove the desired path."""
         self.viewer[f"{self.root}_desired_path"].delete()
+        self.viewer[f"{self.root}_desired_path_dots"].delete()
 
     def set_trace(self, points, color: int = 0xD62728) -> None:
         """Draw the end effector's actual trace: a polyline through world points (K, 3) [m]."""
@@ -214,6 +274,35 @@ class ArmView:
         """Remove the trace."""
         self._trace_points = np.zeros((0, 3))
         self.viewer[f"{self.root}_ee_trace"].delete()
+        self.viewer[f"{self.root}_ee_trace_dots"].delete()
+
+    def marker(self, name: str, color: int, size: float = 0.03, opacity: float = 1.0
+               ) -> _Marker:
+        """A sphere of radius ``size`` × the arm's size at ``/meshcat/<root>_<name>``; move it
+        with its ``place(position)`` [m]."""
+        return _Marker(self.viewer, f"{self.root}_{name}", size * self.scale, color, opacity)
+
+    def frame(self, points=None) -> None:
+        """Point the camera at the arm and ``points`` (K × 3, e.g. its path) from a distance
+        for their size (:func:`framing`), and put a "frame the arm" button in the page's panel
+        that does it again.
+
+        meshcat 0.3.2 orbits its camera about the world origin and offers no command to move
+        that centre: the button's callback, which the page evaluates once when the control is
+        added, sets the orbit centre and the camera position itself (three.js's y-up frame).
+        A window without a panel (another server) only gets the camera position.
+        """
+        position, target = framing(self.robot, points)
+        send_control = getattr(self.viewer.window, "send_control", None)
+        if send_control is None:
+            self.set_camera(position)
+            return
+        p, c = _three(position), _three(target)
+        js = ("(() => { const frame = () => { "
+              f"this.controls.target.set({c[0]!r}, {c[1]!r}, {c[2]!r}); "
+              f"this.camera.position.set({p[0]!r}, {p[1]!r}, {p[2]!r}); "
+              "this.controls.update(); this.set_dirty(); }; frame(); return frame; })()")
+        send_control({"type": "set_control", "name": FRAME_CONTROL, "callback": js})
 
     def set_camera(self, position, *, zoom: float | None = None) -> None:
         """Put the default camera at a world position [m] (it keeps looking at the origin).
@@ -221,9 +310,8 @@ class ArmView:
         meshcat 0.3.2's camera node is expressed in three.js's y-up frame, so the world point
         (x, y, z) is set as (x, z, -y).
         """
-        p = np.asarray(position, dtype=float).reshape(3)
         cam = self.viewer["/Cameras/default/rotated/<object>"]
-        cam.set_property("position", [float(p[0]), float(p[2]), float(-p[1])])
+        cam.set_property("position", _three(position))
         if zoom is not None:
             cam.set_property("zoom", float(zoom))
 

@@ -17,6 +17,7 @@ import re
 import warnings
 from pathlib import Path
 
+import numpy as np
 import umsgpack
 
 with warnings.catch_warnings():  # meshcat 0.3.2 imports zmq.eventloop.ioloop (deprecated)
@@ -50,6 +51,15 @@ class OfflineWindow:
 
     def __init__(self):
         self.tree = SceneTree()
+        self.controls: dict[str, bytes] = {}  # the panel's controls, by name
+
+    def send_control(self, command: dict) -> None:
+        """Keep a panel command (``set_control``: e.g. the "frame the arm" button, whose
+        callback the page runs once as it loads)."""
+        if command.get("type") == "set_control":
+            self.controls[command["name"]] = umsgpack.packb(command)
+        elif command.get("type") == "delete_control":
+            self.controls.pop(command.get("name"), None)
 
     def send(self, command) -> None:
         data = command.lower()
@@ -77,7 +87,7 @@ class OfflineWindow:
 
     def commands(self) -> list[bytes]:
         """The scene as msgpack-encoded meshcat commands: objects, properties and transforms
-        in tree order, then the animations."""
+        in tree order, then the animations, then the panel's controls."""
         scene, animations = [], []
         for node in walk(self.tree):
             if node.object is not None:
@@ -87,7 +97,7 @@ class OfflineWindow:
                 scene.append(node.transform)
             if node.animation is not None:
                 animations.append(node.animation)
-        return scene + animations
+        return scene + animations + list(self.controls.values())
 
     def static_html(self, title: str = "MeshCat") -> str:
         """One HTML page that rebuilds the scene with meshcat's inlined viewer, offline."""
@@ -196,7 +206,8 @@ def write_html(
     trace_world : the actual end-effector trace (M, 3) [m]; None computes it from ``q``.
     fps : animation frames per second [Hz].
     title : the page title (default: ``"<robot name> run"``).
-    camera : the camera's world position [m] (see :meth:`ArmView.set_camera`), or None.
+    camera : the camera's world position [m] (see :meth:`ArmView.set_camera`), or None to
+        frame the arm, its path and its trace (:meth:`ArmView.frame`).
 
     Returns
     -------
@@ -206,11 +217,14 @@ def write_html(
     window = OfflineWindow()
     view = ArmView(robot, meshcat.Visualizer(window=window))
     view.display(q[0])
+    trace = view.ee_positions(q) if trace_world is None else trace_world
     if camera is not None:
         view.set_camera(camera)
+    else:  # the arm, its path and its trace in view
+        view.frame(trace if x_ref_world is None else np.vstack([x_ref_world, trace]))
     if x_ref_world is not None:
         view.set_desired_path(x_ref_world)
-    view.set_trace(view.ee_positions(q) if trace_world is None else trace_world)
+    view.set_trace(trace)
     view.record_animation(t, q, fps=fps, play=True)
     text = window.static_html(title or f"{robot.name} run")
     bad = remote_urls(text)

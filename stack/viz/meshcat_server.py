@@ -14,6 +14,14 @@ An image request (``capture_image``) while no browser is connected is answered w
 at once, instead of meshcat's endless retry that blocks every other request. An extra command,
 ``browsers``, answers how many pages are connected (meshcat's ``wait`` would block the server).
 
+Controls (meshcat's own panel: ``set_control``, ``set_control_value``, ``delete_control``,
+which meshcat 0.3.2's bridge does not forward). The command ``control`` (frames: ``control``,
+``""``, the msgpack of the viewer command) is sent to every page and kept, so a page that
+connects later gets the same panel after the scene. A page's control callback sends
+``{"type": "control", "name": ..., "value": ...}`` over its websocket; the bridge queues it
+with its arrival time (``received``, ``time.time()`` [s]), and the command ``events`` answers
+the queue as JSON and empties it.
+
 On start the child prints two lines, ``zmq_url=...`` and ``web_url=...`` (the URLs actually
 bound), then sends anything further it prints to stderr. It exits when its parent dies: by
 ``PR_SET_PDEATHSIG`` (Linux, when asked with ``--pdeathsig``) and by a watchdog thread that polls
@@ -74,13 +82,42 @@ def main(argv: list[str] | None = None) -> int:
             return 0
         threading.Thread(target=_watch_parent, args=(args.parent_pid,), daemon=True).start()
 
+    import json
+
     import meshcat.servers.zmqserver as zs
+    import umsgpack
+
+    class ControlHandler(zs.WebSocketHandler):
+        """meshcat's websocket handler, which also takes a page's control messages and sends
+        the kept controls to a page that opens."""
+
+        def open(self):
+            super().open()
+            for data in self.bridge.controls.values():
+                self.write_message(data, binary=True)
+
+        def on_message(self, message):
+            try:
+                event = json.loads(message)
+            except ValueError:
+                return
+            if isinstance(event, dict) and event.get("type") == "control":
+                event["received"] = time.time()
+                self.bridge.events.append(event)
+                return
+            super().on_message(message)
 
     class LoopbackBridge(zs.ZMQWebSocketBridge):
         """meshcat's bridge with the web server bound to ``self.host`` only."""
 
         def make_app(self):
-            app = super().make_app()
+            self.controls = {}  # control name → its latest command, for pages that open later
+            self.events = []  # the pages' control messages not yet fetched
+            app = zs.tornado.web.Application([
+                (r"/static/(.*)", zs.StaticFileHandlerNoCache,
+                 {"path": zs.VIEWER_ROOT, "default_filename": zs.VIEWER_HTML}),
+                (r"/", ControlHandler, {"bridge": self}),
+            ])
             listen = app.listen
 
             def listen_on_host(port, **kwargs):
@@ -99,7 +136,29 @@ def main(argv: list[str] | None = None) -> int:
             if frames and frames[0] == b"browsers":  # ours: how many pages are connected
                 self.zmq_socket.send(str(len(self.websocket_pool)).encode())
                 return
+            if frames and frames[0] == b"control" and len(frames) == 3:  # ours: the panel
+                self.keep_control(frames[2])
+                for websocket in self.websocket_pool:
+                    websocket.write_message(frames[2], binary=True)
+                self.zmq_socket.send(b"ok")
+                return
+            if frames and frames[0] == b"events":  # ours: the pages' control messages
+                events, self.events = self.events, []
+                self.zmq_socket.send(json.dumps(events).encode())
+                return
             super().handle_zmq(frames)
+
+        def keep_control(self, data):
+            command = umsgpack.unpackb(data)
+            name, kind = command.get("name"), command.get("type")
+            if kind == "set_control":
+                self.controls[name] = data
+            elif kind == "delete_control":
+                self.controls.pop(name, None)
+            elif kind == "set_control_value" and name in self.controls:
+                kept = umsgpack.unpackb(self.controls[name])
+                kept["value"] = command.get("value")
+                self.controls[name] = umsgpack.packb(kept)
 
     # meshcat reads these module constants when it searches for a free port
     zs.DEFAULT_FILESERVER_PORT = args.port

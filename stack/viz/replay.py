@@ -48,6 +48,7 @@ def live_view(robot, task, log: RunLog, *, speed: float = 1.0, zmq_url: str | No
         ref = world_points(task, log.x_ref)
         if ref is not None:
             view.set_desired_path(ref)
+        view.frame(ref)
         view.display(log.q[0])
         if interactive:
             view.wait_for_browser(timeout=60.0)

@@ -4,7 +4,8 @@
 ZMQ window with receive/send timeouts, so no request blocks forever (meshcat's own blocks until
 the server answers). Its ``get_image`` raises ViewerError when no browser is connected (our
 server answers at once; meshcat's waits for a browser and meanwhile serves no other client),
-and ``browsers()`` asks our launcher how many pages are connected.
+``browsers()`` asks our launcher how many pages are connected, ``send_control`` puts a
+control in the page's panel and ``events()`` fetches what the pages' controls sent.
 
 meshcat 0.3.2 has no ``Visualizer.close``: use :func:`close_viewer` (for any window, also
 :class:`stack.viz.html_page.OfflineWindow`, the window with no server). Timeouts are in seconds.
@@ -13,6 +14,7 @@ meshcat 0.3.2 has no ``Visualizer.close``: use :func:`close_viewer` (for any win
 from __future__ import annotations
 
 import io
+import json
 import warnings
 
 import umsgpack
@@ -101,6 +103,35 @@ class _TimeoutWindow(ViewerWindow):
         if not reply.isdigit():
             raise ViewerError(f"this Meshcat server cannot count its browsers: {reply!r}")
         return int(reply)
+
+    def send_control(self, command: dict) -> None:
+        """Send a panel command (``set_control``, ``set_control_value``, ``delete_control``:
+        a dict as meshcat's viewer reads it) to every page; our launcher keeps it for pages
+        that connect later."""
+
+        def request(window):
+            window.zmq_socket.send_multipart([b"control", b"", umsgpack.packb(command)])
+            return window.zmq_socket.recv()
+
+        reply = self._call(request)
+        if reply != b"ok":
+            raise ViewerError(f"this Meshcat server does not take panel controls: {reply!r}")
+
+    def events(self) -> list[dict]:
+        """The pages' control messages since the last call, oldest first (our launcher
+        only): ``{"type": "control", "name", "value", "received"}`` (``time.time()`` [s])."""
+
+        def request(window):
+            window.zmq_socket.send(b"events")
+            return window.zmq_socket.recv()
+
+        reply = self._call(request)
+        try:
+            events = json.loads(reply)
+        except ValueError:
+            raise ViewerError(f"this Meshcat server cannot report control events: {reply!r}") \
+                from None
+        return events
 
     def close(self) -> None:
         if self.zmq_socket is not None:

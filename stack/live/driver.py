@@ -1,0 +1,175 @@
+"""A live session paced to the wall clock and shown in a page: :func:`drive`.
+
+Each view frame (``fps`` per wall-clock second): fetch the page's commands and apply them
+(:class:`~stack.live.page.Panel`), step the session up to the simulated time the clock asks
+for (``speed`` × the wall time spent running, pauses left out), send the arm's configuration,
+the end-effector and target markers, the trace (every few frames) and the readouts, then
+sleep to the next frame.
+
+Honest timing (the record :func:`drive` returns, saved as ``summary.json``'s
+``interactive``): ``real_time_factor`` = simulated time advanced / wall time spent running;
+``late_periods`` = control periods computed more than one frame period (plus one period) after
+their wall-clock due time; ``late_frames`` = frames that started more than one frame period
+after their schedule; ``command_to_frame`` [s] = for each command, from its arrival at the
+server to the end of the first frame sent after it was applied (median and max). When the
+loop falls more than :data:`MAX_BEHIND` behind the clock it drops the backlog (the simulated
+time then lags the wall clock, which the real-time factor shows) rather than race.
+"""
+
+from __future__ import annotations
+
+import time
+
+import numpy as np
+
+from stack.live.page import Panel
+
+__all__ = ["drive"]
+
+MAX_BEHIND = 0.25  # [s of wall time]: a larger backlog is dropped, not raced through
+TRACE_EVERY = 5  # frames between two trace updates
+TRACE_POINTS = 600  # the trace keeps the last this many frames' end-effector positions
+CLOSED_GRACE = 2.0  # [s]: the session ends when every page has been gone this long
+
+
+def drive(session, view, *, speed: float = 1.0, fps: float = 30.0, duration: float | None = None,
+          stop_when_closed: bool = True, on_start=None) -> dict:
+    """Run ``session`` shown in ``view`` (an :class:`~stack.viz.arm_view.ArmView` on our
+    server) until ``duration`` [s of simulated time], the session diverges, every page has
+    closed (``stop_when_closed``, once one had opened), or a KeyboardInterrupt (Ctrl-C,
+    SIGTERM), which is raised again after the record is complete (``record["stopped_by"]``).
+    Returns the record of the module docstring."""
+    window = view.viewer.window
+    panel = Panel(session, window)
+    panel.build()
+    ee_marker = view.marker("ee", 0xD62728, 0.015)
+    target_marker = view.marker("target", 0x2CA02C, 0.045, opacity=0.5)
+    trace: list[np.ndarray] = []
+    period = 1.0 / fps
+    dt = session.dt
+    record = {"speed": speed, "fps": fps, "frames": 0, "late_frames": 0, "late_periods": 0,
+              "dropped_time": 0.0, "paused_time": 0.0, "stopped_by": None}
+    delays: list[float] = []
+    waiting: list[float] = []  # arrival times of the commands applied since the last frame
+    start = time.monotonic()
+    frame_base = start  # when the current frame was due
+    paused_total, paused_since = 0.0, None
+    sim_origin = session.t
+    seen_page, gone_since = False, None
+    if on_start is not None:
+        on_start()
+    interrupt = None
+    try:
+        while True:
+            frame_start = time.monotonic()
+            for event, received in panel.poll():
+                if received is not None:
+                    waiting.append(received)
+                if event.kind == "pause" and paused_since is None:
+                    paused_since = frame_start
+                elif event.kind == "resume" and paused_since is not None:
+                    paused_total += frame_start - paused_since
+                    paused_since = None
+            now = time.monotonic()
+            if paused_since is None and session.divergence is None:
+                elapsed = now - start - paused_total
+                due = sim_origin + elapsed * speed
+                if duration is not None:
+                    due = min(due, duration)
+                backlog = (due - session.t) / speed
+                if backlog > MAX_BEHIND:  # drop it: the simulated time lags from here on
+                    dropped = backlog - period
+                    record["dropped_time"] += dropped
+                    sim_origin -= dropped * speed
+                    due = sim_origin + elapsed * speed
+                k0 = session.k
+                session.advance_to(due)
+                done = np.arange(k0, session.k) * dt
+                late = now - (start + paused_total + (done - sim_origin) / speed)
+                record["late_periods"] += int(np.count_nonzero(late > period + dt / speed))
+            _show(view, session, ee_marker, target_marker, trace, record["frames"])
+            frame_end = time.monotonic()
+            wall_now = time.time()
+            delays.extend(wall_now - r for r in waiting)
+            waiting.clear()
+            record["frames"] += 1
+            running = frame_end - start - _paused(paused_total, paused_since, frame_end)
+            panel.refresh(_rtf(session.t, running))
+            if session.divergence is not None:
+                record["stopped_by"] = "divergence"
+                break
+            if duration is not None and session.t >= duration - 1e-9:
+                record["stopped_by"] = "duration"
+                break
+            if stop_when_closed:
+                pages = window.browsers()
+                if pages:
+                    seen_page, gone_since = True, None
+                elif seen_page:
+                    gone_since = gone_since or frame_end
+                    if frame_end - gone_since >= CLOSED_GRACE:
+                        record["stopped_by"] = "page closed"
+                        break
+            frame_base += period
+            wait = frame_base - time.monotonic()
+            if wait > 0:
+                time.sleep(wait)
+            elif -wait > period:  # this frame ran late: count it, schedule from now
+                record["late_frames"] += 1
+                frame_base = time.monotonic()
+    except KeyboardInterrupt as exc:
+        interrupt = exc
+        record["stopped_by"] = "signal"
+    end = time.monotonic()
+    run_wall = end - start - _paused(paused_total, paused_since, end)
+    record["paused_time"] = _paused(paused_total, paused_since, end)
+    record["wall_time"] = end - start
+    record["simulated_time"] = session.t
+    record["real_time_factor"] = _rtf(session.t, run_wall)
+    record["command_to_frame"] = ({"count": len(delays), "median": float(np.median(delays)),
+                                   "max": float(np.max(delays))} if delays else
+                                  {"count": 0, "median": None, "max": None})
+    if interrupt is not None:
+        raise _Stopped(record) from interrupt
+    return record
+
+
+class _Stopped(KeyboardInterrupt):
+    """A signal ended the session; ``record`` is its complete record."""
+
+    def __init__(self, record: dict):
+        super().__init__()
+        self.record = record
+
+
+def _paused(total: float, since: float | None, now: float) -> float:
+    return total + (now - since if since is not None else 0.0)
+
+
+def _rtf(simulated: float, wall: float) -> float:
+    return float(simulated / wall) if wall > 0 else 0.0
+
+
+def _show(view, session, ee_marker, target_marker, trace, frame: int) -> None:
+    """The arm at the session's state, its markers and (every few frames) its trace."""
+    view.display(session.q)
+    ee = session.ee_position
+    ee_marker.place(ee)
+    target_marker.place(target_world(session))
+    trace.append(ee)
+    if len(trace) > TRACE_POINTS:
+        del trace[: len(trace) - TRACE_POINTS]
+    if frame % TRACE_EVERY == 0 and len(trace) > 1:
+        view.set_trace(np.array(trace))
+
+
+def target_world(session) -> np.ndarray:
+    """The target as a world point [m]: the task target mapped by the task's rows, or the
+    end effector at the joint target."""
+    if session.space == "task":
+        return session.task.world_points(session.target[None, :])[0]
+    import pinocchio as pin
+
+    model, data = session.robot.model, session.robot.model.createData()
+    pin.forwardKinematics(model, data, session.target)
+    return pin.updateFramePlacement(model, data, session.robot.ee_frame_id).translation.copy()

@@ -1,0 +1,159 @@
+"""The page's side of a live run: controls and readouts in Meshcat's own panel (dat.GUI).
+
+Each control is a meshcat ``set_control`` command; its callback (JavaScript the page evaluates)
+sends ``{"type": "control", "name", "value"}`` back over the page's websocket, which our
+launcher queues (:mod:`stack.viz.meshcat_server`) and :meth:`Panel.poll` fetches. Sliders
+fire while they are dragged; every value is a command.
+
+Controls: one slider per target coordinate (task: ``target x [m]``...; joint: ``<joint>
+[rad]``), one per gain (``kp``, ``kd``, ``ki``... a value for every axis), the buttons
+``push``, ``pause / resume`` and ``reset``; readouts (number boxes the page shows and the run
+updates): ``error [mm]`` (task) or ``error [mrad]`` (joint), ``saturated joints`` (how many
+commands beyond their torque limit), ``real-time factor`` and ``time [s]``.
+"""
+
+from __future__ import annotations
+
+import json
+
+import numpy as np
+
+__all__ = ["Panel", "button", "readout", "slider"]
+
+PUSH, PAUSE, RESET = "push", "pause / resume", "reset"
+TASK_AXES = {"planar": ("X", "Y"), "position": ("x", "y", "z")}
+
+
+def _send(name: str) -> str:
+    """The callback: send the control's value (null for a button) to the run."""
+    key = json.dumps(name)
+    return (f"(value) => this.connection.send(JSON.stringify({{type: 'control', name: {key}, "
+            "value: (value === undefined ? null : value)}))")
+
+
+def slider(name: str, value: float, lo: float, hi: float, step: float) -> dict:
+    return {"type": "set_control", "name": name, "callback": _send(name), "value": float(value),
+            "min": float(lo), "max": float(hi), "step": float(step)}
+
+
+def button(name: str, *, open_panel: bool = False) -> dict:
+    """A button (no "value" key: meshcat's viewer then makes a button of the callback); with
+    ``open_panel`` its callback, evaluated once as the control is added, also opens the panel
+    (meshcat's starts closed on a small page)."""
+    callback = _send(name)
+    if open_panel:
+        callback = f"(() => {{ this.gui.open(); return {callback}; }})()"
+    return {"type": "set_control", "name": name, "callback": callback}
+
+
+def readout(name: str, value: float) -> dict:
+    return {"type": "set_control", "name": name, "callback": "() => {}", "value": float(value)}
+
+
+def show(name: str, value: float) -> dict:
+    """A new value in a control, without running its callback."""
+    return {"type": "set_control_value", "name": name, "value": float(value),
+            "invoke_callback": False}
+
+
+def _step(lo: float, hi: float) -> float:
+    """A slider step: about a thousandth of the range, rounded to 1, 2 or 5 × 10^k."""
+    raw = (hi - lo) / 1000.0
+    exp = np.floor(np.log10(raw))
+    for m in (1.0, 2.0, 5.0, 10.0):
+        if m * 10**exp >= raw:
+            return float(m * 10**exp)
+    return float(raw)
+
+
+class Panel:
+    """The controls of one :class:`~stack.live.session.LiveSession` in a page.
+
+    Parameters
+    ----------
+    session : the live session whose target, gains and state the controls change.
+    window : a live viewer window with ``send_control`` and ``events`` (our launcher's).
+
+    Attributes
+    ----------
+    targets : slider name → the target coordinate it moves (index).
+    gains : slider name → gain name.
+    """
+
+    def __init__(self, session, window):
+        self.session, self.window = session, window
+        self.targets: dict[str, int] = {}
+        self.gains: dict[str, str] = {}
+        self.error_name = "error [mm]" if session.space == "task" else "error [mrad]"
+        self.error_scale = 1e3
+        self._shown: dict[str, float] = {}
+
+    def target_names(self) -> list[str]:
+        s = self.session
+        if s.space == "task":
+            axes = TASK_AXES[s.task.kind]
+            return [f"target {a} [m]" for a in axes]
+        return [f"{name} [rad]" for name in s.robot.joint_names]
+
+    def build(self) -> None:
+        """Send every control, with the session's current values."""
+        s, send = self.session, self.window.send_control
+        lo, hi = s.target_range()
+        for i, name in enumerate(self.target_names()):
+            self.targets[name] = i
+            send(slider(name, s.target[i], lo[i], hi[i], _step(lo[i], hi[i])))
+        for gain in s.controller.gain_names:
+            value = s.gain(gain)
+            if not value > 0:
+                continue  # (a zero gain has no scale to slide over)
+            self.gains[gain] = gain
+            send(slider(gain, value, value / 20.0, value * 5.0, _step(value / 20.0, value * 5)))
+        if not s.kinematic:
+            send(button(PUSH))
+        send(button(PAUSE, open_panel=True))
+        send(button(RESET))
+        for name in (self.error_name, "saturated joints", "real-time factor", "time [s]"):
+            send(readout(name, 0.0))
+
+    def poll(self) -> list:
+        """Apply the page's commands since the last poll; returns (event, received) pairs
+        (``received``: when the page's message reached the server, ``time.time()`` [s])."""
+        done = []
+        pending_target = None
+        for message in self.window.events():
+            name, value = message.get("name"), message.get("value")
+            received = message.get("received")
+            if name in self.targets and value is not None:
+                if pending_target is None:
+                    pending_target = self.session.target.copy()
+                pending_target[self.targets[name]] = float(value)
+                done.append((self.session.set_target(pending_target), received))
+            elif name in self.gains and value is not None:
+                done.append((self.session.set_gain(self.gains[name], float(value)), received))
+            elif name == PUSH:
+                done.append((self.session.push(), received))
+            elif name == PAUSE:
+                s = self.session
+                done.append((s.resume() if s.paused else s.pause(), received))
+            elif name == RESET:
+                done.append((self.session.reset(), received))
+                self._show_targets()
+        return done
+
+    def _show_targets(self) -> None:
+        for name, i in self.targets.items():
+            self.window.send_control(show(name, self.session.target[i]))
+
+    def refresh(self, real_time_factor: float) -> None:
+        """Update the readouts (only those whose shown value changed)."""
+        s = self.session
+        values = {
+            self.error_name: round(s.tracking_error * self.error_scale, 3),
+            "saturated joints": float(s.saturated),
+            "real-time factor": round(real_time_factor, 3),
+            "time [s]": round(s.t, 2),
+        }
+        for name, value in values.items():
+            if self._shown.get(name) != value:
+                self.window.send_control(show(name, value))
+                self._shown[name] = value

@@ -1,0 +1,271 @@
+"""``track.py --interactive`` driven from a real page: Debian's Chromium, headless, by Playwright.
+
+One session of the shipped 2-link arm (task space, operational-space law) runs as a
+subprocess for the module; the tests move its controls the way a user's drag or click does
+(dat.GUI's ``setValue`` fires the slider's ``onChange``; ``fire`` is a button's click) and
+read the page's scene: the end-effector marker ``/meshcat/arm_ee`` (placed at the end-effector
+frame of the simulated state each frame) in three.js's y-up world, where the planar arm's task
+point (X, Y) is world (X, 0, Y), i.e. three.js (X, Y, 0). The session is then stopped by
+SIGINT and its saved log is checked: the gain the log records, the push force, the pause.
+Two more sessions end by SIGTERM and by the page closing; each leaves no process or port.
+
+Needs ``/usr/bin/chromium`` and ``playwright`` (``.ci/install-browser``), as test_browser.py.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import re
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from stack.viz.server import _pid_alive, listening_sockets
+from tests.test_browser import CHROMIUM, CHROMIUM_ARGS, INSTALL_HINT
+
+ROOT = Path(__file__).resolve().parents[1]
+TRACK = ROOT / "scripts" / "track.py"
+MM = 1e-3
+
+JS_EE = """() => {
+  viewer.scene.updateMatrixWorld(true);
+  const n = viewer.scene_tree.children['meshcat'].children['arm_ee'];
+  return n ? Array.from(n.object.matrixWorld.elements).slice(12, 15) : null;
+}"""
+JS_ARM = """() => {
+  viewer.scene.updateMatrixWorld(true);
+  const out = [];
+  viewer.scene_tree.children['meshcat'].children['arm'].object.traverse(
+    o => out.push(...o.matrixWorld.elements));
+  return out;
+}"""
+
+
+def children_of(pid: int) -> list[int]:
+    found = []
+    for entry in os.listdir("/proc"):
+        if entry.isdigit():
+            try:
+                stat = Path(f"/proc/{entry}/stat").read_text()
+            except OSError:
+                continue
+            if int(stat.rsplit(")", 1)[1].split()[1]) == pid:
+                found.append(int(entry))
+    return found
+
+
+class Session:
+    """``track.py --interactive`` in a subprocess, its page URL and its server's process."""
+
+    def __init__(self, out: Path, *extra: str):
+        self.out = out
+        cmd = [sys.executable, str(TRACK), "--interactive", "--duration", "300", "--out",
+               str(out), "--no-plot", *extra]
+        self.proc = subprocess.Popen(cmd, stdin=subprocess.DEVNULL, stdout=subprocess.PIPE,
+                                     stderr=subprocess.PIPE, text=True, cwd=ROOT)
+        line = self.proc.stdout.readline()
+        found = re.search(r"(http://\S+)", line)
+        if not found:
+            self.proc.kill()
+            raise AssertionError(f"no URL printed: {line!r} {self.proc.stderr.read()!r}")
+        self.url = found.group(1)
+        self.port = int(re.search(r":(\d+)/", self.url).group(1))
+        self.server = children_of(self.proc.pid)  # the Meshcat server's process
+
+    def stop(self, sig=signal.SIGINT, timeout: float = 30.0) -> int:
+        if self.proc.poll() is None:
+            self.proc.send_signal(sig)
+        return self.proc.wait(timeout)
+
+    def summary(self) -> dict:
+        return json.loads((self.out / "summary.json").read_text())
+
+    def log(self) -> dict:
+        with np.load(self.out / "log.npz") as data:
+            return {k: data[k] for k in data.files}
+
+
+def open_page(browser, url):
+    page = browser.new_page()
+    requests = []
+    page.on("request", lambda r: requests.append(r.url))
+    page.goto(url)
+    page.wait_for_function("() => window.viewer && viewer.gui_controllers && "
+                           "viewer.gui_controllers['time [s]']", timeout=20_000)
+    return page, requests
+
+
+def ee_of(page) -> np.ndarray:
+    x, y, z = page.evaluate(JS_EE)
+    return np.array([x, y, z])  # three.js (X, Y, 0) for the planar arm's task point (X, Y)
+
+
+def wait_until(check, timeout: float, period: float = 0.05):
+    deadline = time.monotonic() + timeout
+    while True:
+        value = check()
+        if value or time.monotonic() > deadline:
+            return value
+        time.sleep(period)
+
+
+def left_behind(session: Session) -> tuple[list[int], list]:
+    alive = [p for p in [session.proc.pid, *session.server] if _pid_alive(p)]
+    ports = [s for s in listening_sockets() if s[1] == session.port]
+    return alive, ports
+
+
+@pytest.fixture(scope="module")
+def chromium():
+    if not os.access(CHROMIUM, os.X_OK):
+        pytest.fail(f"Chromium is not installed at {CHROMIUM}: {INSTALL_HINT}", pytrace=False)
+    try:
+        from playwright.sync_api import sync_playwright
+    except ImportError:
+        pytest.fail(f"the playwright Python package is missing: {INSTALL_HINT}", pytrace=False)
+    pw = sync_playwright().start()
+    browser = pw.chromium.launch(executable_path=CHROMIUM, headless=True, args=CHROMIUM_ARGS)
+    yield browser
+    browser.close()
+    pw.stop()
+
+
+@pytest.fixture(scope="module")
+def live(chromium, tmp_path_factory):
+    """One session with a page on it; yields (session, page, requests, marks)."""
+    session = Session(tmp_path_factory.mktemp("interactive") / "run")
+    page, requests = open_page(chromium, session.url)
+    marks: dict = {}
+    try:
+        yield session, page, requests, marks
+    finally:
+        page.close()
+        session.stop()
+
+
+# ----------------------------------------------------------------- while it runs
+def test_the_page_has_the_controls_and_loads_nothing_from_the_network(live):
+    session, page, requests, _ = live
+    names = page.evaluate("() => Object.keys(viewer.gui_controllers)")
+    for name in ("target X [m]", "target Y [m]", "kp", "kd", "push", "pause / resume", "reset",
+                 "error [mm]", "saturated joints", "real-time factor", "frame the arm"):
+        assert name in names
+    origin = f"http://127.0.0.1:{session.port}/"
+    assert requests and all(u.startswith((origin, "data:", "blob:")) for u in requests), requests
+    # the server listens on loopback only
+    assert session.server and all(host == "127.0.0.1"
+                                  for host, _ in listening_sockets(session.server[0]))
+
+
+def test_a_target_slider_moves_the_end_effector_there_within_3_s(live):
+    _, page, _, marks = live
+    start = ee_of(page)
+    assert np.allclose(start[:2], [0.7399237, -0.2500258], atol=MM)  # at home's end effector
+    target_x = 0.85
+    t0 = time.monotonic()
+    page.evaluate(f"() => viewer.gui_controllers['target X [m]'].setValue({target_x})")
+    reached = wait_until(lambda: np.linalg.norm(ee_of(page)[:2] - [target_x, start[1]]) < MM,
+                         timeout=3.0)
+    took = time.monotonic() - t0
+    assert reached, f"end effector at {ee_of(page)} after {took:.2f} s, target ({target_x}, " \
+                    f"{start[1]})"
+    marks["target"] = (target_x, float(start[1]))
+    # the readout shows the live tracking error [mm], small once there
+    assert wait_until(lambda: page.evaluate(
+        "() => viewer.gui_controllers['error [mm]'].getValue()") < 1.0, timeout=3.0)
+
+
+def test_a_gain_slider_and_the_push_button(live):
+    _, page, _, marks = live
+    page.evaluate("() => viewer.gui_controllers['kp'].setValue(9)")
+    time.sleep(0.5)
+    page.evaluate("() => viewer.gui_controllers['push'].fire()")
+    moved = wait_until(lambda: np.linalg.norm(ee_of(page)[:2] - marks["target"]) > 5 * MM,
+                       timeout=2.0)
+    assert moved, "the push did not move the end effector"
+    back = wait_until(lambda: np.linalg.norm(ee_of(page)[:2] - marks["target"]) < MM,
+                      timeout=8.0)
+    assert back, f"the arm did not return to the target: {ee_of(page)}"
+    time.sleep(1.0)  # at rest on the target (checked in the log below)
+
+
+def test_pause_holds_the_configuration(live):
+    _, page, _, marks = live
+    page.evaluate("() => viewer.gui_controllers['target Y [m]'].setValue(-0.15)")
+    time.sleep(0.3)  # moving now
+    page.evaluate("() => viewer.gui_controllers['pause / resume'].fire()")
+    time.sleep(0.3)  # the pause reached the run and the last frame was drawn
+    first = np.array(page.evaluate(JS_ARM))
+    time.sleep(1.0)
+    second = np.array(page.evaluate(JS_ARM))
+    assert np.array_equal(first, second), "the arm moved while paused"
+    page.evaluate("() => viewer.gui_controllers['pause / resume'].fire()")
+    moving = wait_until(lambda: not np.array_equal(np.array(page.evaluate(JS_ARM)), second),
+                        timeout=2.0)
+    assert moving, "the arm did not move again after resume"
+    marks["paused"] = True
+
+
+# ----------------------------------------------------------------- what it saved
+def test_sigint_saves_the_session_with_its_commands(live):
+    session, _, _, marks = live
+    assert marks.get("paused"), "runs after the tests above"
+    assert session.stop(signal.SIGINT) == 0
+    summary, log = session.summary(), session.log()
+    record = summary["interactive"]
+    assert record["stopped_by"] == "signal" and record["signal"] == "SIGINT"
+    events = {e["kind"]: e for e in record["events"]}
+    assert {"target", "gain", "push", "pause", "resume"} <= set(events)
+    t, dt = log["t"], float(log["dt"])
+    # the gain the log records changes at the step of the command, and not before
+    k = int(np.searchsorted(t, events["gain"]["t"] - 1e-9))
+    assert np.all(log["kp"][:k] == 4.0) and np.all(log["kp"][k:] == 9.0)
+    # the push: the stated force [N] for 0.1 s, from the step of the command
+    force = np.array(record["push_force"])
+    pushed = np.flatnonzero(np.any(log["f_ext"] != 0, axis=1))
+    assert len(pushed) == round(record["push_duration"] / dt)
+    assert np.allclose(log["f_ext"][pushed], force)
+    assert abs(t[pushed[0]] - events["push"]["t"]) < 1e-9
+    # the pause: the simulated time stood still (consecutive rows, one step apart)
+    assert np.allclose(np.diff(t), dt)
+    assert record["paused_time"] > 0.9
+    # the arm went back to the target after the push (before the next target move)
+    moved_again = [e["t"] for e in record["events"] if e["kind"] == "target"][-1]
+    later = (t > moved_again - 0.5) & (t < moved_again)  # (the push test waited 1 s there)
+    task = log["x"][later] - np.array(marks["target"])
+    assert later.any() and np.max(np.linalg.norm(task, axis=1)) < MM
+    alive, ports = left_behind(session)
+    assert not alive and not ports, (alive, ports)
+
+
+def test_sigterm_ends_a_session_saved_with_nothing_left(chromium, tmp_path):
+    session = Session(tmp_path / "run")
+    page, _ = open_page(chromium, session.url)
+    try:
+        time.sleep(1.0)
+        assert session.stop(signal.SIGTERM) == 143
+    finally:
+        page.close()
+    assert session.summary()["interactive"]["signal"] == "SIGTERM"
+    assert wait_until(lambda: left_behind(session) == ([], []), timeout=5.0), \
+        left_behind(session)
+
+
+def test_closing_the_page_ends_the_session(chromium, tmp_path):
+    session = Session(tmp_path / "run")
+    page, _ = open_page(chromium, session.url)
+    time.sleep(1.0)
+    page.close()
+    try:
+        assert session.proc.wait(20) == 0
+    finally:
+        session.stop()
+    assert session.summary()["interactive"]["stopped_by"] == "page closed"
+    assert wait_until(lambda: left_behind(session) == ([], []), timeout=5.0), \
+        left_behind(session)
