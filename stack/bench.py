@@ -18,6 +18,7 @@ import pinocchio as pin
 
 from stack._timing import best_time, best_times  # noqa: F401 (best_time: the bench API)
 from stack.batch import BatchPlant, make_batch_controller, simulate_batch
+from stack.bench_live import format_live, interactive_figures
 from stack.bench_qp import (
     format_pink,
     format_qp,
@@ -332,30 +333,79 @@ def machine() -> dict:
             "cores": os.cpu_count()}
 
 
-def run_all(quick: bool = False) -> dict:
+def blocks(quick: bool = False) -> dict:
+    """Each block of figures by name, as a function that measures it."""
     return {
-        "machine": machine(),
-        "control_latency": control_latency(number=1000 if quick else 3000),
-        "closed_loop": closed_loop(*(2.0, 0.5) if quick else (10.0, 2.0)),
-        "memory": memory_growth(),
-        "batched": batched(batches=(1, 16, 256) if quick else (1, 16, 64, 256, 1024),
-                           duration=0.5 if quick else 2.0),
-        "growth_nv": growth_nv(duration=0.5 if quick else 1.0),
-        "whole_process": whole_process(repeats=3 if quick else 5),
-        "qp_latency": qp_latency(number=300 if quick else 1000),
-        "qp_presets": preset_runs(repeats=1 if quick else 3),
-        "qp_vs_pink": resolved_rate_vs_pink(number=100 if quick else 300),
-        "toppra": toppra_time(repeats=1 if quick else 3),
-        "retarget": retarget_time(number=300 if quick else 2000),
+        "control_latency": lambda: control_latency(number=1000 if quick else 3000),
+        "closed_loop": lambda: closed_loop(*(2.0, 0.5) if quick else (10.0, 2.0)),
+        "memory": memory_growth,
+        "batched": lambda: batched(batches=(1, 16, 256) if quick else (1, 16, 64, 256, 1024),
+                                   duration=0.5 if quick else 2.0),
+        "growth_nv": lambda: growth_nv(duration=0.5 if quick else 1.0),
+        "whole_process": lambda: whole_process(repeats=3 if quick else 5),
+        "qp_latency": lambda: qp_latency(number=300 if quick else 1000),
+        "qp_presets": lambda: preset_runs(repeats=1 if quick else 3),
+        "qp_vs_pink": lambda: resolved_rate_vs_pink(number=100 if quick else 300),
+        "toppra": lambda: toppra_time(repeats=1 if quick else 3),
+        "retarget": lambda: retarget_time(number=300 if quick else 2000),
+        "interactive": lambda: interactive_figures(duration=10.0 if quick else 30.0,
+                                                   moves=4 if quick else 12),
     }
 
 
+def run_all(quick: bool = False, only: list[str] | None = None) -> dict:
+    """Every block (or those named in ``only``), with the machine's description."""
+    chosen = blocks(quick)
+    if only:
+        chosen = {name: chosen[name] for name in only}
+    return {"machine": machine(), **{name: measure() for name, measure in chosen.items()}}
+
+
 def format_tables(results: dict) -> str:
-    latency = results["control_latency"]
+    """The figures as text tables, for the blocks present in ``results``."""
+    lines = [f"machine: {json.dumps(results['machine'])}"]
+    if "control_latency" in results:
+        lines += _format_latency(results["control_latency"])
+    if "closed_loop" in results:
+        lines += ["", "closed loop [µs per simulated step]"]
+        for r in results["closed_loop"]:
+            lines.append(f"{r['loop']:48s} floor {r['floor_us']:8.2f} ours {r['ours_us']:8.2f} "
+                         f"ratio {r['ratio']:5.2f} real-time factor "
+                         f"{r['real_time_factor']:.0f}×")
+    if "memory" in results:
+        lines += ["", "memory (E6, dt = 1 ms): peak beyond the preallocated log"]
+        for k, r in results["memory"].items():
+            lines.append(f"{k:6s} steps {r['steps']:6d} log {r['log_bytes'] / 1e6:7.2f} MB "
+                         f"other {r['other_bytes'] / 1e6:7.3f} MB")
+    if "batched" in results:
+        lines += ["", "batched computed torque, 2-DOF (E6)",
+                  f"{'B':>5s} {'threads':>7s} {'µs/step':>9s} {'rollout-steps/s':>16s} "
+                  f"{'× single':>9s}"]
+        for r in results["batched"]:
+            lines.append(f"{r['B']:5d} {r['threads']:7d} {r['us_per_step']:9.1f} "
+                         f"{r['rollout_steps_per_s']:16.3g} {r['speedup_vs_single']:9.1f}")
+    if results.get("whole_process"):
+        lines += _format_whole(results["whole_process"])
+    if "growth_nv" in results:
+        lines += ["", "growth with nv: joint computed torque closed loop [µs per step]"]
+        for r in results["growth_nv"]:
+            lines.append(f"{r['arm']:9s} nv {r['nv']}  floor {r['floor_us']:7.2f} ours "
+                         f"{r['ours_us']:7.2f} ratio {r['ratio']:5.2f}")
+    if results.get("qp_latency"):
+        lines += format_qp(results["qp_latency"], results.get("qp_presets", []))
+    if "qp_vs_pink" in results:
+        lines += format_pink(results["qp_vs_pink"])
+    if "toppra" in results or "retarget" in results:
+        lines += format_traj(results.get("toppra", {}), results.get("retarget", {}))
+    if "interactive" in results:
+        lines += format_live(results["interactive"])
+    return "\n".join(lines)
+
+
+def _format_latency(latency: list[dict]) -> list[str]:
     missed = [r for r in latency if r["ratio"] > r["target"]]  # (NaN: no floor, never missed)
-    lines = [f"machine: {json.dumps(results['machine'])}", "",
-             "control latency [µs per step]: ours (compiled kernel where marked *), its floor "
-             "(the bare Pinocchio calls), the Python body",
+    lines = ["", "control latency [µs per step]: ours (compiled kernel where marked *), its "
+             "floor (the bare Pinocchio calls), the Python body",
              f"{'arm':9s} {'controller':18s} {'floor':>8s} {'ours':>8s} {'ratio':>6s} "
              f"{'target':>6s} {'python':>8s}"]
     for r in latency:
@@ -366,43 +416,21 @@ def format_tables(results: dict) -> str:
     lines.append(f"worst ratio {np.nanmax([r['ratio'] for r in latency]):.2f}; "
                  + ("every row within its target" if not missed else
                     "over target: " + ", ".join(f"{r['arm']}/{r['controller']}" for r in missed)))
-    lines += ["", "closed loop [µs per simulated step]"]
-    for r in results["closed_loop"]:
-        lines.append(f"{r['loop']:48s} floor {r['floor_us']:8.2f} ours {r['ours_us']:8.2f} "
-                     f"ratio {r['ratio']:5.2f} real-time factor {r['real_time_factor']:.0f}×")
-    lines += ["", "memory (E6, dt = 1 ms): peak beyond the preallocated log"]
-    for k, r in results["memory"].items():
-        lines.append(f"{k:6s} steps {r['steps']:6d} log {r['log_bytes'] / 1e6:7.2f} MB "
-                     f"other {r['other_bytes'] / 1e6:7.3f} MB")
-    lines += ["", "batched computed torque, 2-DOF (E6)",
-              f"{'B':>5s} {'threads':>7s} {'µs/step':>9s} {'rollout-steps/s':>16s} "
-              f"{'× single':>9s}"]
-    for r in results["batched"]:
-        lines.append(f"{r['B']:5d} {r['threads']:7d} {r['us_per_step']:9.1f} "
-                     f"{r['rollout_steps_per_s']:16.3g} {r['speedup_vs_single']:9.1f}")
-    whole = results.get("whole_process", [])
-    if whole:
-        lines += ["", "whole process [s]: median of runs interleaved (min-max), × the floor; "
-                  "bytecode cached (Python's default)",
-                  f"{'command':38s} {'median':>7s} {'min-max':>13s} {'ratio':>6s} "
-                  f"{'target':>13s}"]
-        for r in whole:
-            target = (f"≤{r['target_s']:g} s, ≤{r['ratio_target']:g}×"
-                      if r["target_s"] is not None else "")
-            lines.append(f"{r['command']:38s} {r['median_s']:7.2f} "
-                         f"{r['min_s']:6.2f}-{r['max_s']:<6.2f} {r['ratio']:6.2f} {target:>13s}")
-        missed = [r["command"] for r in whole if r["target_s"] is not None
-                  and (r["median_s"] > r["target_s"] or r["ratio"] > r["ratio_target"])]
-        lines.append("every command within its targets" if not missed
-                     else "over target: " + ", ".join(missed))
-    lines += ["", "growth with nv: joint computed torque closed loop [µs per step]"]
-    for r in results["growth_nv"]:
-        lines.append(f"{r['arm']:9s} nv {r['nv']}  floor {r['floor_us']:7.2f} ours "
-                     f"{r['ours_us']:7.2f} ratio {r['ratio']:5.2f}")
-    if results.get("qp_latency"):
-        lines += format_qp(results["qp_latency"], results.get("qp_presets", []))
-    if "qp_vs_pink" in results:
-        lines += format_pink(results["qp_vs_pink"])
-    if "toppra" in results or "retarget" in results:
-        lines += format_traj(results.get("toppra", {}), results.get("retarget", {}))
-    return "\n".join(lines)
+    return lines
+
+
+def _format_whole(whole: list[dict]) -> list[str]:
+    lines = ["", "whole process [s]: median of runs interleaved (min-max), × the floor; "
+             "bytecode cached (Python's default)",
+             f"{'command':38s} {'median':>7s} {'min-max':>13s} {'ratio':>6s} "
+             f"{'target':>13s}"]
+    for r in whole:
+        target = (f"≤{r['target_s']:g} s, ≤{r['ratio_target']:g}×"
+                  if r["target_s"] is not None else "")
+        lines.append(f"{r['command']:38s} {r['median_s']:7.2f} "
+                     f"{r['min_s']:6.2f}-{r['max_s']:<6.2f} {r['ratio']:6.2f} {target:>13s}")
+    missed = [r["command"] for r in whole if r["target_s"] is not None
+              and (r["median_s"] > r["target_s"] or r["ratio"] > r["ratio_target"])]
+    lines.append("every command within its targets" if not missed
+                 else "over target: " + ", ".join(missed))
+    return lines

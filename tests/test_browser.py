@@ -383,3 +383,70 @@ def test_stopping_the_live_server_leaves_nothing(live):
     server.stop()
     assert not _pid_alive(pid)
     assert not ports & {port for _, port in listening_sockets()}
+
+
+# ----------------------------------------------------------------- the view's framing
+# every vertex of the arm projected by the page's camera (normalised device coordinates,
+# −1..1 across the canvas), and the desired path's dots' size on the canvas [px]
+JS_FRAMING = """() => {
+  viewer.controls.update();
+  viewer.camera.updateMatrixWorld(true);
+  viewer.scene.updateMatrixWorld(true);
+  const V = viewer.camera.position.constructor, out = [];
+  const meshcat = viewer.scene_tree.children['meshcat'];
+  meshcat.children['arm'].object.traverse(o => {
+    const pos = o.geometry && o.geometry.attributes && o.geometry.attributes.position;
+    if (!pos) return;
+    const step = Math.max(1, Math.floor(pos.count / 200));
+    for (let i = 0; i < pos.count; i += step) {
+      const p = new V(pos.getX(i), pos.getY(i), pos.getZ(i)).applyMatrix4(o.matrixWorld)
+        .project(viewer.camera);
+      out.push([p.x, p.y]);
+    }
+  });
+  let dot_px = null;
+  const dots = meshcat.children['arm_desired_path_dots'];
+  if (dots) {
+    const obj = dots.children['<object>'].object;
+    obj.geometry.computeBoundingSphere();
+    const centre = obj.geometry.boundingSphere.center.clone().applyMatrix4(obj.matrixWorld);
+    const distance = viewer.camera.position.distanceTo(centre);
+    const h = viewer.renderer.domElement.height;
+    dot_px = obj.material.size * (h / 2) / (distance * Math.tan(viewer.camera.fov * Math.PI / 360));
+  }
+  return {ndc: out, dot_px: dot_px};
+}"""
+
+
+def framing_in(page) -> tuple[np.ndarray, float | None]:
+    out = page.evaluate(JS_FRAMING)
+    return np.array(out["ndc"]), out["dot_px"]
+
+
+@pytest.mark.parametrize("name", ["two_link", "panda"])
+def test_the_view_frames_the_arm_and_its_path_at_a_visible_size(browser, name, tmp_path):
+    """The camera looks at the arm from a distance for its size: all of it on the canvas and
+    at least 40 % of the canvas's half-width or half-height from its centre; the path's dots
+    at least 3 px across, on the 2-link arm and the 7-DOF Panda alike."""
+    robot = stack.load_robot(name)
+    from stack.task_space import TaskSpace
+
+    task = TaskSpace(robot)
+    angle = np.linspace(0.0, 2.0 * np.pi, 60)
+    path = task.world_points(np.tile(task.x(robot.home), (60, 1)))
+    path[:, 0] += 0.1 * np.cos(angle)
+    path[:, 2] += 0.1 * np.sin(angle)
+    t = np.linspace(0.0, 1.0, 11)
+    html = write_html(robot, t, np.tile(robot.home, (11, 1)), tmp_path / "run.html",
+                      x_ref_world=path)
+    page, _, _ = open_html(browser, html)
+    try:
+        page.evaluate(JS_TWO_FRAMES)
+        ndc, dot_px = framing_in(page)
+    finally:
+        page.close()
+    assert len(ndc) > 50
+    assert np.all(np.abs(ndc) <= 1.0), "part of the arm is off the canvas"
+    span = (ndc.max(axis=0) - ndc.min(axis=0)) / 2.0  # fraction of the canvas's width, height
+    assert span.max() >= 0.4, f"the arm fills only {span} of the canvas"
+    assert dot_px >= 3.0

@@ -46,8 +46,11 @@ def button(name: str, *, open_panel: bool = False) -> dict:
     return {"type": "set_control", "name": name, "callback": callback}
 
 
-def readout(name: str, value: float) -> dict:
-    return {"type": "set_control", "name": name, "callback": "() => {}", "value": float(value)}
+def readout(name: str, value: float, step: float = 0.001) -> dict:
+    """A number box the run updates (no min/max: dat.GUI shows a box, not a slider; the step
+    sets the digits shown, which dat.GUI would otherwise take from the first value)."""
+    return {"type": "set_control", "name": name, "callback": "() => {}", "value": float(value),
+            "step": float(step)}
 
 
 def show(name: str, value: float) -> dict:

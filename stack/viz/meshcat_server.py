@@ -92,6 +92,9 @@ def main(argv: list[str] | None = None) -> int:
         the kept controls to a page that opens."""
 
         def open(self):
+            # small messages at once: with Nagle's algorithm and the page's delayed ACKs a
+            # frame's transforms reached the page in bursts 100-150 ms apart
+            self.set_nodelay(True)
             super().open()
             for data in self.bridge.controls.values():
                 self.write_message(data, binary=True)
