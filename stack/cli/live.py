@@ -48,7 +48,7 @@ def run_interactive(prog: str, args, scenario, out_dir: Path, write_outputs, bro
         view = ArmView(setup.robot, server)
         lo, hi = session.target_range()
         if session.space == "task":  # the view frames the targets the sliders can reach
-            view.frame(session.task.world_points(np_box(lo, hi)))
+            view.frame(session.task.world_points(box_corners(lo, hi)))
         say(f"interactive: open {server.web_url} in a browser; "
             + ("Ctrl-C to stop" if duration is None else f"runs {duration:g} s (or Ctrl-C)"))
         sys.stdout.flush()
@@ -57,6 +57,10 @@ def run_interactive(prog: str, args, scenario, out_dir: Path, write_outputs, bro
         except _Stopped as stop:
             record, signal_exc = stop.record, stop.__cause__
         view.close()
+    if not session.steps:  # stopped before its first control period: there is nothing to save
+        print(f"{prog}: the session ended before its first step ({record['stopped_by']}); "
+              "nothing saved", file=sys.stderr)
+        return interrupts.exit_status(signal_exc) if signal_exc is not None else EXIT_OK
     log = session.log(record)
     log.wall_time = record["wall_time"]
     if signal_exc is not None:
@@ -81,7 +85,7 @@ def run_interactive(prog: str, args, scenario, out_dir: Path, write_outputs, bro
     return EXIT_OK
 
 
-def np_box(lo, hi):
+def box_corners(lo, hi):
     """The 2^m corners of the box [lo, hi] (m task coordinates)."""
     import itertools
 
