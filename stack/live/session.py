@@ -85,7 +85,7 @@ class LiveReference:
         self.q_target = np.array(q_target, dtype=float)
 
     def at(self, t: float) -> Reference:
-        q, v, a = (np.asarray(x, dtype=float) for x in self.trajectory._state(t))
+        q, v, a = (np.asarray(x, dtype=float) for x in self.trajectory.state(t))
         if self.task is None:
             return Reference(q, v, a)
         st = self.task.evaluate(self.robot.model, self._data, q, v)

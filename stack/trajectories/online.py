@@ -78,7 +78,7 @@ class RuckigTrajectory(Trajectory):
         target = np.asarray(target, dtype=float)
         if target.shape != (self.dim,) or not np.all(np.isfinite(target)):
             raise InvalidArgument(f"a retarget takes {self.dim} finite joint values [rad]")
-        state = self._state(t)
+        state = self.state(t)
         self.segments = [(t0, seg) for t0, seg in self.segments if t0 < t]
         self.duration = self._append(float(t), state, target)
         self.info.update(duration=self.duration, segments=len(self.segments))
@@ -91,7 +91,7 @@ class RuckigTrajectory(Trajectory):
                 index = i
         return self.segments[index]
 
-    def _state(self, t: float):
+    def state(self, t: float):
         """(q, v, a) at time ``t`` [s] as lists: the segment running then, or at rest on the
         last target after it."""
         t0, segment = self._segment_at(t)
@@ -104,7 +104,7 @@ class RuckigTrajectory(Trajectory):
         t = np.atleast_1d(np.asarray(t, dtype=float))
         q, v, a = (np.empty((len(t), self.dim)) for _ in range(3))
         for i, ti in enumerate(t):
-            q[i], v[i], a[i] = self._state(ti)
+            q[i], v[i], a[i] = self.state(ti)
         return Sample(q, v, a)
 
     def _describe(self) -> str:
