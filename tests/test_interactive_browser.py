@@ -27,7 +27,7 @@ import numpy as np
 import pytest
 
 from stack.viz.server import _pid_alive, listening_sockets
-from tests.test_browser import CHROMIUM, CHROMIUM_ARGS, INSTALL_HINT
+from tests.test_browser import browser  # noqa: F401 (the fixture: a headless Chromium)
 
 ROOT = Path(__file__).resolve().parents[1]
 TRACK = ROOT / "scripts" / "track.py"
@@ -91,8 +91,8 @@ class Session:
             return {k: data[k] for k in data.files}
 
 
-def open_page(browser, url):
-    page = browser.new_page()
+def open_page(context, url):
+    page = context.new_page()
     requests = []
     page.on("request", lambda r: requests.append(r.url))
     page.goto(url)
@@ -122,25 +122,10 @@ def left_behind(session: Session) -> tuple[list[int], list]:
 
 
 @pytest.fixture(scope="module")
-def chromium():
-    if not os.access(CHROMIUM, os.X_OK):
-        pytest.fail(f"Chromium is not installed at {CHROMIUM}: {INSTALL_HINT}", pytrace=False)
-    try:
-        from playwright.sync_api import sync_playwright
-    except ImportError:
-        pytest.fail(f"the playwright Python package is missing: {INSTALL_HINT}", pytrace=False)
-    pw = sync_playwright().start()
-    browser = pw.chromium.launch(executable_path=CHROMIUM, headless=True, args=CHROMIUM_ARGS)
-    yield browser
-    browser.close()
-    pw.stop()
-
-
-@pytest.fixture(scope="module")
-def live(chromium, tmp_path_factory):
+def live(browser, tmp_path_factory):  # noqa: F811
     """One session with a page on it; yields (session, page, requests, marks)."""
     session = Session(tmp_path_factory.mktemp("interactive") / "run")
-    page, requests = open_page(chromium, session.url)
+    page, requests = open_page(browser, session.url)
     marks: dict = {}
     try:
         yield session, page, requests, marks
@@ -244,9 +229,9 @@ def test_sigint_saves_the_session_with_its_commands(live):
     assert not alive and not ports, (alive, ports)
 
 
-def test_sigterm_ends_a_session_saved_with_nothing_left(chromium, tmp_path):
+def test_sigterm_ends_a_session_saved_with_nothing_left(browser, tmp_path):  # noqa: F811
     session = Session(tmp_path / "run")
-    page, _ = open_page(chromium, session.url)
+    page, _ = open_page(browser, session.url)
     try:
         time.sleep(1.0)
         assert session.stop(signal.SIGTERM) == 143
@@ -257,9 +242,9 @@ def test_sigterm_ends_a_session_saved_with_nothing_left(chromium, tmp_path):
         left_behind(session)
 
 
-def test_closing_the_page_ends_the_session(chromium, tmp_path):
+def test_closing_the_page_ends_the_session(browser, tmp_path):  # noqa: F811
     session = Session(tmp_path / "run")
-    page, _ = open_page(chromium, session.url)
+    page, _ = open_page(browser, session.url)
     time.sleep(1.0)
     page.close()
     try:

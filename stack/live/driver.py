@@ -33,7 +33,7 @@ CLOSED_GRACE = 2.0  # [s]: the session ends when every page has been gone this l
 
 
 def drive(session, view, *, speed: float = 1.0, fps: float = 30.0, duration: float | None = None,
-          stop_when_closed: bool = True, on_start=None) -> dict:
+          stop_when_closed: bool = True) -> dict:
     """Run ``session`` shown in ``view`` (an :class:`~stack.viz.arm_view.ArmView` on our
     server) until ``duration`` [s of simulated time], the session diverges, every page has
     closed (``stop_when_closed``, once one had opened), or a KeyboardInterrupt (Ctrl-C,
@@ -56,8 +56,6 @@ def drive(session, view, *, speed: float = 1.0, fps: float = 30.0, duration: flo
     paused_total, paused_since = 0.0, None
     sim_origin = session.t
     seen_page, gone_since = False, None
-    if on_start is not None:
-        on_start()
     interrupt = None
     try:
         while True:
@@ -155,21 +153,10 @@ def _show(view, session, ee_marker, target_marker, trace, frame: int) -> None:
     view.display(session.q)
     ee = session.ee_position
     ee_marker.place(ee)
-    target_marker.place(target_world(session))
+    target_marker.place(session.target_world)
     trace.append(ee)
     if len(trace) > TRACE_POINTS:
         del trace[: len(trace) - TRACE_POINTS]
     if frame % TRACE_EVERY == 0 and len(trace) > 1:
         view.set_trace(np.array(trace))
 
-
-def target_world(session) -> np.ndarray:
-    """The target as a world point [m]: the task target mapped by the task's rows, or the
-    end effector at the joint target."""
-    if session.space == "task":
-        return session.task.world_points(session.target[None, :])[0]
-    import pinocchio as pin
-
-    model, data = session.robot.model, session.robot.model.createData()
-    pin.forwardKinematics(model, data, session.target)
-    return pin.updateFramePlacement(model, data, session.robot.ee_frame_id).translation.copy()

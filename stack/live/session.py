@@ -146,8 +146,9 @@ class LiveSession:
         self.reference = LiveReference(self.robot, self.task if self.space == "task" or
                                        self.controller.space == "task" else None,
                                        self.robot.home, self.limits.v_max)
-        self.target = self.home_target()
+        self._set_target(self.home_target(), self.robot.home)
         self._push_until = -np.inf
+        self._gains_row()
 
     def home_target(self) -> np.ndarray:
         """The home pose's end-effector task coordinates [m], or the home joints [rad]."""
@@ -207,8 +208,20 @@ class LiveSession:
             return self._event("target", "target", values.tolist(), False,
                                f"outside the position limits of {names}; unchanged")
         self.reference.retarget(self.t, q_target)
-        self.target = values.copy()
+        self._set_target(values, q_target)
         return self._event("target", "target", values.tolist())
+
+    def _set_target(self, values, q_target) -> None:
+        """The target, and its world point [m] (the end effector at the joint target)."""
+        self.target = np.array(values, dtype=float)
+        pin.forwardKinematics(self.robot.model, self._data, q_target)
+        self.target_world = pin.updateFramePlacement(self.robot.model, self._data,
+                                                     self.robot.ee_frame_id).translation.copy()
+
+    def _gains_row(self) -> None:
+        """Every gain's diagonal in one row, as the log records them (kept until they change)."""
+        self._gains = np.concatenate([np.diag(getattr(self.controller, g))
+                                      for g in self.controller.gain_names])
 
     def _ik(self, x) -> np.ndarray | None:
         seed = self.reference.q_target
@@ -228,6 +241,7 @@ class LiveSession:
             self.controller.set_gains(**{name: float(value)})
         except (InvalidArgument, TypeError, ValueError) as exc:
             return self._event("gain", name, value, False, str(exc))
+        self._gains_row()
         return self._event("gain", name, float(value))
 
     def push(self) -> Event:
@@ -273,8 +287,7 @@ class LiveSession:
             self.divergence = {"time": t, "cause": exc.cause}
             return
         force = self.push_force if t < self._push_until else np.zeros(3)
-        gains = np.concatenate([np.diag(getattr(self.controller, g))
-                                for g in self.controller.gain_names])
+        gains = self._gains
         x = self.task.position_of(self.robot.model, self._data, q) if self.task else None
         if self.kinematic:
             tau = None
