@@ -18,6 +18,7 @@ import pinocchio as pin
 
 from stack._timing import best_time, best_times  # noqa: F401 (best_time: the bench API)
 from stack.batch import BatchPlant, make_batch_controller, simulate_batch
+from stack.bench_ident import format_ident, identification_time
 from stack.bench_live import format_live, interactive_figures
 from stack.bench_qp import (
     format_pink,
@@ -348,6 +349,7 @@ def blocks(quick: bool = False) -> dict:
         "qp_vs_pink": lambda: resolved_rate_vs_pink(number=100 if quick else 300),
         "toppra": lambda: toppra_time(repeats=1 if quick else 3),
         "retarget": lambda: retarget_time(number=300 if quick else 2000),
+        "identification": lambda: identification_time(repeats=1 if quick else 3),
         "interactive": lambda: interactive_figures(duration=10.0 if quick else 30.0,
                                                    moves=4 if quick else 12),
     }
@@ -397,6 +399,8 @@ def format_tables(results: dict) -> str:
         lines += format_pink(results["qp_vs_pink"])
     if "toppra" in results or "retarget" in results:
         lines += format_traj(results.get("toppra", {}), results.get("retarget", {}))
+    if "identification" in results:
+        lines += format_ident(results["identification"])
     if "interactive" in results:
         lines += format_live(results["interactive"])
     return "\n".join(lines)

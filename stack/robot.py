@@ -91,6 +91,17 @@ class Robot:
 
     # ----------------------------------------------------------------- description
     @property
+    def locked(self) -> dict[str, float]:
+        """The locked joints (their URDF names) and the values they are held at [rad or m]."""
+        m, q = self._full_model, self._q_locked
+        out = {}
+        for j in self._locked_joint_ids:
+            i = m.idx_qs[j]
+            out[m.names[j]] = (float(np.arctan2(q[i + 1], q[i])) if m.nqs[j] == 2
+                               else float(q[i]))
+        return out
+
+    @property
     def nq(self) -> int:
         return self.model.nq
 

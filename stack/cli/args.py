@@ -276,6 +276,26 @@ def _gains_of(spec) -> str:
                      for flag, gain in zip(spec.gain_flags, spec.gains))
 
 
+def parse_friction(values: list[str]):
+    """--friction's values: "urdf", or (B, C) (viscous [N·m·s/rad], Coulomb [N·m])."""
+    if values == ["urdf"]:
+        return "urdf"
+    if len(values) == 2:
+        return tuple(parse_numbers(x) for x in values)
+    raise InvalidArgument(
+        f"--friction takes two values B C (viscous [N·m·s/rad], Coulomb [N·m]) or "
+        f"'urdf'; got {' '.join(values)!r}"
+    )
+
+
+def parse_mismatch(values: list[str]) -> tuple:
+    """--mismatch's values: (mass scale, or one per link; payload [kg])."""
+    scale, payload = parse_numbers(values[0]), parse_numbers(values[1])
+    if isinstance(payload, list):
+        raise InvalidArgument("the payload is one mass [kg]")
+    return scale, payload
+
+
 def listing(args) -> str | None:
     """The text a ``--list-*`` flag asks for, or None when none is given."""
     if args.list_controllers:
@@ -360,15 +380,7 @@ def scenario_from_args(args) -> Scenario:
             if name == "q0":
                 changes["q0_offset"] = 0.0
     if args.friction:
-        if args.friction == ["urdf"]:
-            changes["friction"] = "urdf"
-        elif len(args.friction) == 2:
-            changes["friction"] = tuple(parse_numbers(x) for x in args.friction)
-        else:
-            raise InvalidArgument(
-                f"--friction takes two values B C (viscous [N·m·s/rad], Coulomb [N·m]) or "
-                f"'urdf'; got {' '.join(args.friction)!r}"
-            )
+        changes["friction"] = parse_friction(args.friction)
     if args.compensate_friction:
         changes["compensate_friction"] = True
     if args.torque_limit is not None:
@@ -391,10 +403,7 @@ def scenario_from_args(args) -> Scenario:
                 "or limits [rad/s], one value or a comma list"
             ) from None
     if args.mismatch:
-        changes["mass_scale"] = parse_numbers(args.mismatch[0])
-        changes["payload"] = parse_numbers(args.mismatch[1])
-        if isinstance(changes["payload"], list):
-            raise InvalidArgument("the payload is one mass [kg]")
+        changes["mass_scale"], changes["payload"] = parse_mismatch(args.mismatch)
     if args.preset:  # what a preset set for its own trajectory or law does not carry over
         if args.trajectory and args.trajectory != base.trajectory:
             user_params = dict(parse_param(p) for p in args.param or ())

@@ -1,0 +1,196 @@
+"""The main job of ``scripts/identify.py``: identify an arm's dynamic parameters.
+
+Excites the simulated plant (``--robot``/``--urdf``, ``--mismatch``, ``--friction`` as in
+``track.py``; ``--noise`` on its sensors) with an optimised Fourier series, or reads an earlier
+run's log (``--log DIR``), and writes into ``--out``: ``identified.urdf``, ``parameters.csv``,
+``report.json`` and ``torques_heldout.png``. Exit status 0, or 2 for a user's mistake (one
+line on stderr).
+"""
+
+from __future__ import annotations
+
+import json
+import sys
+from pathlib import Path
+
+import numpy as np
+
+from stack import interrupts
+from stack.cli.args import (
+    EXIT_OK,
+    EXIT_USAGE,
+    OneLineParser,
+    parse_friction,
+    parse_mismatch,
+    resolve_path,
+)
+from stack.errors import InvalidArgument, StackError
+
+
+def build_parser(prog: str = "identify.py") -> OneLineParser:
+    p = OneLineParser(prog=prog, description="Identify an arm's base inertial and friction "
+                      "parameters from a simulated excitation or an earlier run's log, and "
+                      "write a URDF with the identified inertials.")
+    arm = p.add_argument_group("arm")
+    which = arm.add_mutually_exclusive_group()
+    which.add_argument("--robot", metavar="NAME", help="catalogued arm (default ur5)")
+    which.add_argument("--urdf", metavar="PATH", help="any URDF file instead")
+    arm.add_argument("--package-dir", metavar="DIR", action="append",
+                     help="folder holding the packages of package:// mesh URIs (repeatable)")
+    arm.add_argument("--lock", metavar="JOINT", action="append",
+                     help="joint to lock out of the model (repeatable)")
+    plant = p.add_argument_group("the simulated plant (the truth to find)")
+    plant.add_argument("--mismatch", nargs=2, metavar=("MASS_SCALE", "PAYLOAD"),
+                       help="scale of every link's mass (or comma list per link) and a payload "
+                       "[kg] at the end effector, in the plant only (default 1 0)")
+    plant.add_argument("--friction", nargs="+", metavar="B C",
+                       help="plant friction: viscous B [N·m·s/rad] and Coulomb C [N·m], or "
+                       "'urdf' (default urdf)")
+    plant.add_argument("--noise", nargs=2, type=float, metavar=("SIGMA_Q", "SIGMA_TAU"),
+                       help="sensor noise: position [rad] and torque [N·m] standard deviations "
+                       "(default 0 0)")
+    exc = p.add_argument_group("excitation")
+    exc.add_argument("--duration", type=float, metavar="S", help="recorded time [s] (default 10)")
+    exc.add_argument("--dt", type=float, metavar="S", help="sampling period [s] (default 0.001)")
+    exc.add_argument("--harmonics", type=int, metavar="L",
+                     help="Fourier harmonics per joint (default 5)")
+    exc.add_argument("--period", type=float, metavar="S",
+                     help="the series' period [s] (default 10)")
+    exc.add_argument("--limit-scale", type=float, metavar="S",
+                     help="scale of the velocity limits and of the 5 rad/s² acceleration limit "
+                     "the excitation keeps (default 1)")
+    exc.add_argument("--maxiter", type=int, metavar="N",
+                     help="iterations of the excitation's optimisation (default 60)")
+    exc.add_argument("--seed", type=int, metavar="N", help="seed of the start and noise (0)")
+    exc.add_argument("--log", metavar="DIR",
+                     help="identify from an earlier run's log.npz instead (a torque run)")
+    est = p.add_argument_group("estimation")
+    est.add_argument("--cutoff", type=float, metavar="HZ",
+                     help="zero-phase low-pass of q and τ before differentiating (default: "
+                     "none for noise-free data, 20 Hz otherwise)")
+    out = p.add_argument_group("output")
+    out.add_argument("--out", metavar="DIR", help="output folder (default runs/identify-<arm>)")
+    out.add_argument("--overwrite", action="store_true",
+                     help="replace an identification already in --out")
+    out.add_argument("--no-plot", action="store_true", help="write no plot")
+    out.add_argument("--quiet", action="store_true", help="print nothing but errors")
+    return p
+
+
+OUTPUTS = ("identified.urdf", "parameters.csv", "report.json", "torques_heldout.png")
+
+
+def main(argv: list[str] | None = None, prog: str = "identify.py") -> int:
+    with interrupts.handled():
+        try:
+            return _main(argv, prog)
+        except KeyboardInterrupt as exc:
+            print(f"{prog}: interrupted ({interrupts.signal_name(exc)}); nothing written",
+                  file=sys.stderr)
+            return interrupts.exit_status(exc)
+
+
+def _main(argv, prog: str) -> int:
+    from stack.identification.pipeline import Options, identify, write_outputs
+    from stack.robot import load_robot
+    from stack.sim import Friction, Mismatch, Plant
+
+    args = build_parser(prog).parse_args(argv)
+    try:
+        name = args.robot or (resolve_path(args.urdf) if args.urdf else "ur5")
+        robot = load_robot(name, package_dirs=list(args.package_dir or ()),
+                           locked_joints=list(args.lock or ()))
+        out = Path(args.out or f"runs/identify-{Path(str(name)).stem}")
+        found = [n for n in OUTPUTS if (out / n).exists()]
+        if found and not args.overwrite:
+            raise InvalidArgument(f"--out {str(out)!r} already holds an identification "
+                                  f"({', '.join(found)}); give a new folder or --overwrite")
+        options = Options()
+        for key in ("duration", "dt", "harmonics", "period", "maxiter", "seed", "cutoff",
+                    "limit_scale"):
+            value = getattr(args, key)
+            if value is not None:
+                setattr(options, key, value)
+        if args.noise:
+            options.noise = tuple(args.noise)
+        _check(options)
+        log = plant = None
+        if args.log:
+            if args.mismatch or args.friction or args.noise:
+                raise InvalidArgument("--log identifies from a recorded run: --mismatch, "
+                                      "--friction and --noise describe a simulated one; drop "
+                                      "them")
+            log = _read_log(Path(args.log), robot)
+        else:
+            scale, payload = parse_mismatch(args.mismatch) if args.mismatch else (1.0, 0.0)
+            friction = parse_friction(args.friction) if args.friction else "urdf"
+            plant = Plant(robot, friction=Friction.of(robot, friction), torque_limit="none",
+                          mismatch=Mismatch(scale, payload),
+                          limit_scale=options.limit_scale)
+        result = identify(robot, plant, options, log=log)
+        with interrupts.deferred():
+            write_outputs(result, out, plot=not args.no_plot)
+    except StackError as exc:
+        print(f"{prog}: error: {exc}", file=sys.stderr)
+        return EXIT_USAGE
+    except OSError as exc:
+        print(f"{prog}: error: cannot write {exc.filename or ''}: {exc.strerror or exc}",
+              file=sys.stderr)
+        return EXIT_USAGE
+    if not args.quiet:
+        print(summary(result, out))
+    return EXIT_OK
+
+
+def _check(o) -> None:
+    for key in ("duration", "dt", "period", "limit_scale"):
+        value = getattr(o, key)
+        if not (np.isfinite(value) and value > 0):
+            raise InvalidArgument(f"--{key.replace('_', '-')} must be positive, got {value}")
+    if o.harmonics < 1 or o.maxiter < 0:
+        raise InvalidArgument("--harmonics takes a whole number ≥ 1 and --maxiter ≥ 0")
+    if o.duration < 2.0:
+        raise InvalidArgument(f"--duration {o.duration:g} s is too short to identify from; "
+                              "give 2 s or more")
+    if any(x < 0 for x in o.noise):
+        raise InvalidArgument(f"--noise takes non-negative σ [rad, N·m], got {o.noise}")
+
+
+def _read_log(folder: Path, robot) -> dict:
+    path = folder / "log.npz"
+    if not path.is_file():
+        raise InvalidArgument(f"--log {str(folder)!r}: no log.npz there (give a run's folder)")
+    with np.load(path, allow_pickle=False) as data:
+        if "tau" not in data.files:
+            raise InvalidArgument(f"--log {str(folder)!r} is a kinematic run: it has no "
+                                  "torques to identify from")
+        log = {k: data[k] for k in ("t", "q", "tau", "dt")}
+        settings = json.loads(str(data["settings"])) if "settings" in data.files else {}
+    if log["q"].shape[1] != robot.nv:
+        raise InvalidArgument(f"--log {str(folder)!r} has {log['q'].shape[1]} joints; the arm "
+                              f"{robot.name!r} has {robot.nv}")
+    if settings.get("robot") not in (None, robot.name):
+        raise InvalidArgument(f"--log {str(folder)!r} is a run of {settings['robot']!r}, not "
+                              f"of {robot.name!r}: give the same --robot or --urdf")
+    return log
+
+
+def summary(result, out: Path) -> str:
+    r = result.report
+    rms = r["heldout_torque_rms"]
+    lines = [f"{result.robot.name}: {r['base_parameters']} base parameters from "
+             f"{r['samples_used']} of {r['samples']} samples; condition number "
+             f"{r['condition_number']:.3g}; fit residual {r['fit_residual_rms']:.3g} N·m; "
+             f"identification {r['identification_time_s']:.2f} s",
+             f"held-out torque RMS [N·m]: identified {rms['identified']:.4g}, nominal "
+             f"{rms['nominal']:.4g}"]
+    if "true_base_error" in r:
+        e = r["true_base_error"]
+        within = (f"; {100 * e['within_3_sigma']:.0f} % within 3σ" if "within_3_sigma" in e
+                  else "")
+        lines.append(f"against the true plant: largest base-parameter error "
+                     f"{e['max_relative_to_largest']:.3g} of the largest parameter{within}")
+    packages = "".join(f" --package-dir {d}" for d in result.robot.package_dirs)
+    lines.append(f"outputs: {out} (run it: python scripts/track.py --urdf "
+                 f"{out / 'identified.urdf'}{packages})")
+    return "\n".join(lines)
