@@ -36,6 +36,7 @@ import pinocchio as pin
 
 from stack._pin import mass_matrix
 from stack.controllers.base import Controller
+from stack.identification.regressor import model_parameters
 from stack.reference import Reference
 from stack.robot import Robot
 
@@ -47,9 +48,9 @@ _SQRT8_INV = 1.0 / np.sqrt(8.0)
 
 
 def parameters_of(model: pin.Model) -> np.ndarray:
-    """θ: every body's ten dynamic parameters, in joint order."""
-    return np.concatenate([model.inertias[j].toDynamicParameters()
-                           for j in range(1, model.njoints)])
+    """θ: every body's ten dynamic parameters, in joint order (the identification's order,
+    :func:`stack.identification.regressor.model_parameters`)."""
+    return model_parameters(model)
 
 
 class AdaptiveComputedTorque(Controller):
