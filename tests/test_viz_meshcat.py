@@ -242,6 +242,39 @@ def test_live_view_reaches_the_server(server, two_link):
     view.close()
 
 
+def scene_transforms(viewer) -> dict[str, list]:
+    """The server's kept transforms by path, from meshcat's own snapshot."""
+    html = viewer.static_html()
+    out = {}
+    for blob in re.findall(FETCH, html):
+        cmd = umsgpack.unpackb(base64.b64decode(blob))
+        if cmd.get("type") == "set_transform":
+            out[cmd["path"]] = list(cmd["matrix"])
+    return out
+
+
+def test_a_batch_is_sent_once_at_its_end_and_kept_like_single_commands(server):
+    """Commands in ``window.batch()`` reach the server only when the block ends, all of them,
+    as the same commands sent one by one would (another connection sees the same scene)."""
+    import meshcat.geometry as mg
+
+    vis, other = server.visualizer(), server.visualizer()
+    T = [np.eye(4) for _ in range(3)]
+    for k, M in enumerate(T):
+        M[0, 3] = k + 0.5
+    with vis.window.batch():
+        for k, M in enumerate(T):
+            vis[f"batch/n{k}"].set_object(mg.Box([0.1, 0.1, 0.1]))
+            vis[f"batch/n{k}"].set_transform(M)
+        vis.window.send_control({"type": "set_control", "name": "b", "callback": "() => {}"})
+        assert not any("batch" in p for p in scene_transforms(other))  # not sent yet
+    kept = scene_transforms(other)
+    for k, M in enumerate(T):
+        assert np.allclose(np.array(kept[f"/meshcat/batch/n{k}"]).reshape(4, 4).T, M)
+    vis.close()
+    other.close()
+
+
 # ----------------------------------------------------------------- animation frames, playback
 def test_animation_frames_resample_and_end_on_the_last_sample(two_link):
     t = np.linspace(0.0, 1.0, 11)

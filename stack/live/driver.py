@@ -3,8 +3,8 @@
 Each view frame (``fps`` per wall-clock second): fetch the page's commands and apply them
 (:class:`~stack.live.page.Panel`), step the session up to the simulated time the clock asks
 for (``speed`` × the wall time spent running, pauses left out), send the arm's configuration,
-the end-effector and target markers, the trace (every few frames) and the readouts, then
-sleep to the next frame.
+the end-effector and target markers, the trace (every few frames) and the readouts as one
+request (the window's ``batch``), then sleep to the next frame.
 
 Honest timing (the record :func:`drive` returns, saved as ``summary.json``'s
 ``interactive``): ``real_time_factor`` = simulated time advanced / wall time spent running;
@@ -85,14 +85,15 @@ def drive(session, view, *, speed: float = 1.0, fps: float = 30.0, duration: flo
                 done = np.arange(k0, session.k) * dt
                 late = now - (start + paused_total + (done - sim_origin) / speed)
                 record["late_periods"] += int(np.count_nonzero(late > period + dt / speed))
-            _show(view, session, ee_marker, target_marker, trace, record["frames"])
+            with window.batch():  # the frame: one request
+                _show(view, session, ee_marker, target_marker, trace, record["frames"])
+                running = now - start - _paused(paused_total, paused_since, now)
+                panel.refresh(_rtf(session.t, running))
             frame_end = time.monotonic()
             wall_now = time.time()
             delays.extend(wall_now - r for r in waiting)
             waiting.clear()
             record["frames"] += 1
-            running = frame_end - start - _paused(paused_total, paused_since, frame_end)
-            panel.refresh(_rtf(session.t, running))
             if session.divergence is not None:
                 record["stopped_by"] = "divergence"
                 break

@@ -20,7 +20,9 @@ which meshcat 0.3.2's bridge does not forward). The command ``control`` (frames:
 connects later gets the same panel after the scene. A page's control callback sends
 ``{"type": "control", "name": ..., "value": ...}`` over its websocket; the bridge queues it
 with its arrival time (``received``, ``time.time()`` [s]), and the command ``events`` answers
-the queue as JSON and empties it.
+the queue as JSON and empties it. The command ``batch`` (frames: ``batch``, then command,
+path and data for each command) runs many commands for one answer: a live view sends each
+frame as one request.
 
 On start the child prints two lines, ``zmq_url=...`` and ``web_url=...`` (the URLs actually
 bound), then sends anything further it prints to stderr. It exits when its parent dies: by
@@ -87,6 +89,12 @@ def main(argv: list[str] | None = None) -> int:
     import meshcat.servers.zmqserver as zs
     import umsgpack
 
+    class _Muted:
+        """A reply socket that drops the replies of the commands of a batch."""
+
+        def send(self, *args, **kwargs):
+            pass
+
     class ControlHandler(zs.WebSocketHandler):
         """meshcat's websocket handler, which also takes a page's control messages and sends
         the kept controls to a page that opens."""
@@ -145,11 +153,26 @@ def main(argv: list[str] | None = None) -> int:
                     websocket.write_message(frames[2], binary=True)
                 self.zmq_socket.send(b"ok")
                 return
+            if frames and frames[0] == b"batch":  # ours: many commands, one answer
+                self.handle_batch(frames[1:])
+                return
             if frames and frames[0] == b"events":  # ours: the pages' control messages
                 events, self.events = self.events, []
                 self.zmq_socket.send(json.dumps(events).encode())
                 return
             super().handle_zmq(frames)
+
+        def handle_batch(self, frames):
+            """Each (command, path, data) triple as if sent alone, then one "ok" (meshcat's
+            own handling runs with its reply muted)."""
+            socket = self.zmq_socket
+            self.zmq_socket = _Muted()
+            try:
+                for i in range(0, len(frames) - 2, 3):
+                    self.handle_zmq(frames[i:i + 3])
+            finally:
+                self.zmq_socket = socket
+            socket.send(b"ok")
 
         def keep_control(self, data):
             command = umsgpack.unpackb(data)

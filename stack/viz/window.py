@@ -13,6 +13,7 @@ meshcat 0.3.2 has no ``Visualizer.close``: use :func:`close_viewer` (for any win
 
 from __future__ import annotations
 
+import contextlib
 import io
 import json
 import warnings
@@ -35,6 +36,7 @@ class _TimeoutWindow(ViewerWindow):
     """meshcat's ZMQ window with receive/send timeouts (meshcat 0.3.2 blocks forever)."""
 
     def __init__(self, zmq_url: str, timeout: float):
+        self._batch: list[bytes] | None = None  # commands collected by batch()
         self.server_proc = None
         self.zmq_url = zmq_url
         self.timeout = float(timeout)
@@ -67,7 +69,34 @@ class _TimeoutWindow(ViewerWindow):
             ) from None
 
     def send(self, command) -> None:
+        if self._batch is not None:
+            cmd = command.lower()
+            self._batch += [cmd["type"].encode("utf-8"), cmd["path"].encode("utf-8"),
+                            umsgpack.packb(cmd)]
+            return
         self._call(ViewerWindow.send, command)
+
+    @contextlib.contextmanager
+    def batch(self):
+        """Inside the block, commands (``send``, ``send_control``) are collected and sent
+        together as one request at its end (our launcher's ``batch``): a frame of a live view
+        costs one round trip instead of one per node."""
+        if self._batch is not None:  # (nested: the outer block sends)
+            yield
+            return
+        self._batch = []
+        try:
+            yield
+        finally:
+            frames, self._batch = self._batch, None
+        if frames:
+            def request(window):
+                window.zmq_socket.send_multipart([b"batch", *frames])
+                return window.zmq_socket.recv()
+
+            reply = self._call(request)
+            if reply != b"ok":
+                raise ViewerError(f"this Meshcat server cannot take a batch: {reply!r}")
 
     def get_scene(self) -> str:
         return self._call(ViewerWindow.get_scene)
@@ -108,6 +137,10 @@ class _TimeoutWindow(ViewerWindow):
         """Send a panel command (``set_control``, ``set_control_value``, ``delete_control``:
         a dict as meshcat's viewer reads it) to every page; our launcher keeps it for pages
         that connect later."""
+
+        if self._batch is not None:
+            self._batch += [b"control", b"", umsgpack.packb(command)]
+            return
 
         def request(window):
             window.zmq_socket.send_multipart([b"control", b"", umsgpack.packb(command)])
