@@ -1,5 +1,10 @@
 """A Pinocchio-based control stack for URDF arms: models, task spaces, trajectories,
-controllers, simulation, logs and plots."""
+controllers, simulation, logs and plots.
+
+``Robot`` and ``load_robot`` are imported from :mod:`stack.robot` on first use, so importing a
+light submodule (``stack.plots``, ``stack.cli.plot_child``) does not import Pinocchio: the
+main job's plotting process forks before it and imports only matplotlib.
+"""
 
 from stack.errors import (
     FrameNotFound,
@@ -14,7 +19,6 @@ from stack.errors import (
     Unreachable,
     ViewerError,
 )
-from stack.robot import Robot, load_robot
 
 __version__ = "0.1.0"
 
@@ -34,3 +38,11 @@ __all__ = [
     "__version__",
     "load_robot",
 ]
+
+
+def __getattr__(name: str):
+    if name in ("Robot", "load_robot"):
+        from stack import robot
+
+        return getattr(robot, name)
+    raise AttributeError(f"module 'stack' has no attribute {name!r}")

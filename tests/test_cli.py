@@ -340,3 +340,34 @@ def test_log_every_thins_the_files_not_the_metrics(tmp_path):
 def test_log_every_must_be_positive(value, tmp_path, capsys):
     assert main(["--log-every", value, "--out", str(tmp_path / "o")]) == 2
     assert "--log-every takes a whole number ≥ 1" in capsys.readouterr().err
+
+
+def _processes_with(marker: str) -> list[int]:
+    found = []
+    for entry in Path("/proc").iterdir():
+        if entry.name.isdigit():
+            try:
+                if marker.encode() in (entry / "cmdline").read_bytes():
+                    found.append(int(entry.name))
+            except OSError:
+                continue
+    return found
+
+
+@pytest.mark.parametrize("args", [
+    ["--robot", "nope"],  # a user's mistake, after the early fork
+    ["--space", "sideways"],  # argparse refuses it
+    ["--list-robots"],  # a listing: no fork
+    ["--duration", "0.5", "--quiet"],  # a run: the early child draws the plots
+])
+def test_the_early_plotting_child_is_always_reaped(args, tmp_path):
+    """scripts/track.py forks its plotting child before parsing its flags; whatever the flags
+    do, no process of the run is left once it has exited, and a run still gets its plots."""
+    out = tmp_path / "run-early-child"
+    result = track(*args, "--out", str(out))
+    assert result.returncode in (0, 2), result.stderr
+    assert _processes_with(str(out)) == []
+    if result.returncode == 0 and "--list-robots" not in args:
+        assert sorted(p.name for p in out.glob("*.png")) == [
+            "joint_errors.png", "joints.png", "task_errors.png", "task_path.png",
+            "torques.png"]

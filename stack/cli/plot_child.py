@@ -5,7 +5,8 @@ machine with two cores the two overlap. :func:`start` forks a child (Linux and o
 systems) that imports :mod:`stack.plots` and waits; :meth:`PlotChild.render` sends it the
 finished log through a pipe, waits for it to write the PNG files and returns their paths, or
 raises the OSError it met. Where there is no ``fork`` (or one child cannot be made), the
-plots are drawn in this process instead, with the same result.
+plots are drawn in this process instead, with the same result. ``scripts/track.py`` forks it
+first of all (:func:`start_early`), before this process imports Pinocchio.
 
 The child draws every other plot in a second process it forks once matplotlib is imported
 (:func:`_draw_shared`), so that two cores draw at once. Each ends with ``os._exit`` (no exit
@@ -134,6 +135,19 @@ class PlotChild:
             os.waitpid(self.pid, 0)
             self.pid = None
             gc.unfreeze()
+
+
+# flags after which track.py draws no plots (or exits before any run)
+_NO_PLOTS = ("--no-plot", "-h", "--help", "--interactive", "--list-robots",
+             "--list-controllers", "--list-trajectories", "--list-presets")
+
+
+def start_early(argv: list[str]) -> PlotChild | None:
+    """The plotting child of ``track.py``, forked before the run's imports (Pinocchio) when
+    its flags ask for plots: its matplotlib import then overlaps them too. None otherwise."""
+    if any(arg in _NO_PLOTS for arg in argv):
+        return None
+    return start()
 
 
 def start() -> PlotChild:

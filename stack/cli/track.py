@@ -252,11 +252,14 @@ def _browser(args, log, setup, out_dir: Path) -> None:
         )
 
 
-def main(argv: list[str] | None = None, prog: str = "track.py") -> int:
+def main(argv: list[str] | None = None, prog: str = "track.py", plots=None) -> int:
+    """Run ``track.py``; ``plots`` is a plotting child forked already
+    (:func:`stack.cli.plot_child.start_early`), used if the run draws plots and stopped
+    otherwise."""
     outputs: dict = {}  # "dir": where the outputs went, once written
     with interrupts.handled(), one_line_warnings(prog):
         try:
-            return _main(argv, prog, outputs)
+            return _main(argv, prog, outputs, plots)
         except KeyboardInterrupt as exc:  # before the run, or after its outputs were written
             where = (f"after the run; outputs in {outputs['dir']}" if "dir" in outputs
                      else "before the run started; nothing written")
@@ -266,11 +269,19 @@ def main(argv: list[str] | None = None, prog: str = "track.py") -> int:
         except BrokenPipeError:  # the reader of stdout went away (track.py | head)
             interrupts.quiet_broken_pipe()
             return EXIT_OK
+        finally:
+            if plots is not None:
+                plots.cancel()  # (nothing happens after a render)
 
 
-def _main(argv, prog: str, outputs: dict) -> int:
+def _main(argv, prog: str, outputs: dict, early=None) -> int:
     parser = build_parser(prog)
-    args = parser.parse_args(argv)
+    try:
+        args = parser.parse_args(argv)
+    except SystemExit:
+        if early is not None:
+            early.cancel()
+        raise
     try:
         text = listing(args)
         if text is not None:
@@ -304,7 +315,9 @@ def _main(argv, prog: str, outputs: dict) -> int:
         return run_interactive(prog, args, scenario, out_dir, write, browser_outputs,
                                given_duration=args.duration is not None)
     # the plots' process imports matplotlib while this one simulates (see plot_child)
-    plots = None if args.no_plot else plot_child.start()
+    if args.no_plot and early is not None:
+        early.cancel()
+    plots = None if args.no_plot else (early or plot_child.start())
     try:
         try:
             progress = Progress(not args.quiet)
