@@ -4,7 +4,8 @@ Excites the simulated plant (``--robot``/``--urdf``, ``--mismatch``, ``--frictio
 ``track.py``; ``--noise`` on its sensors) with an optimised Fourier series, or reads an earlier
 run's log (``--log DIR``), and writes into ``--out``: ``identified.urdf``, ``parameters.csv``,
 ``report.json`` and ``torques_heldout.png``. Exit status 0, or 2 for a user's mistake (one
-line on stderr).
+line on stderr). The simulated plant runs without torque limits: its recorded torque is the
+servo's command, all of which the arm feels.
 """
 
 from __future__ import annotations
