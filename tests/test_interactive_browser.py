@@ -148,6 +148,30 @@ def test_the_page_has_the_controls_and_loads_nothing_from_the_network(live):
                                   for host, _ in listening_sockets(session.server[0]))
 
 
+JS_PAGE = """() => {
+  const root = viewer.scene_tree.children, meshcat = root['meshcat'].children;
+  const hidden = ['Background', 'Grid', 'Axes'].map(n => root[n].object.visible === false);
+  const marker = meshcat['arm_target'].children['<object>'].object;
+  const centre = marker.getWorldPosition(marker.position.clone());
+  const distance = viewer.camera.position.distanceTo(centre);
+  const h = viewer.renderer.domElement.height;
+  const px = marker.geometry.parameters.radius * (h / 2) /
+             (distance * Math.tan(viewer.camera.fov * Math.PI / 360));
+  return {hidden: hidden, marker_px: px,
+          pieces: ['arm_ee_trace_recent', 'arm_ee_trace_old'].map(n => n in meshcat)};
+}"""
+
+
+def test_the_page_is_light_and_its_marker_visible(live):
+    """The live page hides meshcat's sky, grid and axes (software rendering: the page's frame
+    time), draws the trace in two pieces, and its target marker is several pixels across."""
+    _, page, _, _ = live
+    assert wait_until(lambda: all(page.evaluate(JS_PAGE)["pieces"]), timeout=5.0)
+    out = page.evaluate(JS_PAGE)
+    assert out["hidden"] == [True, True, True]
+    assert out["marker_px"] >= 5.0, out
+
+
 def test_a_target_slider_moves_the_end_effector_there_within_3_s(live):
     _, page, _, marks = live
     start = ee_of(page)

@@ -29,6 +29,12 @@ __all__ = ["drive"]
 MAX_BEHIND = 0.25  # [s of wall time]: a larger backlog is dropped, not raced through
 TRACE_EVERY = 5  # frames between two trace updates
 TRACE_POINTS = 600  # the trace keeps the last this many frames' end-effector positions
+TRACE_RECENT = 60  # of which the last this many are its recent piece, resent every TRACE_EVERY
+TRACE_OLD_EVERY = 60  # frames between two resends of the older piece
+# meshcat's decorations hidden in a live page: with software rendering (SwiftShader, a
+# headless browser) the sky gradient, the grid and the axes triad tripled the page's frame
+# time (18 → 56 renders in 2 s) and so its delay in handling the run's frames
+LIGHT_PAGE = ("/Background", "/Grid", "/Axes")
 CLOSED_GRACE = 2.0  # [s]: the session ends when every page has been gone this long
 
 
@@ -40,6 +46,8 @@ def drive(session, view, *, speed: float = 1.0, fps: float = 30.0, duration: flo
     SIGTERM), which is raised again after the record is complete (``record["stopped_by"]``).
     Returns the record of the module docstring."""
     window = view.viewer.window
+    for node in LIGHT_PAGE:  # (the page's Scene folder turns them back on)
+        view.viewer[node].set_property("visible", False)
     panel = Panel(session, window)
     panel.build()
     ee_marker = view.marker("ee", 0xD62728, 0.015)
@@ -158,6 +166,12 @@ def _show(view, session, ee_marker, target_marker, trace, frame: int) -> None:
     trace.append(ee)
     if len(trace) > TRACE_POINTS:
         del trace[: len(trace) - TRACE_POINTS]
+    # two pieces: the recent one resent every few frames, the older one now and then. Each
+    # resend replaces an object, and three.js frees a shader program with the last material
+    # that uses it, so a single trace recompiled its programs at every resend (a third of
+    # the page's frame time with software rendering); the other piece keeps them.
     if frame % TRACE_EVERY == 0 and len(trace) > 1:
-        view.set_trace(np.array(trace))
+        view.set_trace(np.array(trace[-TRACE_RECENT - 1:]), part="_recent")
+    if frame % TRACE_OLD_EVERY == 0 and len(trace) > TRACE_RECENT + 1:
+        view.set_trace(np.array(trace[:-TRACE_RECENT]), part="_old")
 

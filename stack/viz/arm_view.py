@@ -264,11 +264,13 @@ class ArmView:
         self.viewer[f"{self.root}_desired_path"].delete()
         self.viewer[f"{self.root}_desired_path_dots"].delete()
 
-    def set_trace(self, points, color: int = 0xD62728) -> None:
-        """Draw the end effector's actual trace: a polyline through world points (K, 3) [m]."""
+    def set_trace(self, points, color: int = 0xD62728, *, part: str = "") -> None:
+        """Draw the end effector's actual trace: a polyline through world points (K, 3) [m].
+        ``part`` names one piece of a trace drawn in several (``/meshcat/<root>_ee_trace<part>``:
+        a live view resends only its recent piece)."""
         pts = _check_points("points", points)
         self._trace_points = pts
-        self._line(f"{self.root}_ee_trace", pts, color)
+        self._line(f"{self.root}_ee_trace{part}", pts, color)
 
     def clear_trace(self) -> None:
         """Remove the trace."""
