@@ -153,3 +153,30 @@ def test_bad_interactive_input_is_one_line_and_exit_2(args, message, tmp_path):
     r = run_track(*args, "--duration", "1", "--out", str(tmp_path / "run"))
     assert r.returncode == 2 and message in r.stderr and "Traceback" not in r.stderr
     assert len(r.stderr.strip().splitlines()) == 1
+
+
+def test_the_live_trace_pieces_join_without_a_gap():
+    """Whatever the frame, the last older piece sent and the last recent piece meet at one
+    point, and the recent piece ends on the newest position."""
+    from stack.live.driver import TRACE_POINTS, _Trace
+
+    class View:
+        def __init__(self):
+            self.sent = {}
+
+        def set_trace(self, points, part=""):
+            self.sent[part] = np.array(points)
+
+    trace, view = _Trace(), View()
+    for frame in range(1500):  # (past TRACE_POINTS: the oldest points are dropped)
+        point = np.array([frame, 0.0, 0.0])
+        trace.add(point)
+        trace.send(view, frame)
+        if frame % 5 == 0 and frame > 0:
+            recent = view.sent["_recent"]
+            assert np.array_equal(recent[-1], point)
+            if "_old" in view.sent:
+                assert recent[0][0] <= view.sent["_old"][-1][0]  # they meet: no gap
+            else:
+                assert recent[0][0] == 0  # (no older piece yet: the recent one is all)
+            assert len(recent) <= 61 and len(trace.points) <= TRACE_POINTS

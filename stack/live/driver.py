@@ -28,9 +28,11 @@ __all__ = ["drive"]
 
 MAX_BEHIND = 0.25  # [s of wall time]: a larger backlog is dropped, not raced through
 TRACE_EVERY = 5  # frames between two trace updates
+READOUT_EVERY = 5  # frames between two readout updates (6 a second at 30 fps; each one is
+# a change of the page's panel, which a software-rendered page pays for in its frame time)
 TRACE_POINTS = 600  # the trace keeps the last this many frames' end-effector positions
-TRACE_RECENT = 60  # of which the last this many are its recent piece, resent every TRACE_EVERY
-TRACE_OLD_EVERY = 60  # frames between two resends of the older piece
+TRACE_RECENT = 30  # points left to the recent piece when the older one is resent
+TRACE_OLD_EVERY = 30  # frames between two resends of the older piece
 # meshcat's decorations hidden in a live page: with software rendering (SwiftShader, a
 # headless browser) the sky gradient, the grid and the axes triad tripled the page's frame
 # time (18 → 56 renders in 2 s) and so its delay in handling the run's frames
@@ -52,7 +54,7 @@ def drive(session, view, *, speed: float = 1.0, fps: float = 30.0, duration: flo
     panel.build()
     ee_marker = view.marker("ee", 0xD62728, 0.015)
     target_marker = view.marker("target", 0x2CA02C, 0.045, opacity=0.5)
-    trace: list[np.ndarray] = []
+    trace = _Trace()
     period = 1.0 / fps
     dt = session.dt
     record = {"speed": speed, "fps": fps, "frames": 0, "late_frames": 0, "late_periods": 0,
@@ -95,8 +97,9 @@ def drive(session, view, *, speed: float = 1.0, fps: float = 30.0, duration: flo
                 record["late_periods"] += int(np.count_nonzero(late > period + dt / speed))
             with window.batch():  # the frame: one request
                 _show(view, session, ee_marker, target_marker, trace, record["frames"])
-                running = now - start - _paused(paused_total, paused_since, now)
-                panel.refresh(_rtf(session.t, running))
+                if record["frames"] % READOUT_EVERY == 0:
+                    running = now - start - _paused(paused_total, paused_since, now)
+                    panel.refresh(_rtf(session.t, running))
             frame_end = time.monotonic()
             wall_now = time.time()
             delays.extend(wall_now - r for r in waiting)
@@ -163,15 +166,33 @@ def _show(view, session, ee_marker, target_marker, trace, frame: int) -> None:
     ee = session.ee_position
     ee_marker.place(ee)
     target_marker.place(session.target_world)
-    trace.append(ee)
-    if len(trace) > TRACE_POINTS:
-        del trace[: len(trace) - TRACE_POINTS]
-    # two pieces: the recent one resent every few frames, the older one now and then. Each
-    # resend replaces an object, and three.js frees a shader program with the last material
-    # that uses it, so a single trace recompiled its programs at every resend (a third of
-    # the page's frame time with software rendering); the other piece keeps them.
-    if frame % TRACE_EVERY == 0 and len(trace) > 1:
-        view.set_trace(np.array(trace[-TRACE_RECENT - 1:]), part="_recent")
-    if frame % TRACE_OLD_EVERY == 0 and len(trace) > TRACE_RECENT + 1:
-        view.set_trace(np.array(trace[:-TRACE_RECENT]), part="_old")
+    trace.add(ee)
+    trace.send(view, frame)
 
+
+class _Trace:
+    """The end effector's last TRACE_POINTS positions, drawn in two pieces: the older one
+    resent every TRACE_OLD_EVERY frames, the recent one (everything after it) every
+    TRACE_EVERY frames. Each resend replaces an object, and three.js frees a shader program
+    with the last material that uses it, so a single trace recompiled its programs at every
+    resend (a third of the page's frame time with software rendering); the other piece keeps
+    them."""
+
+    def __init__(self):
+        self.points: list[np.ndarray] = []
+        self.old = 0  # how many of ``points`` the older piece drew when last sent
+
+    def add(self, point: np.ndarray) -> None:
+        self.points.append(point)
+        extra = len(self.points) - TRACE_POINTS
+        if extra > 0:
+            del self.points[:extra]
+            self.old = max(0, self.old - extra)
+
+    def send(self, view, frame: int) -> None:
+        points = self.points
+        if frame % TRACE_OLD_EVERY == 0 and len(points) > TRACE_RECENT + 1:
+            self.old = len(points) - TRACE_RECENT
+            view.set_trace(np.array(points[:self.old]), part="_old")
+        if frame % TRACE_EVERY == 0 and len(points) > 1:  # (from the older piece's last point)
+            view.set_trace(np.array(points[max(0, self.old - 1):]), part="_recent")

@@ -12,7 +12,7 @@ the plant and the integrator of ``track.py``. It steps the loop one control peri
   one kept. The reference then goes there by jerk-limited time-optimal motion
   (:class:`~stack.trajectories.online.RuckigTrajectory` retargeted from its own state: q, v
   and a stay continuous, never a step) under the run's joint velocity limits,
-  :data:`ACCELERATION` and :data:`JERK`; where a task space is used its reference is the exact
+  :data:`ACCELERATION` and :data:`JERK_LIMIT`; where a task space is used its reference is the exact
   image of the joint one (x(q_d), J v_d, J a_d + J̇ v_d).
 * :meth:`set_gain` — one gain, as a scalar on every axis (the law's ``set_gains``: refused
   when it is not positive).
@@ -40,12 +40,14 @@ from stack.log import RunLog
 from stack.reference import Reference
 from stack.sim.integrators import STEPS, step_kinematic
 from stack.sim.runner import STATE_BOUND
-from stack.trajectories.online import JERK, RuckigTrajectory
+from stack.trajectories.online import RuckigTrajectory
 
 __all__ = ["ACCELERATION", "Event", "LiveSession", "default_push_force"]
 
 ACCELERATION = 10.0  # the live reference's joint acceleration limit [rad/s²]
-JERK_LIMIT = JERK  # its jerk limit [rad/s³]
+JERK_LIMIT = 1000.0  # its jerk limit [rad/s³]: the acceleration limit in 10 ms, so a slider
+# moves the arm at once (a Franka arm's joints allow 7500 rad/s³; the waypoint timing's 100
+# took 20 ms to move the end effector 0.1 mm)
 SPEED_CAP = 3.0  # its joint speed never exceeds this [rad/s], nor the joint's own limit
 PUSH_DURATION = 0.1  # [s]
 IK_TOL = 1e-9  # a task target is reached by IK to this [m]
