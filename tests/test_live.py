@@ -180,3 +180,27 @@ def test_the_live_trace_pieces_join_without_a_gap():
             else:
                 assert recent[0][0] == 0  # (no older piece yet: the recent one is all)
             assert len(recent) <= 61 and len(trace.points) <= TRACE_POINTS
+
+
+def test_a_viewer_that_dies_mid_session_ends_it_and_keeps_the_session():
+    """The server stopped 1 s into a session: the drive ends ("viewer", with the message) and
+    every step done so far is there to save."""
+    import threading
+
+    from stack.live.driver import drive
+    from stack.viz.arm_view import ArmView
+    from stack.viz.server import start_server
+    from stack.viz.window import connect
+
+    s = session()
+    server = start_server()
+    try:
+        view = ArmView(s.robot, connect(server.zmq_url, timeout=1.0))
+        threading.Timer(1.0, server.stop).start()
+        record = drive(s, view, duration=30.0)
+    finally:
+        server.stop()
+    assert record["stopped_by"] == "viewer" and "no answer" in record["viewer_error"]
+    assert 50 < s.steps < 500
+    log = s.log(record)
+    assert len(log.t) == s.steps and log.summary()["interactive"]["stopped_by"] == "viewer"

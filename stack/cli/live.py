@@ -7,7 +7,8 @@ when it is given, or when standard input is not a terminal (then its default, 30
 whole session is then saved like any run (log.csv, log.npz, summary.json with its
 ``interactive`` record, plots; ``--html`` writes its replay). Exit status: 0 when the session
 ends by Ctrl-C, its duration or the page closing; 143 after SIGTERM (saved first); 1 when it
-diverges; 2 for a user's mistake.
+diverges; 2 for a user's mistake, or when the viewer fails mid-session (the session so far is
+saved first).
 """
 
 from __future__ import annotations
@@ -44,11 +45,20 @@ def run_interactive(prog: str, args, scenario, out_dir: Path, write_outputs, bro
         print(f"{prog}: error: {exc}", file=sys.stderr)
         return EXIT_USAGE
     record, signal_exc = None, None
-    with start_server(host=args.viz_host or "127.0.0.1", port=args.viz_port) as server:
-        view = ArmView(setup.robot, server)
-        lo, hi = session.target_range()
-        if session.space == "task":  # the view frames the targets the sliders can reach
-            view.frame(session.task.world_points(box_corners(lo, hi)))
+    try:
+        server = start_server(host=args.viz_host or "127.0.0.1", port=args.viz_port)
+    except StackError as exc:
+        print(f"{prog}: error: {exc}", file=sys.stderr)
+        return EXIT_USAGE
+    with server:
+        try:
+            view = ArmView(setup.robot, server)
+            lo, hi = session.target_range()
+            if session.space == "task":  # the view frames the targets the sliders can reach
+                view.frame(session.task.world_points(box_corners(lo, hi)))
+        except StackError as exc:
+            print(f"{prog}: error: {exc}", file=sys.stderr)
+            return EXIT_USAGE
         say(f"interactive: open {server.web_url} in a browser; "
             + ("Ctrl-C to stop" if duration is None else f"runs {duration:g} s (or Ctrl-C)"))
         sys.stdout.flush()
@@ -80,6 +90,10 @@ def run_interactive(prog: str, args, scenario, out_dir: Path, write_outputs, bro
     if log.diverged:
         print(f"{prog}: {log.divergence_error()}; log in {out_dir}", file=sys.stderr)
         return EXIT_DIVERGED
+    if record["stopped_by"] == "viewer":
+        print(f"{prog}: error: the viewer failed ({record['viewer_error']}); the session so far "
+              f"is saved in {out_dir}", file=sys.stderr)
+        return EXIT_USAGE
     if signal_exc is not None and interrupts.was_terminated(signal_exc):
         return interrupts.exit_status(signal_exc)
     return EXIT_OK

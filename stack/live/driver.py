@@ -22,6 +22,7 @@ import time
 
 import numpy as np
 
+from stack.errors import ViewerError
 from stack.live.page import Panel
 
 __all__ = ["drive"]
@@ -44,8 +45,9 @@ def drive(session, view, *, speed: float = 1.0, fps: float = 30.0, duration: flo
           stop_when_closed: bool = True) -> dict:
     """Run ``session`` shown in ``view`` (an :class:`~stack.viz.arm_view.ArmView` on our
     server) until ``duration`` [s of simulated time], the session diverges, every page has
-    closed (``stop_when_closed``, once one had opened), or a KeyboardInterrupt (Ctrl-C,
-    SIGTERM), which is raised again after the record is complete (``record["stopped_by"]``).
+    closed (``stop_when_closed``, once one had opened), the viewer fails (``"viewer"``, its
+    message in ``record["viewer_error"]``), or a KeyboardInterrupt (Ctrl-C, SIGTERM), which
+    is raised again after the record is complete (``record["stopped_by"]``).
     Returns the record of the module docstring."""
     window = view.viewer.window
     for node in LIGHT_PAGE:  # (the page's Scene folder turns them back on)
@@ -130,6 +132,9 @@ def drive(session, view, *, speed: float = 1.0, fps: float = 30.0, duration: flo
     except KeyboardInterrupt as exc:
         interrupt = exc
         record["stopped_by"] = "signal"
+    except ViewerError as exc:  # the server or its connection went away: keep the session
+        record["stopped_by"] = "viewer"
+        record["viewer_error"] = str(exc)
     end = time.monotonic()
     run_wall = end - start - _paused(paused_total, paused_since, end)
     record["paused_time"] = _paused(paused_total, paused_since, end)
