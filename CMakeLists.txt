@@ -28,6 +28,13 @@ list(APPEND CMAKE_PREFIX_PATH ${CMEEL_PREFIX})
 
 find_package(Eigen3 REQUIRED NO_MODULE)
 find_package(pinocchio REQUIRED)
+# ProxQP's dense solver (the QP laws' kernels) is header-only: its headers from the proxsuite
+# wheel of the build (its CMake package is not used: it asks for cereal, which only its
+# serialisation needs), and its version from them for the cache key below
+find_path(PROXSUITE_INCLUDE_DIR proxsuite/proxqp/dense/dense.hpp PATHS "${CMEEL_PREFIX}/include"
+          REQUIRED NO_DEFAULT_PATH)
+file(STRINGS "${PROXSUITE_INCLUDE_DIR}/proxsuite/config.hpp" PROXSUITE_VERSION_LINE
+     REGEX "#define PROXSUITE_VERSION \"")
 string(REPLACE "." "" PY_XY "${Python_VERSION_MAJOR}.${Python_VERSION_MINOR}")
 find_package(Boost REQUIRED COMPONENTS python${PY_XY})
 
@@ -36,9 +43,10 @@ find_package(Boost REQUIRED COMPONENTS python${PY_XY})
 # depends on has changed. The key covers the source, this file, the Python ABI, the compiler,
 # its flags and the versions of Pinocchio, Eigen and Boost.
 file(SHA256 "${CMAKE_SOURCE_DIR}/stack/controllers/kernels/laws.cpp" SOURCE_HASH)
+file(SHA256 "${CMAKE_SOURCE_DIR}/stack/controllers/kernels/qp.hpp" QP_HASH)
 file(SHA256 "${CMAKE_SOURCE_DIR}/CMakeLists.txt" CMAKELISTS_HASH)
 string(TOUPPER "${CMAKE_BUILD_TYPE}" BUILD_TYPE_UPPER)
-string(SHA256 KERNEL_KEY "${SOURCE_HASH};${CMAKELISTS_HASH};${Python_SOABI};${CMAKE_CXX_COMPILER_ID};${CMAKE_CXX_COMPILER_VERSION};${pinocchio_VERSION};${Eigen3_VERSION};${Boost_VERSION};${CMAKE_BUILD_TYPE};${CMAKE_CXX_FLAGS};${CMAKE_CXX_FLAGS_${BUILD_TYPE_UPPER}}")
+string(SHA256 KERNEL_KEY "${SOURCE_HASH};${QP_HASH};${CMAKELISTS_HASH};${Python_SOABI};${CMAKE_CXX_COMPILER_ID};${CMAKE_CXX_COMPILER_VERSION};${pinocchio_VERSION};${PROXSUITE_VERSION_LINE};${Eigen3_VERSION};${Boost_VERSION};${CMAKE_BUILD_TYPE};${CMAKE_CXX_FLAGS};${CMAKE_CXX_FLAGS_${BUILD_TYPE_UPPER}}")
 string(SUBSTRING "${KERNEL_KEY}" 0 16 KERNEL_KEY)
 set(KERNEL_CACHE "${CMAKE_SOURCE_DIR}/build/kernel-cache/${KERNEL_KEY}" CACHE INTERNAL "")
 set(KERNEL_FILE "_laws.${Python_SOABI}${CMAKE_SHARED_MODULE_SUFFIX}")
@@ -51,6 +59,7 @@ endif()
 
 python_add_library(_laws MODULE WITH_SOABI stack/controllers/kernels/laws.cpp)
 target_compile_features(_laws PRIVATE cxx_std_17)
+target_include_directories(_laws PRIVATE "${PROXSUITE_INCLUDE_DIR}")
 target_link_libraries(_laws PRIVATE pinocchio::pinocchio_default Boost::python${PY_XY} Python::NumPy)
 # At run time `import pinocchio` has loaded these libraries; the rpath finds them otherwise.
 set_target_properties(_laws PROPERTIES INSTALL_RPATH "$ORIGIN/../../../cmeel.prefix/lib")

@@ -21,9 +21,11 @@ from stack.batch import BatchPlant, make_batch_controller, simulate_batch
 from stack.bench_ident import format_ident, identification_time
 from stack.bench_live import format_live, interactive_figures
 from stack.bench_qp import (
+    format_along,
     format_pink,
     format_qp,
     preset_runs,
+    qp_along_runs,
     qp_latency,
     resolved_rate_vs_pink,
 )
@@ -345,6 +347,7 @@ def blocks(quick: bool = False) -> dict:
         "growth_nv": lambda: growth_nv(duration=0.5 if quick else 1.0),
         "whole_process": lambda: whole_process(repeats=3 if quick else 5),
         "qp_latency": lambda: qp_latency(number=300 if quick else 1000),
+        "qp_along": lambda: qp_along_runs(duration=2.0 if quick else None),
         "qp_presets": lambda: preset_runs(repeats=1 if quick else 3),
         "qp_vs_pink": lambda: resolved_rate_vs_pink(number=100 if quick else 300),
         "toppra": lambda: toppra_time(repeats=1 if quick else 3),
@@ -395,6 +398,8 @@ def format_tables(results: dict) -> str:
                          f"{r['ours_us']:7.2f} ratio {r['ratio']:5.2f}")
     if results.get("qp_latency"):
         lines += format_qp(results["qp_latency"], results.get("qp_presets", []))
+    if results.get("qp_along"):
+        lines += format_along(results["qp_along"])
     if "qp_vs_pink" in results:
         lines += format_pink(results["qp_vs_pink"])
     if "toppra" in results or "retarget" in results:

@@ -13,7 +13,7 @@ from stack.limits import JointLimits
 from stack.presets import preset
 from stack.reference import Reference
 from stack.robot import load_robot
-from stack.scenario import build, simulate_setup
+from stack.scenario import build, law_inputs, simulate_setup
 from stack.task_space import TaskSpace
 
 UNCONSTRAINED = {"qp-computed-torque": "computed-torque",
@@ -40,7 +40,9 @@ def _bare(problems) -> list:
 def qp_latency(arms=("two_link", "ur5", "panda"), number=1000) -> list[dict]:
     """Per arm and QP law, µs per step at a state where the limits bind (torque limits × 0.05,
     a reference 0.5 rad or 0.3 m away) and at one where none does, beside the bare ProxQP
-    solve(s) of the bound step's matrices and the unconstrained law on the same state."""
+    solve of the bound step's matrices (taken from the Python body, which keeps them) and the
+    unconstrained law on the same state. The laws run on their default backend (the compiled
+    kernel where one is built)."""
     rows = []
     for arm in arms:
         robot = load_robot(arm)
@@ -54,12 +56,13 @@ def qp_latency(arms=("two_link", "ur5", "panda"), number=1000) -> list[dict]:
             gains = {"kp": 100.0} if name == "qp-resolved-rate" else {"kp": 400.0, "kd": 40.0}
             tight = JointLimits.of(robot, scale=0.05)
             bound = make_controller(name, robot, task, limits=tight, **gains)
+            twin = make_controller(name, robot, task, limits=tight, backend="python", **gains)
             free = make_controller(name, robot, task, **gains)
             classic = make_controller(classic_name, robot, task, **gains)
-            for c in (bound, free, classic):
+            for c in (bound, twin, free, classic):
                 c.reset(1e-3)
-            bound.step(0.0, q, v, far)
-            problems = list(bound.solved)
+            twin.step(0.0, q, v, far)
+            problems = list(twin.solved)
             bare = _bare(problems)
 
             def bare_all(bare=bare):
@@ -74,12 +77,113 @@ def qp_latency(arms=("two_link", "ur5", "panda"), number=1000) -> list[dict]:
             ours, floor, free_us, classic_us = times
             target, ratio_target = QP_TARGETS.get((arm, name), (None, None))
             rows.append({"arm": arm, "nv": robot.nv, "controller": name, "qps": len(problems),
+                         "backend": bound.backend,
                          "bound_us": ours, "bare_solve_us": floor if bare else float("nan"),
                          "ratio": ours / floor if bare else float("nan"),
                          "free_us": free_us, "classic": classic_name,
                          "classic_us": classic_us, "target_us": target,
                          "ratio_target": ratio_target})
     return rows
+
+
+def _time_each(step, states) -> np.ndarray:
+    """µs of each call of ``step`` on the recorded states, in order."""
+    import time
+
+    out = np.empty(len(states))
+    for k, (t, q, v, ref) in enumerate(states):
+        start = time.perf_counter()
+        step(t, q, v, ref)
+        out[k] = (time.perf_counter() - start) * 1e6
+    return out
+
+
+def qp_along_runs(names=("limits-ur5-circle", "limits-panda-circle", "limits-panda-joint"),
+                  duration=None) -> list[dict]:
+    """The QP laws on every state of a limits preset's run (10 s at 2 ms): µs per step over
+    all steps and over the steps where a constraint binds, beside the bare ProxQP solves of
+    those steps' matrices (the Python body's, re-solved in order on a fresh warm-started QP,
+    as the law solves them), the solve alone as the law times it (``qp_solve_us``) and the
+    unconstrained law on the same states. Unlike :func:`qp_latency`'s single state, the
+    solver's iterations are those of a real run."""
+    import time
+
+    rows = []
+    for name in names:
+        scenario = preset(name)
+        if duration is not None:
+            scenario = scenario.replace(duration=duration)
+        states = law_inputs(scenario)
+        twin = build(scenario.replace(backend="python")).controller
+        law = build(scenario).controller
+        classic = build(scenario.replace(controller=UNCONSTRAINED[scenario.controller])).controller
+        for c in (twin, law, classic):
+            c.reset(scenario.dt)
+        # one pass each, so that no pass runs in the caches of another
+        problems = []
+        for t, q, v, ref in states:
+            twin.step(t, q, v, ref)
+            problems.append(list(twin.solved))
+        law_us = _time_each(law.step, states)
+        classic_us = _time_each(classic.step, states)
+        solvers: dict[tuple, DenseQP] = {}
+        bare_us = np.zeros(len(states))
+        for k, solved in enumerate(problems):
+            for p in solved:
+                key = (len(p.x), p.C.shape[0])
+                solver = solvers.setdefault(key, DenseQP(len(p.x), 0, p.C.shape[0]))
+                start = time.perf_counter()
+                solver.solve(p.H, p.g, p.A, p.b, p.C, p.l, p.u, p.lb, p.ub)
+                bare_us[k] += (time.perf_counter() - start) * 1e6
+        record = law.diagnostics()
+        bound = record["qp_status"] > 0
+        target, ratio_target = QP_TARGETS.get((scenario.robot, scenario.controller), (None, None))
+        rows.append({
+            "preset": name, "arm": scenario.robot, "controller": scenario.controller,
+            "backend": law.backend, "steps": len(states), "bound_share": float(bound.mean()),
+            "us_per_step": float(law_us.mean()), "bound_us": float(law_us[bound].mean()),
+            "bare_solve_us": float(bare_us[bound].mean()),
+            "ratio": float(law_us[bound].mean() / bare_us[bound].mean()),
+            "solve_in_law_us": float(record["qp_solve_us"][bound].mean()),
+            "ratio_to_solve_in_law": float(law_us[bound].mean()
+                                           / record["qp_solve_us"][bound].mean()),
+            "iterations": float(record["qp_iterations"][bound].mean()),
+            "classic": UNCONSTRAINED[scenario.controller],
+            "classic_us": float(classic_us.mean()), "target_us": target,
+            "ratio_target": ratio_target})
+    return rows
+
+
+def _target(r: dict) -> str:
+    return f"≤{r['target_us']:g} µs, ≤{r['ratio_target']:g}×" if r["target_us"] else ""
+
+
+def _missed(r: dict, *ratios: str) -> bool:
+    """A row with a target whose bound-step µs or one of ``ratios`` is over it."""
+    return bool(r["target_us"]) and (r["bound_us"] > r["target_us"] or any(
+        r[key] > r["ratio_target"] for key in ratios))
+
+
+def format_along(rows: list[dict]) -> list[str]:
+    lines = ["", "QP laws along the limits presets' runs (10 s at 2 ms; 2 s with --quick) [µs per "
+             "step]: all steps, "
+             "the steps where a constraint binds, the bare ProxQP solves of those steps (called "
+             "from Python) and the ratio, the solve as the law times it (in C++ on the compiled "
+             "backend) and the ratio, ProxQP iterations, the unconstrained law",
+             f"{'preset':20s} {'backend':8s} {'bound':>6s} {'all':>7s} {'bound':>7s} "
+             f"{'bare':>7s} {'ratio':>6s} {'solve':>7s} {'ratio':>6s} {'iter':>5s} "
+             f"{'classic':>8s}  target"]
+    for r in rows:
+        lines.append(f"{r['preset']:20s} {r['backend']:8s} {r['bound_share']:6.0%} "
+                     f"{r['us_per_step']:7.1f} {r['bound_us']:7.1f} {r['bare_solve_us']:7.1f} "
+                     f"{r['ratio']:6.2f} {r['solve_in_law_us']:7.1f} "
+                     f"{r['ratio_to_solve_in_law']:6.2f} {r['iterations']:5.1f} "
+                     f"{r['classic_us']:8.1f}  {_target(r)}")
+    missed = [r["preset"] for r in rows if _missed(r, "ratio", "ratio_to_solve_in_law")]
+    if rows:
+        lines.append("every row within its targets (on the steps where a constraint binds)"
+                     if not missed else "over target: " + ", ".join(missed))
+    return lines
 
 
 def preset_runs(names=("limits-ur5-circle", "limits-panda-circle", "limits-panda-joint"),
@@ -106,18 +210,16 @@ def preset_runs(names=("limits-ur5-circle", "limits-panda-circle", "limits-panda
 
 
 def format_qp(latency: list[dict], runs: list[dict]) -> list[str]:
-    lines = ["", "QP laws [µs per step]: where limits bind (ProxQP solves: 2 on a redundant arm's "
-             "task), the bare ProxQP solve(s) of the same matrices, where none binds, and the "
-             "unconstrained law on the same state",
-             f"{'arm':9s} {'controller':20s} {'bound':>8s} {'bare':>8s} {'ratio':>6s} "
-             f"{'free':>8s} {'classic':>8s}  target"]
+    lines = ["", "QP laws at one state [µs per step]: where limits bind, the bare ProxQP solve "
+             "of the same matrices, where none binds, and the unconstrained law on the same "
+             "state",
+             f"{'arm':9s} {'controller':20s} {'backend':8s} {'bound':>8s} {'bare':>8s} "
+             f"{'ratio':>6s} {'free':>8s} {'classic':>8s}  target"]
     for r in latency:
-        target = (f"≤{r['target_us']:g} µs, ≤{r['ratio_target']:g}×" if r["target_us"] else "")
-        lines.append(f"{r['arm']:9s} {r['controller']:20s} {r['bound_us']:8.1f} "
+        lines.append(f"{r['arm']:9s} {r['controller']:20s} {r['backend']:8s} {r['bound_us']:8.1f} "
                      f"{r['bare_solve_us']:8.1f} {r['ratio']:6.2f} {r['free_us']:8.1f} "
-                     f"{r['classic_us']:8.1f}  {target}")
-    missed = [f"{r['arm']}/{r['controller']}" for r in latency if r["target_us"] and (
-        r["bound_us"] > r["target_us"] or r["ratio"] > r["ratio_target"])]
+                     f"{r['classic_us']:8.1f}  {_target(r)}")
+    missed = [f"{r['arm']}/{r['controller']}" for r in latency if _missed(r, "ratio")]
     if latency:
         lines.append("every QP row within its targets" if not missed
                      else "over target: " + ", ".join(missed))

@@ -112,9 +112,13 @@ def resolve_limit(kind: str, value, urdf: np.ndarray, scale: float, nv: int, uni
 def acceleration_bounds(q: np.ndarray, v: np.ndarray, dt: float, limits: JointLimits
                         ) -> tuple[np.ndarray, np.ndarray]:
     """(a_lo, a_hi) [rad/s²]: the joint accelerations allowed over the next period of ``dt``
-    [s] from the state (q, v) (module docstring); a_lo = a_hi where the bounds conflicted."""
+    [s] from the state (q, v) (module docstring); a_lo = a_hi where the bounds conflicted.
+    A configuration q of another size than v (a model with nq ≠ nv: continuous joints) has
+    no position limits (:meth:`JointLimits.of`): the velocity bounds alone."""
     q_min, q_max, v_max, a_max = limits.q_min, limits.q_max, limits.v_max, limits.a_max
     lo, hi = (-v_max - v) / dt, (v_max - v) / dt  # the velocity bounds
+    if q.shape != v.shape:
+        return lo, hi
     # a joint far from its position limits (reaching ±v_max within the period, it can still
     # stop before either limit with a_max) has position and viability bounds beyond its
     # velocity bounds: those alone bound it. Most steps have only such joints, whose bounds

@@ -73,15 +73,15 @@ PRESETS: dict[str, dict] = {
 }
 
 # Limits as constraints (qp-* laws; --controller operational-space or computed-torque gives the
-# classic law on the same run): a start 0.3 rad off a 2 rad/s circle, torque and velocity
-# limits scaled down so that the operational-space law saturates while it converges
-_LIMITS = dict(space="task", trajectory="circle", params={"omega": 2.0}, q0_offset=0.3,
-               dt=0.002, duration=10.0, controller="qp-inverse-dynamics")
+# classic law on the same run): started on a circle of 3 cm at 12 rad/s (0.36 m/s, 4.3 m/s²),
+# with the URDF's effort and velocity limits × 0.3, so that the operational-space law
+# saturates on every lap, not only while it converges
+_LIMITS = dict(space="task", trajectory="circle", params={"omega": 12.0, "radius": 0.03},
+               q0="ref", v0="ref", dt=0.002, duration=10.0, limit_scale=0.3,
+               controller="qp-inverse-dynamics")
 PRESETS.update({
-    "limits-ur5-circle": dict(_LIMITS, robot="ur5", limit_scale=0.5),
-    # (Panda's velocity limits off: with them the operational-space law also breaks its
-    # velocity limits by up to 5.5 rad/s, and the comparison would be of two different tasks)
-    "limits-panda-circle": dict(_LIMITS, robot="panda", limit_scale=0.3, velocity_limit="none"),
+    "limits-ur5-circle": dict(_LIMITS, robot="ur5"),
+    "limits-panda-circle": dict(_LIMITS, robot="panda"),
     # a joint sine of 2.5 rad about home on joint 4, whose range is [−3.07, −0.07] rad
     "limits-panda-joint": dict(robot="panda", space="joint", trajectory="sine",
                                params={"amplitude": [0, 0, 0, 2.5, 0, 0, 0], "omega": 1.0},
@@ -108,10 +108,11 @@ PRESET_HELP = {
     "report-e10": "task-space computed torque, Kp = Kd = 4, g = 0: converges to the circle",
     "report-e11": "task PD + gravity compensation, Kp = Kd = 4: a tracking lag remains",
     "report-e12": "task PID + gravity, Kp = 16, Kd = 8, Ki = 0.5: smaller lag, integral winds up",
-    "limits-ur5-circle": "UR5, limits × 0.5, 0.3 rad off a 2 rad/s circle: QP inverse dynamics "
-                         "(operational space saturates)",
-    "limits-panda-circle": "Panda, effort limits × 0.3, 0.3 rad off a 2 rad/s circle: QP "
-                           "inverse dynamics (operational space saturates)",
+    "limits-ur5-circle": "UR5, limits × 0.3, a 3 cm circle at 12 rad/s: QP inverse dynamics "
+                         "(operational space saturates on every lap)",
+    "limits-panda-circle": "Panda, limits × 0.3, a 3 cm circle at 12 rad/s: QP inverse "
+                           "dynamics (operational space saturates and breaks its velocity "
+                           "limits)",
     "limits-panda-joint": "Panda joint 4 asked 2.5 rad about home, past both of its position "
                           "limits: QP computed torque stops it at them",
     "adaptive-e6": "E6 on a plant 30 % heavier with a 0.5 kg payload: adaptive computed torque "

@@ -265,6 +265,21 @@ def simulate_setup(setup: Setup, progress=None) -> RunLog:
     ))
 
 
+def law_inputs(scenario: Scenario) -> list[tuple]:
+    """Every (t, q, v, ref) the law of ``scenario`` is called with along its closed-loop run
+    (on the Python body): to replay the same states through another backend or law."""
+    setup = build(scenario.replace(backend="python"))
+    inputs, body = [], setup.controller.compute
+
+    def recording(t, q, v, ref):
+        inputs.append((t, q.copy(), v.copy(), ref))
+        return body(t, q, v, ref)
+
+    setup.controller.compute = recording
+    simulate_setup(setup)
+    return inputs
+
+
 def _refuse_plant_options(s: Scenario, controller: str) -> None:
     """A kinematic law drives the joint velocities directly: plant options would be ignored."""
     given = []

@@ -11,14 +11,18 @@ import pytest
 import stack
 import stack.controllers.qp as qp
 from stack.cli.track import main
+from stack.controllers import kernels
 from stack.controllers.registry import make_controller
 from stack.limits import JointLimits, acceleration_bounds, exact_acceleration_bounds
 from stack.presets import preset
 from stack.reference import Reference
-from stack.scenario import Scenario, run
+from stack.scenario import Scenario, build, law_inputs, run
 from stack.task_space import TaskSpace
 
 ARMS = ("two_link", "ur5", "panda")
+# the compiled kernels where they are built (a C++ compiler at install), as in test_kernels.py
+BACKENDS = ["python", pytest.param("compiled", marks=pytest.mark.skipif(
+    not kernels.NAMES, reason=f"no compiled kernels: {kernels.UNAVAILABLE}"))]
 
 
 @pytest.fixture(scope="module")
@@ -75,10 +79,12 @@ def test_qp_inverse_dynamics_is_operational_space_on_a_non_redundant_task(arms, 
 
 
 @pytest.mark.parametrize("arm", ["ur5", "panda"])
-def test_on_a_redundant_arm_the_task_acceleration_is_the_operational_space_one(arms, arm):
-    """Redundant (3-D position on 6 and 7 joints): the task's acceleration J a + J̇ v equals
-    ẍ* exactly, as operational-space control's; the self-motion differs (the posture's
-    Euclidean null-space projection here, the dynamically consistent one there)."""
+def test_on_a_redundant_arm_the_task_acceleration_is_short_by_the_posture_weight(arms, arm):
+    """Redundant (3-D position on 6 and 7 joints), nothing binding: the posture is a term of
+    weight ε = 1e-6 tr(JᵀJ), so the task's acceleration J a + J̇ v is ẍ* less exactly
+    ε (J Jᵀ + ε I)⁻¹ (ẍ* − J̇ v − J a_posture), about 1e-6 of it; the self-motion is the
+    posture's (its Euclidean null-space projection, not operational space's dynamically
+    consistent one)."""
     robot, rng = arms[arm], np.random.default_rng(2)
     task = TaskSpace(robot)
     assert task.m < robot.nv
@@ -91,7 +97,14 @@ def test_on_a_redundant_arm_the_task_acceleration_is_the_operational_space_one(a
         a = pin.aba(robot.model, data, q, v, tau)
         st = task.evaluate(robot.model, data, q, v)
         wanted = ref.ddx + 20 * (ref.dx - st.dx) + 100 * (ref.x - st.x)
-        assert np.max(np.abs(st.J @ a + st.dJ_v - wanted)) <= 1e-8 * max(1.0, np.abs(wanted).max())
+        J = st.J
+        eps = qp.POSTURE_WEIGHT * np.trace(J.T @ J)
+        a_posture = 10.0 * pin.difference(robot.model, q, robot.home) - 2 * np.sqrt(10.0) * v
+        rhs = wanted - st.dJ_v - J @ a_posture
+        short = eps * np.linalg.solve(J @ J.T + eps * np.eye(task.m), rhs)
+        got = J @ a + st.dJ_v
+        assert np.max(np.abs(got - (wanted - short))) <= 1e-9 * max(1.0, np.abs(wanted).max())
+        assert 0 < np.abs(short).max() <= 1e-4 * np.abs(rhs).max()
 
 
 # ------------------------------------------------------------------ KKT, solver-independent
@@ -141,7 +154,9 @@ def test_constrained_solutions_meet_the_kkt_conditions(arms):
         for name, kind in (("qp-computed-torque", None), ("qp-inverse-dynamics", None),
                            ("qp-resolved-rate", None)):
             task = TaskSpace(robot, kind)
-            c = make_controller(name, robot, task, kp=400, kd=40, limits=tight) \
+            # the Python body, which keeps the problem it solved (``last``)
+            c = make_controller(name, robot, task, kp=400, kd=40, limits=tight,
+                                backend="python") \
                 if name != "qp-resolved-rate" else make_controller(name, robot, task, kp=400,
                                                                     limits=tight)
             c.reset(1e-2)
@@ -204,27 +219,58 @@ def _limits_of(summary):
                                            ("limits-panda-circle", "operational-space")])
 def test_fast_circle_the_qp_keeps_every_limit_where_operational_space_saturates(
         tmp_path, name, classic):
-    out = {}
+    """Started on the circle: the operational-space law saturates on every lap (in the last
+    half of the run too, so from the circle's speed, not a transient); the QP never exceeds a
+    limit, its constraints bind on every lap, and it tracks better than the clipped law."""
+    out, logs = {}, {}
     for law in ("qp-inverse-dynamics", classic):
         folder = tmp_path / law
         assert main(["--preset", name, "--controller", law, "--no-plot", "--quiet",
                      "--out", str(folder)]) == 0
         out[law] = json.loads((folder / "summary.json").read_text())
+        logs[law] = np.load(folder / "log.npz")
     ours, theirs = out["qp-inverse-dynamics"], out[classic]
+    limit = np.array(ours["settings"]["torque_limit"])
+    late = logs[classic]["t"] >= 5.0
     assert theirs["metrics"]["saturated_time"] > 0
+    assert np.count_nonzero(np.any(np.abs(logs[classic]["tau_cmd"][late]) > limit, axis=1)) > 100
     assert ours["metrics"]["saturated_time"] == 0.0  # nothing clipped, at any step
     for kind in ("position", "velocity", "torque"):
         assert _limits_of(ours)[kind] == {"time_beyond": 0.0, "max_excess": 0.0}, kind
-    assert ours["metrics"]["task"]["rms"] <= theirs["metrics"]["task"]["rms"] * (1 + 1e-3)
-    assert ours["metrics"]["task"]["final"] < 1e-4  # and it converges to the circle
-    log = np.load(tmp_path / "qp-inverse-dynamics" / "log.npz")
-    limit = np.array(ours["settings"]["torque_limit"])
+    assert ours["metrics"]["task"]["rms"] <= theirs["metrics"]["task"]["rms"]
+    log = logs["qp-inverse-dynamics"]
     assert np.all(np.abs(log["tau_cmd"]) <= limit)
     assert len(log["qp_status"]) == ours["steps"]
     assert log["qp_solve_us"].shape == log["qp_status"].shape
+    assert np.count_nonzero(log["qp_status"][late] > 0) > 100  # the QP's limits bind late too
     solver = ours["solver"]
-    assert solver["status_counts"]["solved"] + solver["status_counts"]["solved, bounds relaxed"] > 0
+    assert solver["status_counts"]["solved"] > 0
     assert solver["steps"] == ours["steps"]
+
+
+@pytest.mark.skipif(not kernels.NAMES, reason=f"no compiled kernels: {kernels.UNAVAILABLE}")
+@pytest.mark.parametrize("name", ["limits-ur5-circle", "limits-panda-circle",
+                                  "limits-panda-joint"])
+def test_the_kernel_solves_the_same_qps_as_the_python_body(name):
+    """The compiled kernel against the Python body on every state of a preset's run (2 s),
+    constraints binding on many of them: the same torque to ProxQP's tolerance, and the same
+    record (status, iterations, active constraints)."""
+    scenario = preset(name).replace(duration=2.0, backend="python")
+    states = law_inputs(scenario)
+    slow = build(scenario).controller
+    fast = build(scenario.replace(backend="compiled")).controller
+    assert (slow.backend, fast.backend) == ("python", "compiled")
+    worst = 0.0
+    for c in (slow, fast):
+        c.reset(scenario.dt)
+    for t, q, v, ref in states:
+        tau_slow, tau_fast = slow.step(t, q, v, ref), fast.step(t, q, v, ref)
+        worst = max(worst, np.abs(tau_fast - tau_slow).max() / np.abs(tau_slow).max())
+    assert worst <= 1e-9
+    d_slow, d_fast = slow.diagnostics(), fast.diagnostics()
+    assert np.count_nonzero(d_slow["qp_status"]) > 0.2 * len(states)
+    for key in ("qp_status", "qp_iterations", "qp_active"):
+        np.testing.assert_array_equal(d_fast[key], d_slow[key], err_msg=key)
 
 
 @pytest.mark.parametrize("integrator", ["rk4", "semi-implicit", "report"])
@@ -242,11 +288,17 @@ def test_the_qp_stops_a_joint_at_its_position_limit_where_computed_torque_crosse
 
 
 # ------------------------------------------------------------------ faults and input
-def test_a_failed_solve_stops_the_run_naming_the_step_and_the_reason(monkeypatch):
-    monkeypatch.setattr(qp, "_solved", lambda status: False)
-    log, _ = run(preset("limits-panda-joint").replace(duration=4.0))
+@pytest.mark.parametrize("backend", BACKENDS)
+def test_a_failed_solve_stops_the_run_naming_the_step_and_the_reason(monkeypatch, backend):
+    """ProxQP allowed one iteration: the first constrained step fails on either backend (the
+    kernel copies the settings when it is built)."""
+    monkeypatch.setattr(qp, "MAX_ITER", 1)
+    monkeypatch.setattr(qp, "MAX_ITER_IN", 1)
+    log, setup = run(preset("limits-panda-joint").replace(duration=4.0, backend=backend))
+    assert setup.controller.backend == backend
     assert log.diverged
-    assert "the QP of qp-computed-torque has no solution (ProxQP:" in log.divergence["cause"]
+    cause = log.divergence["cause"]
+    assert "the QP of qp-computed-torque has no solution (ProxQP: PROXQP_" in cause, cause
     assert 0 < log.divergence["time"] < 4.0
     assert np.all(np.isfinite(log.tau_cmd))  # every logged command a real one, never NaN
 

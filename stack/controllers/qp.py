@@ -8,14 +8,15 @@ the next period (:func:`~stack.limits.acceleration_bounds`, after Del Prete, RA-
       min ½‖J a − (ẍ_d + Kd ė + Kp e − J̇ v)‖² + ½ ε ‖a‖²
       s.t. τ_min ≤ M a + n ≤ τ_max,   a_lo ≤ a ≤ a_hi,         τ = M a + n
   with ε = max(1e-12 tr(JᵀJ), μ), μ the damping of a near-singular J (0 away from it). On a
-  redundant arm a strict two-level hierarchy: the solution a₁ above (its regularisation
-  ε ‖a − a_posture‖², ε = max(1e-6 tr(JᵀJ), μ), so that a relaxed step's self-motion is the
-  posture's), then
-      min ½‖a − a_posture‖²  s.t. J a = J a₁ and the same constraints,
-  a_posture = Kp_n (q_home − q) − Kd_n v (a second QP where a constraint binds; without one
-  the closed form a = a_posture + J⁺(ẍ* − J a_posture)). A weighted posture (one QP) was
-  tried and dropped: whenever a constraint bound, it traded the posture away and the arm
-  drifted (UR5 fast circle: 27 mm RMS at weight 1e-3 against 9.9 mm for the clipped law).
+  redundant arm the posture is a term of a much lower weight in the same QP, not a second one:
+      min ½‖J a − (ẍ* − J̇ v)‖² + ½ ε ‖a − a_posture‖²,  ε = max(1e-6 tr(JᵀJ), μ),
+  a_posture = Kp_n (q_home − q) − Kd_n v. As ε → 0 its solution tends to the strict two-level
+  hierarchy's (the task first, then the posture among the task's best accelerations); at
+  ε = 1e-6 tr(JᵀJ) the task acceleration is short of ẍ* by ε (J Jᵀ + ε I)⁻¹ (ẍ* − J̇ v −
+  J a_posture), about 1e-6 of it (tested), and one QP a step is solved instead of two. (A
+  strict hierarchy of two QPs gave the same presets' figures at twice the solver time; a
+  weight of 1e-3 instead traded the posture away whenever a constraint bound, and the arm
+  drifted: UR5 fast circle 27 mm RMS against 9.9 mm for the clipped law.)
 - ``qp-computed-torque`` (joint space): the same with the cost ½‖a − (a_d + Kd ė + Kp e)‖².
 - ``qp-resolved-rate`` (kinematic), decision variable q̇ [rad/s]:
       min ½‖J q̇ − (ẋ_d + Kp e)‖² + ½ λ ‖q̇‖²
@@ -55,12 +56,16 @@ from stack.task_space import RCOND, TaskSpace
 
 EPS_ABS = 1e-10  # ProxQP's absolute tolerance on the KKT residuals
 REGULARISATION = 1e-12  # ε, relative to the trace of JᵀJ [-]
-POSTURE_REGULARISATION = 1e-6  # a redundant arm's first level: ε ‖a − a_posture‖², relative
+POSTURE_WEIGHT = 1e-6  # a redundant arm's posture term ε ‖a − a_posture‖², ε relative to tr(JᵀJ)
 W_SLACK = 1e3  # exact penalty on relaxed acceleration bounds (above their multipliers)
 W_SLACK_QUADRATIC = 1e-3  # keeps the relaxed QP strictly convex
 # ProxQP's primal-infeasibility threshold: its default (1e-4) declared the (always feasible)
 # relaxed QP infeasible on Panda states where the multipliers were large
 EPS_PRIMAL_INF = 1e-9
+# ProxQP's proximal parameter ρ, below the smallest curvature a cost has (a redundant arm's
+# posture weight, 1e-6 tr(JᵀJ)): at its default (1e-6) the proximal term dominated that
+# curvature and a solve took 12–3000 iterations on the Panda fast circle, at 1e-9 3–27
+RHO = 1e-9
 MAX_ITER = 200  # ProxQP outer iterations before a solve counts as failed
 MAX_ITER_IN = 200  # and inner iterations per outer one
 # the share of each position range and velocity limit the QPs keep in reserve for the plant's
@@ -103,6 +108,7 @@ class DenseQP:
         settings = self.qp.settings
         settings.eps_abs, settings.eps_rel = EPS_ABS, 0.0
         settings.eps_primal_inf = EPS_PRIMAL_INF
+        settings.default_rho = RHO
         settings.max_iter, settings.max_iter_in = MAX_ITER, MAX_ITER_IN
         settings.initial_guess = proxsuite.proxqp.InitialGuess.WARM_START_WITH_PREVIOUS_RESULT
         self.ready = False
@@ -172,7 +178,10 @@ def _active(problem: Problem) -> int:
 
 class QPLaw(Controller):
     """What the QP laws share: the limits, the per-step record and the last problem solved
-    (``last``, a :class:`Problem`; None after a relaxed solve)."""
+    (``last``, a :class:`Problem`; None after a relaxed solve). On the compiled backend
+    (``qp-computed-torque``, ``qp-inverse-dynamics``: ``kernels/laws.cpp``) the kernel keeps
+    the record, read by :meth:`diagnostics`, but not the problems: ``last`` and ``solved``
+    are the Python body's."""
 
     uses_limits = True
 
@@ -187,10 +196,26 @@ class QPLaw(Controller):
     def reset(self, dt: float) -> None:
         super().reset(dt)
         self._record = []
+        if self.kernel is not None:
+            self.kernel.clear_record()
+
+    def kernel_params(self) -> dict:
+        """What the compiled kernel copies besides gains and task: the limits kept and the
+        solver's settings (``stack.controllers.kernels.params``)."""
+        kept = self.kept
+        return {
+            "limits": {"q_min": kept.q_min, "q_max": kept.q_max, "v_max": kept.v_max,
+                       "a_max": kept.a_max, "tau_max": self.limits.tau_max},
+            "qp": {"eps_abs": EPS_ABS, "eps_primal_inf": EPS_PRIMAL_INF, "rho": RHO,
+                   "max_iter": MAX_ITER, "max_iter_in": MAX_ITER_IN, "w_slack": W_SLACK,
+                   "w_slack_quadratic": W_SLACK_QUADRATIC, "regularisation": REGULARISATION,
+                   "posture_weight": POSTURE_WEIGHT, "active_tol": ACTIVE_TOL},
+        }
 
     def diagnostics(self) -> dict[str, np.ndarray]:
         """One entry per control step: status, iterations, active constraints, solve_us."""
-        record = np.array(self._record, dtype=float).reshape(-1, 4)
+        record = (self.kernel.record() if self.kernel is not None
+                  else np.array(self._record, dtype=float).reshape(-1, 4))
         return {"qp_status": record[:, 0].astype(np.int8),
                 "qp_iterations": record[:, 1].astype(np.int32),
                 "qp_active": record[:, 2].astype(np.int32), "qp_solve_us": record[:, 3]}
@@ -221,27 +246,19 @@ class QPLaw(Controller):
 
 
 class _AccelerationQP(QPLaw):
-    """The torque QP in a: cost ½ aᵀ H a + gᵀ a, torque rows M a + n, acceleration box; on a
-    redundant arm a second level (posture) under the first level's task acceleration."""
+    """The torque QP in a: cost ½ aᵀ H a + gᵀ a, torque rows M a + n, acceleration box."""
 
-    def __init__(self, robot: Robot, limits: JointLimits | None = None, levels: int = 1,
-                 m: int = 0):
+    def __init__(self, robot: Robot, limits: JointLimits | None = None):
         super().__init__(robot, limits)
         nv = robot.nv
         self._qp = DenseQP(nv, 0, nv)
-        self._second = DenseQP(nv, m, nv) if levels == 2 else None
         self._relaxed = DenseQP(2 * nv, 0, 3 * nv)
-        self._eye = np.eye(nv)
 
-    def _torque(self, t, q, v, H, g, M, n, a=None, posture=None) -> np.ndarray:
-        """τ = M a + n for the QP's solution a. ``a``: the cost's minimiser where known (with
-        ``posture``, the two levels' unconstrained solution); ``posture`` = (J, a_posture):
-        solve the second level, min ½‖a − a_posture‖² keeping J a of the first."""
+    def _torque(self, t, q, v, H, g, M, n, a) -> np.ndarray:
+        """τ = M a + n for the QP's solution a; ``a`` is the cost's minimiser (−H⁻¹g)."""
         tau_max = self.limits.tau_max
         a_lo, a_hi = acceleration_bounds(q, v, self.dt, self.kept)
         start = time.perf_counter()
-        if a is None:
-            a = np.linalg.solve(H, -g)
         tau = M @ a + n
         l, u = -tau_max - n, tau_max - n
         if (a_lo - a).max() <= 0 and (a - a_hi).max() <= 0 and (abs(tau) - tau_max).max() <= 0:
@@ -257,14 +274,6 @@ class _AccelerationQP(QPLaw):
                 raise self._fail(t, status, iterations)
             code = 2
         self.solved = [problem]
-        if code == 1 and posture is not None:
-            J, a_posture = posture
-            second, status2, more = self._second.solve(
-                self._eye, -a_posture, J, J @ problem.x, M, l, u, a_lo, a_hi)
-            iterations += more
-            if _solved(status2):
-                problem = second
-                self.solved.append(second)
         self._record.append((code, iterations, _active(problem),
                              (time.perf_counter() - start) * 1e6))
         a = problem.x[: self.robot.nv]
@@ -304,7 +313,7 @@ class QPComputedTorque(_AccelerationQP):
         a_star = ref.a + self._kd(ref.v - v) + self._kp(pin.difference(model, q, ref.q))
         M = mass_matrix(model, data, q)
         n = pin.nonLinearEffects(model, data, q, v)
-        return self._torque(t, q, v, self._H, -a_star, M, n, a=a_star)
+        return self._torque(t, q, v, self._H, -a_star, M, n, a_star)
 
 
 class QPInverseDynamics(_AccelerationQP):
@@ -319,8 +328,8 @@ class QPInverseDynamics(_AccelerationQP):
 
     def __init__(self, robot: Robot, task: TaskSpace, kp=4.0, kd=4.0, kp_posture=10.0,
                  kd_posture=None, limits: JointLimits | None = None):
+        super().__init__(robot, limits)
         self.redundant = task.m < robot.nv
-        super().__init__(robot, limits, levels=2 if self.redundant else 1, m=task.m)
         self.task = task
         self.set_gains(kp=kp, kd=kd)
         kp_n = as_gain("kp_posture", kp_posture, robot.nv)
@@ -328,6 +337,10 @@ class QPInverseDynamics(_AccelerationQP):
                        else kd_posture, robot.nv)
         self._kp_n, self._kd_n = np.diag(kp_n).copy(), np.diag(kd_n).copy()
         self.q_home = robot.home.copy()
+
+    def kernel_params(self) -> dict:
+        return {**super().kernel_params(), "posture": {
+            "q_home": self.q_home, "kp": np.diag(self._kp_n), "kd": np.diag(self._kd_n)}}
 
     def compute(self, t, q, v, ref: Reference) -> np.ndarray:
         model, data = self.model, self.data
@@ -341,18 +354,16 @@ class QPInverseDynamics(_AccelerationQP):
         n = pin.nonLinearEffects(model, data, q, v)
         if not self.redundant:
             H.flat[:: self.robot.nv + 1] += max(REGULARISATION * H.trace(), mu)
-            return self._torque(t, q, v, H, -(J.T @ a_x), M, n)
-        # the first level regularised towards the posture (not towards a = 0), so that where
-        # it is all there is (a relaxed step) the self-motion is the posture's, not arbitrary
+            g = -(J.T @ a_x)
+            return self._torque(t, q, v, H, g, M, n, np.linalg.solve(H, -g))
         a_posture = self._kp_n * pin.difference(model, q, self.q_home) - self._kd_n * v
-        eps = max(POSTURE_REGULARISATION * H.trace(), mu)
+        eps = max(POSTURE_WEIGHT * H.trace(), mu)
         H.flat[:: self.robot.nv + 1] += eps
         g = -(J.T @ a_x) - eps * a_posture
-        # the two levels without constraints: the task exactly (J⁺ = Jᵀ(J Jᵀ + μ I)⁻¹, μ = 0
-        # away from singularities), the posture in its null space
-        JJt.flat[:: len(JJt) + 1] += mu
+        # the minimiser, −H⁻¹g = a_posture + Jᵀ(J Jᵀ + ε I)⁻¹(ẍ* − J̇v − J a_posture)
+        JJt.flat[:: len(JJt) + 1] += eps
         a = a_posture + J.T @ np.linalg.solve(JJt, a_x - J @ a_posture)
-        return self._torque(t, q, v, H, g, M, n, a=a, posture=(J, a_posture))
+        return self._torque(t, q, v, H, g, M, n, a)
 
 
 class QPResolvedRate(QPLaw):
@@ -376,8 +387,11 @@ class QPResolvedRate(QPLaw):
 
     def bounds(self, q: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """The joint velocities [rad/s] that keep |q̇| ≤ v_max and q + q̇ dt inside the limits
-        (a start outside a limit: back towards it, beyond v_max if need be)."""
+        (a start outside a limit: back towards it, beyond v_max if need be). A model with
+        nq ≠ nv (continuous joints) has no position limits: |q̇| ≤ v_max alone."""
         lim, dt = self.kept, self.dt
+        if len(q) != len(lim.v_max):
+            return -lim.v_max, lim.v_max.copy()
         lo = np.maximum(-lim.v_max, (lim.q_min - q) / dt)
         hi = np.minimum(lim.v_max, (lim.q_max - q) / dt)
         return np.minimum(lo, hi), np.maximum(hi, lo)

@@ -147,9 +147,10 @@ LAWS: dict[str, LawSpec] = _rows(
     LawSpec(AdaptiveComputedTorque, "adaptive computed torque (Slotine–Li): the inertial "
             "parameters estimated online", flags=(("kp", "lam"),)),
     LawSpec(QPComputedTorque, "joint-space computed torque as a QP under the joint limits (ProxQP)",
-            tuned="joint"),
+            kernel=True, tuned="joint"),
     LawSpec(QPInverseDynamics,
-            "task-space inverse dynamics as a QP under the joint limits (ProxQP)", tuned="task"),
+            "task-space inverse dynamics as a QP under the joint limits (ProxQP)", kernel=True,
+            tuned="task"),
     LawSpec(QPResolvedRate, "resolved-rate (differential IK) as a QP under the joint position "
             "and velocity limits (ProxQP)"),
 )

@@ -104,6 +104,9 @@ def params(controller) -> dict:
     integral = getattr(controller, "integral", None)
     if integral is not None:
         out["integral"] = integral.value
+    extra = getattr(controller, "kernel_params", None)
+    if extra is not None:  # what only this law's kernel reads (the QP laws' limits, settings)
+        out.update(extra())
     return out
 
 

@@ -29,11 +29,16 @@
 #include <Eigen/Eigenvalues>
 #include <boost/python.hpp>
 
+#include "qp.hpp"
+
 #define NPY_NO_DEPRECATED_API NPY_1_7_API_VERSION
 #include <numpy/arrayobject.h>
 
 #include <algorithm>
+#include <array>
+#include <chrono>
 #include <limits>
+#include <memory>
 #include <sstream>
 #include <string>
 #include <vector>
@@ -60,7 +65,9 @@ enum class Kind {
   OperationalSpace,
   TaskPDGravity,
   TaskPIDGravity,
-  Backstepping
+  Backstepping,
+  QPComputedTorque,
+  QPInverseDynamics
 };
 
 // the kernels compiled here: registry name (stack.controllers.registry.LAWS), the law's gains
@@ -84,7 +91,11 @@ const KernelSpec kLaws[] = {
     {"operational-space", Kind::OperationalSpace, "kp kd", true, false, true},
     {"task-pd-gravity", Kind::TaskPDGravity, "kp kd", true, false, true},
     {"task-pid-gravity", Kind::TaskPIDGravity, "kp ki kd", true, true, true},
-    {"backstepping", Kind::Backstepping, "k1 k2", true, false, true}};
+    {"backstepping", Kind::Backstepping, "k1 k2", true, false, true},
+    {"qp-computed-torque", Kind::QPComputedTorque, "kp kd", false, false, true},
+    {"qp-inverse-dynamics", Kind::QPInverseDynamics, "kp kd", true, false, true}};
+
+bool is_qp(Kind kind) { return kind == Kind::QPComputedTorque || kind == Kind::QPInverseDynamics; }
 
 std::vector<std::string> split_words(const char * text) {
   std::vector<std::string> words;
@@ -96,8 +107,20 @@ std::vector<std::string> split_words(const char * text) {
 enum RefField { RQ = 0, RV, RA, RX, RDX, RDDX };
 const char * const kRefNames[] = {"ref.q", "ref.v", "ref.a", "ref.x", "ref.dx", "ref.ddx"};
 
-// stack.errors.InvalidArgument (a ValueError), set when the module is imported
+// stack.errors.InvalidArgument (a ValueError) and ControlFailed, set when the module is imported
 PyObject * g_invalid_argument = PyExc_ValueError;
+PyObject * g_control_failed = PyExc_RuntimeError;
+
+// stack.errors.ControlFailed(time, cause)
+[[noreturn]] void raise_control_failed(double t, const std::string & cause) {
+  PyObject * exc = PyObject_CallFunction(g_control_failed, "ds", t, cause.c_str());
+  if (exc != nullptr) {
+    PyErr_SetObject(g_control_failed, exc);
+    Py_DECREF(exc);
+  }
+  bp::throw_error_already_set();
+  throw std::logic_error("unreachable");
+}
 
 [[noreturn]] void raise(PyObject * type, const std::string & message) {
   PyErr_SetString(type, message.c_str());
@@ -219,6 +242,7 @@ class Law {
       kp_n_ = to_matrix(p["kp"], nv_, nv_, "kp_posture");
       kd_n_ = to_matrix(p["kd"], nv_, nv_, "kd_posture");
     }
+    if (is_qp(kind_)) read_qp(params);
   }
 
   // gain `name` of this law (its Python name), as an n × n matrix
@@ -232,7 +256,7 @@ class Law {
   double last_lyapunov() const { return last_lyapunov_; }
   void set_last_lyapunov(double value) { last_lyapunov_ = value; }
 
-  bp::object compute(double /*t*/, bp::object q, bp::object v, bp::object ref) {
+  bp::object compute(double t, bp::object q, bp::object v, bp::object ref) {
     // reading an input may run Python code (an __array__ method) that could call compute
     // again and overwrite this step's buffers: refuse that instead
     if (busy_) raise(g_invalid_argument, "compute re-entered while reading its inputs");
@@ -256,6 +280,8 @@ class Law {
       case Kind::TaskPDGravity: return task_pd_gravity(false);
       case Kind::TaskPIDGravity: return task_pd_gravity(true);
       case Kind::Backstepping: return backstepping();
+      case Kind::QPComputedTorque: return qp_computed_torque(t);
+      case Kind::QPInverseDynamics: return qp_inverse_dynamics(t);
     }
     raise(PyExc_RuntimeError, "unknown law");
   }
@@ -484,6 +510,144 @@ class Law {
     return out(n + M * (alpha_dot - J.transpose() * e1 - k2_ * e2));
   }
 
+  // ----------------------------------------------------------------- QP laws
+  // (stack.controllers.qp: the same QPs, settings and record; the docstring there derives them)
+  void read_qp(const bp::dict & params) {
+    if (!params.has_key("limits") || !params.has_key("qp"))
+      raise(g_invalid_argument, std::string("law ") + spec_.name + " needs params['limits'] and "
+                                                                   "params['qp']");
+    bp::object lim = params["limits"];
+    Vec * fields[] = {&bounds_.q_min, &bounds_.q_max, &bounds_.v_max, &bounds_.a_max, &tau_max_};
+    const char * names[] = {"q_min", "q_max", "v_max", "a_max", "tau_max"};
+    for (int i = 0; i < 5; ++i) {
+      fields[i]->resize(nv_);
+      read_vector(bp::object(lim[names[i]]).ptr(), *fields[i], names[i]);
+    }
+    bp::object s = params["qp"];
+    qp_settings_.eps_abs = bp::extract<double>(s["eps_abs"]);
+    qp_settings_.eps_primal_inf = bp::extract<double>(s["eps_primal_inf"]);
+    qp_settings_.rho = bp::extract<double>(s["rho"]);
+    qp_settings_.max_iter = bp::extract<long>(s["max_iter"]);
+    qp_settings_.max_iter_in = bp::extract<long>(s["max_iter_in"]);
+    w_slack_ = bp::extract<double>(s["w_slack"]);
+    w_slack_quadratic_ = bp::extract<double>(s["w_slack_quadratic"]);
+    regularisation_ = bp::extract<double>(s["regularisation"]);
+    posture_weight_ = bp::extract<double>(s["posture_weight"]);
+    active_tol_ = bp::extract<double>(s["active_tol"]);
+    if (kind_ == Kind::QPInverseDynamics && !posture_)
+      raise(g_invalid_argument, "law qp-inverse-dynamics needs params['posture']");
+    qp_ = std::make_unique<stack_qp::DenseQP>(nv_, nv_, qp_settings_);
+    relaxed_ = std::make_unique<stack_qp::DenseQP>(2 * nv_, 3 * nv_, qp_settings_);
+  }
+
+ public:
+  // the QP laws' per-step record as an (N, 4) array: status, iterations, active, solve_us
+  bp::object record() const {
+    npy_intp dims[2] = {static_cast<npy_intp>(record_.size()), 4};
+    PyObject * arr = PyArray_SimpleNew(2, dims, NPY_DOUBLE);
+    if (arr == nullptr) bp::throw_error_already_set();
+    auto * data = static_cast<double *>(PyArray_DATA(reinterpret_cast<PyArrayObject *>(arr)));
+    for (const auto & row : record_) data = std::copy(row.begin(), row.end(), data);
+    return bp::object(bp::handle<>(arr));
+  }
+  void clear_record() { record_.clear(); }
+
+ private:
+  bp::object qp_computed_torque(double t) {
+    const Vec & e = joint_error(q_, ref(RQ));
+    const Vec a_star = ref(RA) + kd_ * (ref(RV) - v_) + kp_ * e;
+    const Mat & M = mass_matrix(q_);
+    const Vec n = pinocchio::nonLinearEffects(model_, data_, CRef(q_), CRef(v_));
+    return out(qp_torque(t, Mat::Identity(nv_, nv_), -a_star, M, n, a_star));
+  }
+
+  bp::object qp_inverse_dynamics(double t) {
+    const TaskState st = evaluate(q_, v_);
+    const Mat & J = st.J;
+    const Vec a_x =
+        ref(RDDX) + kd_ * (ref(RDX) - st.dx) + kp_ * task_error(ref(RX), st.x) - st.dJ_v;
+    Mat H = J.transpose() * J;
+    Mat JJt = J * J.transpose();
+    const double mu = stack_qp::task_damping(JJt, rcond_);
+    const Mat & M = mass_matrix(q_);
+    const Vec n = pinocchio::nonLinearEffects(model_, data_, CRef(q_), CRef(v_));
+    if (m_ >= nv_) {  // not redundant
+      H.diagonal().array() += std::max(regularisation_ * H.trace(), mu);
+      const Vec g = -(J.transpose() * a_x);
+      return out(qp_torque(t, H, g, M, n, H.partialPivLu().solve(-g)));
+    }
+    Vec e(nv_);
+    pinocchio::difference(model_, q_, q_home_, e);
+    const Vec a_posture = kp_n_ * e - kd_n_ * v_;
+    const double eps = std::max(posture_weight_ * H.trace(), mu);
+    H.diagonal().array() += eps;
+    const Vec g = -(J.transpose() * a_x) - eps * a_posture;
+    JJt.diagonal().array() += eps;
+    const Vec a = a_posture + J.transpose() * JJt.partialPivLu().solve(a_x - J * a_posture);
+    return out(qp_torque(t, H, g, M, n, a));
+  }
+
+  // _AccelerationQP._torque: τ = M a + n for the QP's solution a (``a`` the cost's minimiser)
+  Vec qp_torque(double t, const Mat & H, const Vec & g, const Mat & M, const Vec & n,
+                const Vec & a) {
+    Vec a_lo, a_hi;
+    bounds_.acceleration_bounds(q_, v_, dt_, a_lo, a_hi);
+    const auto start = std::chrono::steady_clock::now();
+    const auto elapsed_us = [&start] {
+      return std::chrono::duration<double, std::micro>(std::chrono::steady_clock::now() - start)
+          .count();
+    };
+    Vec tau = M * a + n;
+    const Vec l = -tau_max_ - n, u = tau_max_ - n;
+    bool feasible = true;
+    for (Eigen::Index i = 0; i < nv_; ++i)
+      feasible = feasible && a_lo[i] - a[i] <= 0 && a[i] - a_hi[i] <= 0 &&
+                 std::abs(tau[i]) - tau_max_[i] <= 0;
+    if (feasible) {
+      record_.push_back({0.0, 0.0, 0.0, elapsed_us()});
+      return tau;
+    }
+    int code = 1;
+    stack_qp::DenseQP * solver = qp_.get();
+    if (!qp_->solve(H, g, M, l, u, a_lo, a_hi)) {  // torque and acceleration bounds in conflict
+      solve_relaxed(H, g, M, l, u, a_lo, a_hi);
+      solver = relaxed_.get();
+      if (!relaxed_->solved())
+        raise_control_failed(t, std::string("the QP of ") + spec_.name + " has no solution "
+                                "(ProxQP: " + relaxed_->status() + " after " +
+                                std::to_string(relaxed_->iterations()) + " iterations)");
+      code = 2;
+    }
+    const long active = (solver->z().array().abs() > active_tol_).count();
+    record_.push_back({static_cast<double>(code), static_cast<double>(solver->iterations()),
+                       static_cast<double>(active), elapsed_us()});
+    // feasible to ProxQP's tolerance: the torque within it of its bound, then clipped
+    tau = M * solver->x().head(nv_) + n;
+    return tau.cwiseMax(-tau_max_).cwiseMin(tau_max_);
+  }
+
+  // _AccelerationQP._solve_relaxed: [a, s], a_lo − s ≤ a ≤ a_hi + s, s ≥ 0, cost + w Σ s
+  void solve_relaxed(const Mat & H, const Vec & g, const Mat & M, const Vec & l, const Vec & u,
+                     const Vec & lb, const Vec & ub) {
+    const Eigen::Index n = nv_;
+    const Mat I = Mat::Identity(n, n);
+    Mat H2 = Mat::Zero(2 * n, 2 * n);
+    H2.topLeftCorner(n, n) = H, H2.bottomRightCorner(n, n) = I * w_slack_quadratic_;
+    Vec g2(2 * n);
+    g2 << g, Vec::Constant(n, w_slack_);
+    Mat C2 = Mat::Zero(3 * n, 2 * n);
+    C2.block(0, 0, n, n) = M;
+    C2.block(n, 0, n, n) = I, C2.block(n, n, n, n) = -I;
+    C2.block(2 * n, 0, n, n) = I, C2.block(2 * n, n, n, n) = I;
+    const Vec inf = Vec::Constant(n, stack_qp::kInf);
+    Vec l2(3 * n), u2(3 * n), lb2(2 * n), ub2(2 * n);
+    l2 << l, -inf, lb;
+    u2 << u, ub, inf;
+    lb2 << -inf, Vec::Zero(n);
+    ub2 << inf, inf;
+    relaxed_->solve(H2, g2, C2, l2, u2, lb2, ub2);
+  }
+
   using Matrix6x = Eigen::Matrix<double, 6, Eigen::Dynamic>;  // pinocchio::context::Matrix6xs
 
   bp::object model_obj_;  // keeps the Python model (and so model_) alive
@@ -503,6 +667,14 @@ class Law {
   bool busy_ = false;
   bp::object integral_obj_;  // the ErrorIntegral's array, updated in place
   double * integral_ = nullptr;
+  // the QP laws: the limits kept, ProxQP's problems, the per-step record
+  stack_qp::JointBounds bounds_;
+  stack_qp::QPSettings qp_settings_;
+  Vec tau_max_;
+  double w_slack_ = 0.0, w_slack_quadratic_ = 0.0, regularisation_ = 0.0, posture_weight_ = 0.0,
+         active_tol_ = 0.0;
+  std::unique_ptr<stack_qp::DenseQP> qp_, relaxed_;
+  std::vector<std::array<double, 4>> record_;  // status, iterations, active, solve_us
 };
 
 bp::object damped_inverse_spd_py(const bp::object & A, double rcond) {
@@ -532,6 +704,8 @@ BOOST_PYTHON_MODULE(_laws) {
   bp::object errors = bp::import("stack.errors");
   g_invalid_argument = bp::object(errors.attr("InvalidArgument")).ptr();
   Py_INCREF(g_invalid_argument);  // held for the life of the process
+  g_control_failed = bp::object(errors.attr("ControlFailed")).ptr();
+  Py_INCREF(g_control_failed);
   bp::scope().attr("PINOCCHIO_VERSION") = PINOCCHIO_VERSION;
   bp::list names;
   bp::dict gains;
@@ -551,5 +725,8 @@ BOOST_PYTHON_MODULE(_laws) {
       .def("compute", &Law::compute, bp::args("self", "t", "q", "v", "ref"))
       .def("set_gain", &Law::set_gain, bp::args("self", "name", "value"))
       .def("set_dt", &Law::set_dt, bp::args("self", "dt"))
+      .def("record", &Law::record, bp::args("self"),
+           "The QP laws' per-step record, (N, 4): status, iterations, active, solve_us.")
+      .def("clear_record", &Law::clear_record, bp::args("self"))
       .add_property("last_lyapunov", &Law::last_lyapunov, &Law::set_last_lyapunov);
 }

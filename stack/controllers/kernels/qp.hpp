@@ -1,0 +1,170 @@
+// The QP laws' pieces for the compiled kernels (laws.cpp), each the twin of a Python function
+// that stays the reference: JointBounds::acceleration_bounds (stack.limits.acceleration_bounds
+// and exact_acceleration_bounds), task_damping (stack.controllers.qp._damping) and DenseQP
+// (stack.controllers.qp.DenseQP, ProxQP's dense solver through its C++ API, with the same
+// settings, warm start and cold retry).
+
+#pragma once
+
+#include <proxsuite/proxqp/dense/dense.hpp>
+
+#include <Eigen/Core>
+#include <Eigen/Eigenvalues>
+
+#include <algorithm>
+#include <cmath>
+#include <limits>
+#include <string>
+
+namespace stack_qp {
+
+using Vec = Eigen::VectorXd;
+using Mat = Eigen::MatrixXd;
+
+constexpr double kInf = std::numeric_limits<double>::infinity();
+constexpr double kNaN = std::numeric_limits<double>::quiet_NaN();
+
+// numpy's minimum and maximum: NaN if either is NaN
+inline double np_min(double a, double b) { return (a != a || b != b) ? kNaN : std::min(a, b); }
+inline double np_max(double a, double b) { return (a != a || b != b) ? kNaN : std::max(a, b); }
+
+// The limits the QP keeps (JointLimits.tightened(MARGIN)): position [rad], velocity [rad/s],
+// the viability deceleration a_max [rad/s²]
+struct JointBounds {
+  Vec q_min, q_max, v_max, a_max;
+
+  // (lo, hi) [rad/s²] over the next period dt [s] from (q, v): stack.limits.acceleration_bounds
+  // (a q of another size than v, nq ≠ nv, has no position limits: the velocity bounds alone)
+  void acceleration_bounds(const Vec & q, const Vec & v, double dt, Vec & lo, Vec & hi) const {
+    const Eigen::Index n = v.size();
+    lo.resize(n), hi.resize(n);
+    if (q.size() != n) {
+      lo = (-v_max - v) / dt, hi = (v_max - v) / dt;
+      return;
+    }
+    bool far = true;  // every joint far from its position limits: the velocity bounds alone
+    for (Eigen::Index i = 0; i < n; ++i) {
+      lo[i] = (-v_max[i] - v[i]) / dt, hi[i] = (v_max[i] - v[i]) / dt;
+      const double reach = 0.5 * dt * v[i];
+      const double room_hi = q_max[i] - q[i] - reach - 0.5 * dt * v_max[i];
+      const double room_lo = q[i] - q_min[i] + reach - 0.5 * dt * v_max[i];
+      const double brake = v_max[i] * v_max[i] / (2.0 * a_max[i]);
+      far = far && room_hi >= brake && room_lo >= brake;
+    }
+    if (!far)
+      for (Eigen::Index i = 0; i < n; ++i) exact(i, q[i], v[i], dt, lo[i], hi[i]);
+  }
+
+ private:
+  // stack.limits.exact_acceleration_bounds for joint i
+  void exact(Eigen::Index i, double q, double v, double dt, double & lo, double & hi) const {
+    const double qmin = q_min[i], qmax = q_max[i], vmax = v_max[i], amax = a_max[i];
+    const double stop = -v / dt;
+    const double hi_end = 2.0 * (qmax - q - dt * v) / (dt * dt);
+    const double lo_end = 2.0 * (qmin - q - dt * v) / (dt * dt);
+    const double room_hi = qmax - q, room_lo = q - qmin;
+    const double hi_turn = room_hi > 0 ? -v * v / (2.0 * room_hi) : 0.0;
+    const double lo_turn = room_lo > 0 ? v * v / (2.0 * room_lo) : 0.0;
+    double pos_hi = (v > 0 && hi_end <= stop) ? np_min(hi_turn, stop) : hi_end;
+    double pos_lo = (v < 0 && lo_end >= stop) ? np_max(lo_turn, stop) : lo_end;
+    const double vel_hi = (vmax - v) / dt, vel_lo = (-vmax - v) / dt;
+    const double dt2 = dt * dt, q_next = q + dt * v;
+    const double b_hi = 2.0 * dt * v + amax * dt2;
+    const double c_hi = v * v - 2.0 * amax * (qmax - q_next);
+    const double disc_hi = b_hi * b_hi - 4.0 * dt2 * c_hi;
+    double via_hi = disc_hi >= 0 ? (-b_hi + std::sqrt(np_max(disc_hi, 0.0))) / (2 * dt2) : stop;
+    const double b_lo = 2.0 * dt * v - amax * dt2;
+    const double c_lo = v * v - 2.0 * amax * (q_next - qmin);
+    const double disc_lo = b_lo * b_lo - 4.0 * dt2 * c_lo;
+    double via_lo = disc_lo >= 0 ? (-b_lo - std::sqrt(np_max(disc_lo, 0.0))) / (2 * dt2) : stop;
+    via_hi = std::isfinite(qmax) ? np_max(via_hi, stop) : kInf;
+    via_lo = std::isfinite(qmin) ? np_min(via_lo, stop) : -kInf;
+    pos_hi = std::isfinite(qmax) ? pos_hi : kInf;
+    pos_lo = std::isfinite(qmin) ? pos_lo : -kInf;
+    hi = np_min(np_min(pos_hi, via_hi), vel_hi);
+    lo = np_max(np_max(pos_lo, via_lo), vel_lo);
+    if (hi < lo) {  // not viable: the position bound wins
+      if (hi == pos_hi)
+        lo = hi;
+      else
+        hi = lo;
+    }
+  }
+};
+
+// stack.controllers.qp._damping: μ added near a singular configuration, from J Jᵀ
+inline double task_damping(const Mat & JJt, double rcond) {
+  const Vec w = Eigen::SelfAdjointEigenSolver<Mat>(JJt, Eigen::EigenvaluesOnly).eigenvalues();
+  const double threshold = rcond * std::max(w[w.size() - 1], std::numeric_limits<double>::min());
+  if (w[0] >= threshold) return 0.0;
+  const double r = std::max(w[0], 0.0) / threshold;
+  return (1.0 - r * r) * threshold;
+}
+
+// ProxQP's settings as stack.controllers.qp sets them
+struct QPSettings {
+  double eps_abs = 1e-10, eps_primal_inf = 1e-9, rho = 1e-9;
+  long max_iter = 200, max_iter_in = 200;
+};
+
+inline const char * status_name(proxsuite::proxqp::QPSolverOutput status) {
+  using S = proxsuite::proxqp::QPSolverOutput;
+  switch (status) {
+    case S::PROXQP_SOLVED: return "PROXQP_SOLVED";
+    case S::PROXQP_MAX_ITER_REACHED: return "PROXQP_MAX_ITER_REACHED";
+    case S::PROXQP_PRIMAL_INFEASIBLE: return "PROXQP_PRIMAL_INFEASIBLE";
+    case S::PROXQP_SOLVED_CLOSEST_PRIMAL_FEASIBLE: return "PROXQP_SOLVED_CLOSEST_PRIMAL_FEASIBLE";
+    case S::PROXQP_DUAL_INFEASIBLE: return "PROXQP_DUAL_INFEASIBLE";
+    case S::PROXQP_NOT_RUN: return "PROXQP_NOT_RUN";
+  }
+  return "unknown";
+}
+
+// stack.controllers.qp.DenseQP: min ½ xᵀHx + gᵀx s.t. l ≤ C x ≤ u, lb ≤ x ≤ ub (no equality
+// rows), set up at its first solve and warm-started from the last after; a failed warm solve
+// is retried cold, from x = 0
+class DenseQP {
+ public:
+  DenseQP(Eigen::Index n, Eigen::Index n_in, const QPSettings & s) : qp_(n, 0, n_in, true) {
+    auto & st = qp_.settings;
+    st.eps_abs = s.eps_abs, st.eps_rel = 0.0;
+    st.eps_primal_inf = s.eps_primal_inf;
+    st.default_rho = s.rho;
+    st.max_iter = s.max_iter, st.max_iter_in = s.max_iter_in;
+    st.initial_guess = proxsuite::proxqp::InitialGuessStatus::WARM_START_WITH_PREVIOUS_RESULT;
+  }
+
+  // true when ProxQP solved it
+  bool solve(const Mat & H, const Vec & g, const Mat & C, const Vec & l, const Vec & u,
+             const Vec & lb, const Vec & ub) {
+    using proxsuite::nullopt;
+    if (ready_) {
+      qp_.update(H, g, nullopt, nullopt, C, l, u, lb, ub, false);
+    } else {
+      qp_.init(H, g, nullopt, nullopt, C, l, u, lb, ub);
+      ready_ = true;
+    }
+    qp_.solve();
+    if (!solved()) {
+      qp_.init(H, g, nullopt, nullopt, C, l, u, lb, ub);
+      const Vec x0 = Vec::Zero(g.size());
+      qp_.solve(x0, nullopt, nullopt);
+    }
+    return solved();
+  }
+
+  bool solved() const {
+    return qp_.results.info.status == proxsuite::proxqp::QPSolverOutput::PROXQP_SOLVED;
+  }
+  const char * status() const { return status_name(qp_.results.info.status); }
+  long iterations() const { return static_cast<long>(qp_.results.info.iter); }
+  const Vec & x() const { return qp_.results.x; }
+  // multipliers of the rows of C, then of the box
+  const Vec & z() const { return qp_.results.z; }
+
+ private:
+  proxsuite::proxqp::dense::QP<double> qp_;
+  bool ready_ = false;
+};
+
+}  // namespace stack_qp
