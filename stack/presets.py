@@ -95,6 +95,15 @@ PRESETS["adaptive-e6"] = dict(
     mass_scale=1.3, payload=0.5,
 )
 
+# persistent excitation: the same unknown plant on a two-frequency sine that sweeps joint 1
+# over ±1.5 rad, with Γ shaped by the reference (every excited direction at 0.2 1/s)
+PRESETS["adaptive-pe"] = dict(
+    space="joint", trajectory="sine",
+    params={"amplitude": [1.5, 1.2], "omega": [2.0, 3.1]}, q0="ref", v0="ref",
+    controller="adaptive-computed-torque", kp=4.0, kd=10.0, gamma="excitation",
+    mass_scale=1.3, payload=0.5, dt=0.001, duration=60.0,
+)
+
 PRESET_HELP = {
     "report-e1": "kinematic open loop on the unit arm: the 0.1 rad offset stays",
     "report-e2": "kinematic P, λ = 4: the offset shrinks by (1 − λ dt) = 0.6 per step",
@@ -115,6 +124,8 @@ PRESET_HELP = {
                            "limits)",
     "limits-panda-joint": "Panda joint 4 asked 2.5 rad about home, past both of its position "
                           "limits: QP computed torque stops it at them",
+    "adaptive-pe": "the same plant on a two-frequency sine, Γ shaped by its excitation: the "
+                   "estimate converges to the plant's parameters",
     "adaptive-e6": "E6 on a plant 30 % heavier with a 0.5 kg payload: adaptive computed torque "
                    "(Λ = 4 1/s, K_D = 10 N·m·s/rad) estimates the parameters online",
 }

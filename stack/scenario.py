@@ -58,6 +58,7 @@ class Scenario:
     kd: object = None
     ki: object = None
     anti_windup: str | None = None
+    gamma: object = None  # the adaptive law's Γ: a number, "excitation[:RATE]" or None (default)
     q0: object = None  # list [rad], "ref" (the reference at t = 0) or None (the default)
     v0: object = None  # list [rad/s], "ref" or None (zero)
     q0_offset: object = 0.0  # added to q0 [rad]
@@ -192,6 +193,15 @@ def build(scenario: Scenario) -> Setup:
     q0 = q0 + (offset[0] if offset.shape == (1,) else as_vector("q0_offset", offset, robot.nq))
     v0 = _initial(s.v0, reference.v[0], np.zeros(robot.nv), robot.nv, "v0")
     _require_inside(robot, plant.limits, q0)
+    if s.gamma is not None:
+        if not hasattr(controller, "gamma"):
+            raise InvalidArgument(
+                f"--gamma is the adaptation gain of adaptive-computed-torque; controller "
+                f"{controller_name!r} does not adapt"
+            )
+        from stack.controllers.adaptive import resolve_gamma
+
+        controller.gamma = resolve_gamma(controller, s.gamma, reference)
     if hasattr(controller, "true_parameters"):  # an adaptive law: what it should find
         from stack.controllers.adaptive import parameters_of
 
@@ -220,6 +230,7 @@ def build(scenario: Scenario) -> Setup:
                          if spec.kernel and controller.kernel is None else None),
         "gains": controller.gains,
         "anti_windup": s.anti_windup,
+        "gamma": s.gamma,
         "trajectory": trajectory_name,
         "trajectory_params": dict(s.params),
         # a timed path's duration, peak ratios to the limits and solver status

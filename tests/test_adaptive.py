@@ -73,7 +73,7 @@ def lyapunov(setup, log):
         q, v = log.q[k], log.v[k]
         s = (ref.v[k] - v) + lam * (ref.q[k] - q)
         err = used[k] - theta_true
-        V[k] = 0.5 * s @ mass_matrix(model, data, q) @ s + 0.5 * err @ err / c.gamma
+        V[k] = 0.5 * s @ mass_matrix(model, data, q) @ s + 0.5 * c.lyapunov_weight(err)
     return V
 
 
@@ -91,19 +91,80 @@ def test_on_ur5_with_its_default_gains_too():
     assert ad.metrics()["joint"]["steady_state"] * 10 < ct.metrics()["joint"]["steady_state"]
 
 
-def test_the_lyapunov_function_rises_only_by_the_discretisation_error():
-    """V̇ = −sᵀ K_D s ≤ 0 in continuous time; sampled and held, V may rise within a step by an
-    amount that vanishes faster than dt² (measured 2e-4, 5e-6, 4e-8 at dt = 10, 5, 2.5 ms)."""
+@pytest.mark.parametrize("gamma", [1.0, "excitation"])
+def test_the_lyapunov_function_rises_only_by_the_discretisation_error(gamma):
+    """V̇ = −sᵀ K_D s ≤ 0 in continuous time, for any constant SPD Γ; sampled and held, V may
+    rise within a step by an amount that vanishes faster than dt² (measured 2e-4, 5e-6,
+    4e-8 at dt = 10, 5, 2.5 ms with Γ = 1 on the E6 sine). The excitation-shaped Γ (on
+    adaptive-pe's sine, started off it) adapts far faster and needs finer steps."""
     rises = []
-    for dt in (0.01, 0.005, 0.0025):
-        setup = build(Scenario(space="joint", controller="adaptive-computed-torque", dt=dt,
-                               duration=10.0, kp=4.0, kd=10.0, **MISMATCH))
+    dts = (0.01, 0.005, 0.0025) if gamma == 1.0 else (0.002, 0.001, 0.0005)
+    for dt in dts:
+        if gamma == 1.0:
+            scenario = Scenario(space="joint", controller="adaptive-computed-torque", dt=dt,
+                                duration=10.0, kp=4.0, kd=10.0, **MISMATCH)
+        else:
+            from stack.presets import preset
+
+            scenario = preset("adaptive-pe").replace(dt=dt, duration=10.0, q0_offset=0.1)
+        setup = build(scenario)
         log = simulate_setup(setup)
         V = lyapunov(setup, log)
         assert V[-1] < 0.6 * V[0]  # it decreases over the run
         rises.append(np.diff(V).clip(min=0).sum())
     assert rises[0] < 1e-3 * V[0]
     assert rises[0] / rises[1] > 4 and rises[1] / rises[2] > 4  # at least O(dt²)
+
+
+def _base_error(log, setup):
+    """‖β(θ̂_k) − β(θ)‖ / ‖β(θ)‖ at every step: the identifiable part of the estimate."""
+    from stack.identification.regressor import base_parameters
+
+    c = setup.controller
+    base = base_parameters(c.model, friction=False)
+    true = base.of(c.true_parameters)
+    theta_hat = log.diagnostics["theta_hat"]
+    estimates = theta_hat[:, base.columns] + theta_hat[:, base.rest] @ base.K.T
+    return np.linalg.norm(estimates - true, axis=1) / np.linalg.norm(true)
+
+
+def test_with_persistent_excitation_the_estimate_converges_to_the_plant():
+    """adaptive-pe: the unknown plant on a two-frequency sine, Γ shaped by the reference's
+    excitation. The base parameters' error falls from 33 % to 0.15 % in 60 s (below 1 % over
+    the whole last third); with Γ = 1 on the same run it stays above 10 % (the weakest
+    excited direction, link 1's inertia beside gravity, adapts 3500× slower than the
+    strongest)."""
+    from stack.presets import preset
+
+    log, setup = run(preset("adaptive-pe"))
+    err = _base_error(log, setup)
+    t = log.t
+    assert err[0] == pytest.approx(0.3316, abs=1e-4)
+    assert err[-1] < 5e-3
+    assert err[t >= 40.0].max() < 1e-2
+    assert err[(t >= 40.0)].mean() < err[(t >= 20.0) & (t < 40.0)].mean() / 3  # still falling
+    summary = log.diagnostics_summary["base_parameters"]
+    assert summary["relative_error_final"] == pytest.approx(err[-1], rel=1e-9)
+    assert summary["relative_error_nominal"] == pytest.approx(err[0], rel=1e-9)
+    flat, setup_flat = run(preset("adaptive-pe").replace(gamma=1.0))
+    assert _base_error(flat, setup_flat)[-1] > 0.1
+
+
+def test_gamma_from_the_command_line(tmp_path, capsys):
+    run_ = ["--space", "joint", "--controller", "adaptive-computed-torque", "--duration", "0.5",
+            "--no-plot", "--quiet"]
+    assert main([*run_, "--gamma", "excitation:0.5", "--out", str(tmp_path / "a")]) == 0
+    summary = json.loads((tmp_path / "a" / "summary.json").read_text())
+    assert summary["settings"]["gamma"] == "excitation:0.5"
+    for value, message in (("fast", "--gamma 'fast': give a positive number, 'excitation'"),
+                           ("-1", "gamma must be a positive number"),
+                           ("excitation:0", "the rate after 'excitation:' must be a positive")):
+        assert main([*run_, "--gamma", value, "--out", str(tmp_path / "b")]) == 2
+        err = capsys.readouterr().err.strip()
+        assert "\n" not in err and message in err, err
+    assert main(["--space", "joint", "--controller", "computed-torque", "--gamma", "2",
+                 "--duration", "0.5", "--no-plot", "--quiet", "--out", str(tmp_path / "c")]) == 2
+    assert "does not adapt" in capsys.readouterr().err
 
 
 def test_the_estimate_is_in_the_log_and_the_summary(tmp_path):

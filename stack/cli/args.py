@@ -141,6 +141,11 @@ def add_run_arguments(p: argparse.ArgumentParser) -> dict:
     for flag in GAIN_FLAGS:
         ctrl.add_argument(f"--{flag}", metavar="K", help=GAIN_HELP[flag])
     ctrl.add_argument(
+        "--gamma",
+        metavar="G",
+        help="adaptive-computed-torque's adaptation gain Γ: a number (times the identity, default 1), or 'excitation[:RATE]' to shape it by the reference so that every direction it excites adapts at RATE [1/s] (default 0.2)",
+    )
+    ctrl.add_argument(
         "--anti-windup",
         choices=ANTI_WINDUP,
         help="integral anti-windup for the PID laws (default none, as in the report)",
@@ -343,6 +348,7 @@ def scenario_from_args(args) -> Scenario:
         "backend",
         "trajectory",
         "anti_windup",
+        "gamma",
         "duration",
         "dt",
         "integrator",

@@ -25,8 +25,19 @@ thing an unprojected estimate reaches on a light link); the inertias themselves 
 projected onto the physically consistent set.
 
 Λ [1/s] is ``--kp`` (default 10), K_D [N·m·s/rad] is ``--kd`` (default 20 1/s × each joint's
-diagonal of M(q_home)); Γ (one scalar, the adaptation gain on every parameter) is the
-constructor's ``gamma`` (default 1). The initial estimate is the controller's (nominal) model.
+diagonal of M(q_home)). Γ (``--gamma``) is a scalar times the identity (default 1), or shaped
+by the reference's excitation (``--gamma excitation[:RATE]``, :func:`excitation_gain`):
+
+    Γ = RATE · R⁻¹,   R = mean over the reference of Yᵀ K_D⁻¹ Y at (q_d, v_d, v_d, a_d)
+
+(R's eigenvalues floored at 1e-4 of its largest). While s is small, s ≈ K_D⁻¹ Y θ̃ and so
+θ̃̇ ≈ −Γ Yᵀ K_D⁻¹ Y θ̃: R is the adaptation's rate matrix per unit Γ, and this Γ gives every
+direction the reference excites the same rate, RATE [1/s] (default 0.2). With a scalar Γ the
+rates spread as R's eigenvalues do: on the 2-DOF arm under gravity over a two-frequency sine
+they span 3500×, the weakest (link 1's inertia beside the gravity terms) a time constant of
+about an hour at Γ = 1; shaped, the base parameters converge within 60 s (tested). Any
+constant symmetric positive definite Γ keeps the Lyapunov argument. The initial estimate is
+the controller's (nominal) model.
 """
 
 from __future__ import annotations
@@ -36,11 +47,15 @@ import pinocchio as pin
 
 from stack._pin import mass_matrix
 from stack.controllers.base import Controller
+from stack.errors import InvalidArgument
 from stack.identification.regressor import model_parameters
 from stack.reference import Reference
 from stack.robot import Robot
 
 GAMMA = 1.0  # adaptation gain Γ (× identity) [parameter units² per (N·m·rad/s·s)]
+EXCITATION_RATE = 0.2  # the rate [1/s] of every excited direction under an excitation-shaped Γ
+EXCITATION_FLOOR = 1e-4  # R's eigenvalues floored at this share of its largest
+EXCITATION_SAMPLES = 2000  # reference samples R is averaged over (evenly spaced)
 # the default K_D: 20 1/s times each joint's diagonal of M at home [N·m·s/rad] (a K_D in
 # torque units that suits a shoulder makes a light wrist unstable at dt = 10 ms)
 KD_PER_INERTIA = 20.0
@@ -66,16 +81,41 @@ class AdaptiveComputedTorque(Controller):
         if kd is None:  # scaled by each joint's inertia: a light wrist gets a light K_D
             kd = KD_PER_INERTIA * np.diag(mass_matrix(robot.model, self.data, robot.home))
         self.set_gains(lam=lam, kd=kd)
-        self.gamma = float(gamma)
-        if not (self.gamma > 0 and np.isfinite(self.gamma)):
-            from stack.errors import InvalidArgument
-
-            raise InvalidArgument(f"gamma must be a positive number, got {gamma}")
         self.theta_nominal = parameters_of(robot.model)
+        self.gamma = gamma
         self.theta = self.theta_nominal.copy()
         self._masses = np.arange(0, len(self.theta), 10)  # the mass entry of every body
         self._history: list[np.ndarray] = []
         self.true_parameters: np.ndarray | None = None  # the plant's, where a run knows them
+
+    @property
+    def gamma(self) -> float | np.ndarray:
+        """Γ: a positive scalar (times the identity) or a symmetric positive definite matrix
+        (one row per parameter)."""
+        return self._gamma
+
+    @gamma.setter
+    def gamma(self, value) -> None:
+        p = len(self.theta_nominal)
+        G = np.asarray(value, dtype=float)
+        if G.ndim == 0:
+            if not (G > 0 and np.isfinite(G)):
+                raise InvalidArgument(f"gamma must be a positive number, got {value}")
+            self._gamma, self._gamma_inv = float(G), 1.0 / float(G)
+            return
+        if G.shape != (p, p) or not np.all(np.isfinite(G)) or not np.allclose(G, G.T):
+            raise InvalidArgument(f"gamma must be a number or a symmetric {p}x{p} matrix "
+                                  f"(one row per parameter), got shape {G.shape}")
+        w = np.linalg.eigvalsh(G)
+        if w[0] <= 0:
+            raise InvalidArgument(f"gamma must be positive definite (smallest eigenvalue "
+                                  f"{w[0]:.3g})")
+        self._gamma, self._gamma_inv = G.copy(), np.linalg.inv(G)
+
+    def lyapunov_weight(self, theta_error: np.ndarray) -> float:
+        """θ̃ᵀ Γ⁻¹ θ̃ (twice the parameter part of V)."""
+        g = self._gamma_inv
+        return float(theta_error @ (g * theta_error if np.ndim(g) == 0 else g @ theta_error))
 
     def reset(self, dt: float) -> None:
         super().reset(dt)
@@ -99,7 +139,9 @@ class AdaptiveComputedTorque(Controller):
         s = de + self._lam(e)
         Y = self.regressor(q, v, v_r, a_r)
         tau = Y @ self.theta + self._kd(s)
-        theta = self.theta + (self.gamma * self.dt) * (Y.T @ s)
+        step = Y.T @ s
+        gamma = self._gamma
+        theta = self.theta + self.dt * (gamma * step if np.ndim(gamma) == 0 else gamma @ step)
         masses = theta[self._masses]
         theta[self._masses] = np.maximum(masses, 0.0)
         self.theta = theta
@@ -124,4 +166,63 @@ class AdaptiveComputedTorque(Controller):
             out["relative_error_final"] = float(np.linalg.norm(self.theta - true) / scale)
             out["relative_error_nominal"] = float(
                 np.linalg.norm(self.theta_nominal - true) / scale)
+            # the identifiable part: the base parameters (no trajectory can tell the others)
+            from stack.identification.regressor import base_parameters
+
+            base = base_parameters(self.model, friction=False)
+            true_b = base.of(true)
+            scale_b = max(float(np.linalg.norm(true_b)), 1e-12)
+            out["base_parameters"] = {
+                "names": list(base.names),
+                "true": true_b.tolist(), "final": base.of(self.theta).tolist(),
+                "relative_error_final": float(np.linalg.norm(base.of(self.theta) - true_b)
+                                              / scale_b),
+                "relative_error_nominal": float(
+                    np.linalg.norm(base.of(self.theta_nominal) - true_b) / scale_b)}
         return out
+
+
+def excitation_gain(controller: AdaptiveComputedTorque, reference, rate=EXCITATION_RATE,
+                    floor=EXCITATION_FLOOR, samples=EXCITATION_SAMPLES) -> np.ndarray:
+    """Γ = rate · R⁻¹ with R the mean of Yᵀ K_D⁻¹ Y along ``reference`` (its q, v, a rows, at
+    most ``samples`` of them evenly spaced), where Y(q_d, v_d, v_d, a_d) = Y_p(q_d, v_d, a_d);
+    R's eigenvalues floored at ``floor`` × its largest (module docstring). ``rate`` [1/s]."""
+    rate = float(rate)
+    if not (rate > 0 and np.isfinite(rate)):
+        raise InvalidArgument(f"the adaptation rate must be a positive number [1/s], got {rate}")
+    model, data = controller.model, controller.data
+    kd = controller.kd
+    rows = np.unique(np.linspace(0, len(reference.q) - 1, min(samples, len(reference.q)))
+                     .astype(int))
+    R = np.zeros((len(controller.theta_nominal),) * 2)
+    for k in rows:
+        Y = pin.computeJointTorqueRegressor(model, data, reference.q[k], reference.v[k],
+                                            reference.a[k])
+        R += Y.T @ np.linalg.solve(kd, Y)
+    R /= len(rows)
+    R = 0.5 * (R + R.T)
+    w, V = np.linalg.eigh(R)
+    w = np.maximum(w, floor * max(w[-1], np.finfo(float).tiny))
+    return rate * (V / w) @ V.T
+
+
+def resolve_gamma(controller: AdaptiveComputedTorque, value, reference):
+    """Γ from the user's choice: a positive number, ``"excitation"`` or ``"excitation:RATE"``
+    (RATE [1/s], :func:`excitation_gain` along ``reference``)."""
+    if isinstance(value, str):
+        head, _, rate = value.partition(":")
+        if head.strip() == "excitation":
+            try:
+                rate = float(rate) if rate.strip() else EXCITATION_RATE
+            except ValueError:
+                rate = float("nan")
+            if not (rate > 0 and np.isfinite(rate)):
+                raise InvalidArgument(f"--gamma {value!r}: the rate after 'excitation:' must be "
+                                      "a positive number [1/s]")
+            return excitation_gain(controller, reference, rate)
+        try:
+            value = float(value)
+        except ValueError:
+            raise InvalidArgument(f"--gamma {value!r}: give a positive number, 'excitation' or "
+                                  "'excitation:RATE' (RATE in 1/s)") from None
+    return value

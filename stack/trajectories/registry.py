@@ -29,6 +29,7 @@ from stack.trajectories.task import Circle, FixedOrientation, Line, report_circl
 
 __all__ = ["SPACES", "TRAJECTORIES", "TrajectorySpec", "build_trajectory", "trajectory_spec"]
 _SCALARS = ("omega", "tf", "radius", "margin")  # parameters that take one number
+_PER_JOINT = {"sine": ("omega",)}  # except these, one number or one per joint
 
 
 class Arm(NamedTuple):
@@ -70,7 +71,8 @@ def _sine(arm: Arm, p: dict) -> Trajectory:
     amplitude = arm.defaults.sine_amplitude if p["amplitude"] is None else p["amplitude"]
     amplitude = _per_joint("sine", "amplitude", amplitude, nv)
     offset = _home_angles(robot) if p["offset"] is None else as_vector("offset", p["offset"], nv)
-    return Sine(offset, amplitude, np.full(nv, p["omega"]), np.zeros(nv))
+    omega = _per_joint("sine", "omega", p["omega"], nv)
+    return Sine(offset, amplitude, omega, np.zeros(nv))
 
 
 TIMINGS = ("toppra", "ruckig", "fixed")
@@ -192,7 +194,8 @@ TRAJECTORIES: dict[str, TrajectorySpec] = _rows(
                    "the report's q_d = [π/2 sin 0.2t, π/3 − π/4 cos 0.5t] [rad]",
                    lambda arm, p: report_joint_sine()),
     TrajectorySpec("sine", "joint", {"amplitude": None, "omega": 0.5, "offset": None},
-                   "q_d = offset + amplitude·sin(omega t) [rad, rad/s]; offset = home by default",
+                   "q_d = offset + amplitude·sin(omega t) [rad, rad/s], amplitude and omega "
+                   "one value or one per joint; offset = home by default",
                    _sine),
     TrajectorySpec("cubic", "joint", {"start": None, "goal": None, "tf": 8.0},
                    "cubic from start (default home) to goal [rad] in tf [s], zero end velocities",
@@ -243,7 +246,7 @@ def build_trajectory(name: str, robot: Robot, task: TaskSpace | None, params: di
         )
     p = {**spec.params, **params}
     for key in _SCALARS:
-        if p.get(key) is not None:
+        if p.get(key) is not None and key not in _PER_JOINT.get(name, ()):
             p[key] = _scalar(name, key, p[key])
     if spec.space == "task":
         task = task or TaskSpace(robot)
