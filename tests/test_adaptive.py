@@ -10,6 +10,7 @@ import pytest
 import stack
 from stack._pin import mass_matrix
 from stack.cli.track import main
+from stack.controllers import kernels
 from stack.controllers.adaptive import parameters_of
 from stack.controllers.registry import make_controller
 from stack.scenario import Scenario, build, run, simulate_setup
@@ -180,3 +181,22 @@ def test_the_estimate_is_in_the_log_and_the_summary(tmp_path):
     assert np.array_equal(theta_hat[-1], adaptation["theta_final"])
     masses = theta_hat[:, ::10]
     assert np.all(masses >= 0)  # the projection
+
+
+@pytest.mark.skipif(not kernels.NAMES, reason=f"no compiled kernels: {kernels.UNAVAILABLE}")
+@pytest.mark.parametrize("gamma", [1.0, "excitation"])
+def test_the_kernel_follows_the_python_body(gamma):
+    """The compiled law against its Python body over 5 s of adaptive-pe (Γ set after the
+    kernel is built, as the scenario sets it): the same θ̂ history and joint trajectory."""
+    from stack.presets import preset
+
+    scenario = preset("adaptive-pe").replace(duration=5.0, gamma=gamma)
+    fast, setup_fast = run(scenario.replace(backend="compiled"))
+    slow, setup_slow = run(scenario.replace(backend="python"))
+    assert (setup_fast.controller.backend, setup_slow.controller.backend) == ("compiled",
+                                                                              "python")
+    th_fast, th_slow = fast.diagnostics["theta_hat"], slow.diagnostics["theta_hat"]
+    assert th_fast.shape == th_slow.shape == (len(fast.t), 20)
+    np.testing.assert_allclose(th_fast, th_slow, rtol=0, atol=1e-9 * np.abs(th_slow).max())
+    np.testing.assert_allclose(fast.q, slow.q, rtol=0, atol=1e-9)
+    np.testing.assert_array_equal(setup_fast.controller.theta, th_fast[-1])

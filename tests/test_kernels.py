@@ -119,12 +119,14 @@ def test_compiled_equals_python_step_by_step(arms, arm, kind, name, rng):
                      for g in fast.gain_names}
             for c in (fast, slow):
                 c.set_gains(**gains)
-        if k == 8:  # and so does a new period (the integral carries on: set it as it was)
+        if k == 8:  # and so does a new period (the state carries on: set it as it was)
             for c in (fast, slow):
                 kept = {key: value.copy() for key, value in c.state.items()}
                 c.reset(5e-3)
-                if kept:
+                if "integral" in kept:
                     c.integral.value = kept["integral"]
+                if "theta" in kept:  # the adaptive law's estimate, shared in place too
+                    c.theta = kept["theta"]
         u_fast = fast.step(0.0, q, v, ref)
         u_slow = slow.compute(0.0, q, v, ref)
         assert u_fast.shape == u_slow.shape == (robot.nv,)

@@ -82,11 +82,24 @@ class AdaptiveComputedTorque(Controller):
             kd = KD_PER_INERTIA * np.diag(mass_matrix(robot.model, self.data, robot.home))
         self.set_gains(lam=lam, kd=kd)
         self.theta_nominal = parameters_of(robot.model)
+        self._theta = self.theta_nominal.copy()  # θ̂, updated in place (a kernel shares it)
         self.gamma = gamma
-        self.theta = self.theta_nominal.copy()
-        self._masses = np.arange(0, len(self.theta), 10)  # the mass entry of every body
+        self._masses = np.arange(0, len(self._theta), 10)  # the mass entry of every body
         self._history: list[np.ndarray] = []
         self.true_parameters: np.ndarray | None = None  # the plant's, where a run knows them
+
+    @property
+    def theta(self) -> np.ndarray:
+        """θ̂, the current estimate (the array itself: a compiled kernel updates it in place)."""
+        return self._theta
+
+    @theta.setter
+    def theta(self, value) -> None:
+        self._theta[:] = value
+
+    def kernel_params(self) -> dict:
+        """What the compiled kernel shares besides the gains: θ̂'s array and Γ."""
+        return {"theta": self._theta, "gamma": self._gamma}
 
     @property
     def gamma(self) -> float | np.ndarray:
@@ -102,6 +115,8 @@ class AdaptiveComputedTorque(Controller):
             if not (G > 0 and np.isfinite(G)):
                 raise InvalidArgument(f"gamma must be a positive number, got {value}")
             self._gamma, self._gamma_inv = float(G), 1.0 / float(G)
+            if self.kernel is not None:
+                self.kernel.set_gamma(self._gamma)
             return
         if G.shape != (p, p) or not np.all(np.isfinite(G)) or not np.allclose(G, G.T):
             raise InvalidArgument(f"gamma must be a number or a symmetric {p}x{p} matrix "
@@ -111,6 +126,8 @@ class AdaptiveComputedTorque(Controller):
             raise InvalidArgument(f"gamma must be positive definite (smallest eigenvalue "
                                   f"{w[0]:.3g})")
         self._gamma, self._gamma_inv = G.copy(), np.linalg.inv(G)
+        if self.kernel is not None:
+            self.kernel.set_gamma(self._gamma)
 
     def lyapunov_weight(self, theta_error: np.ndarray) -> float:
         """θ̃ᵀ Γ⁻¹ θ̃ (twice the parameter part of V)."""
@@ -119,8 +136,10 @@ class AdaptiveComputedTorque(Controller):
 
     def reset(self, dt: float) -> None:
         super().reset(dt)
-        self.theta = self.theta_nominal.copy()
+        self._theta[:] = self.theta_nominal
         self._history = []
+        if self.kernel is not None:
+            self.kernel.clear_history()
 
     def regressor(self, q, v, v_r, a_r) -> np.ndarray:
         """Y(q, v, v_r, a_r): Y θ = M(q) a_r + C(q, v) v_r + g(q), from two regressor calls:
@@ -138,13 +157,13 @@ class AdaptiveComputedTorque(Controller):
         a_r = ref.a + self._lam(de)
         s = de + self._lam(e)
         Y = self.regressor(q, v, v_r, a_r)
-        tau = Y @ self.theta + self._kd(s)
+        tau = Y @ self._theta + self._kd(s)
         step = Y.T @ s
         gamma = self._gamma
-        theta = self.theta + self.dt * (gamma * step if np.ndim(gamma) == 0 else gamma @ step)
+        theta = self._theta + self.dt * (gamma * step if np.ndim(gamma) == 0 else gamma @ step)
         masses = theta[self._masses]
         theta[self._masses] = np.maximum(masses, 0.0)
-        self.theta = theta
+        self._theta[:] = theta
         self._history.append(theta)
         return tau
 
@@ -154,7 +173,9 @@ class AdaptiveComputedTorque(Controller):
 
     def diagnostics(self) -> dict[str, np.ndarray]:
         """θ̂ after each control step (one row per step), as ``theta_hat`` in log.npz."""
-        p = len(self.theta)
+        if self.kernel is not None:
+            return {"theta_hat": self.kernel.history()}
+        p = len(self._theta)
         return {"theta_hat": np.array(self._history).reshape(-1, p)}
 
     def diagnostics_summary(self) -> dict:

@@ -145,7 +145,7 @@ LAWS: dict[str, LawSpec] = _rows(
         flags=(("kp", "k1"), ("kd", "k2")),
     ),
     LawSpec(AdaptiveComputedTorque, "adaptive computed torque (Slotine–Li): the inertial "
-            "parameters estimated online", flags=(("kp", "lam"),)),
+            "parameters estimated online", kernel=True, flags=(("kp", "lam"),)),
     LawSpec(QPComputedTorque, "joint-space computed torque as a QP under the joint limits (ProxQP)",
             kernel=True, tuned="joint"),
     LawSpec(QPInverseDynamics,

@@ -24,6 +24,7 @@
 #include <pinocchio/algorithm/jacobian.hpp>
 #include <pinocchio/algorithm/joint-configuration.hpp>
 #include <pinocchio/algorithm/kinematics.hpp>
+#include <pinocchio/algorithm/regressor.hpp>
 #include <pinocchio/algorithm/rnea.hpp>
 
 #include <Eigen/Eigenvalues>
@@ -67,7 +68,8 @@ enum class Kind {
   TaskPIDGravity,
   Backstepping,
   QPComputedTorque,
-  QPInverseDynamics
+  QPInverseDynamics,
+  AdaptiveComputedTorque
 };
 
 // the kernels compiled here: registry name (stack.controllers.registry.LAWS), the law's gains
@@ -93,7 +95,8 @@ const KernelSpec kLaws[] = {
     {"task-pid-gravity", Kind::TaskPIDGravity, "kp ki kd", true, true, true},
     {"backstepping", Kind::Backstepping, "k1 k2", true, false, true},
     {"qp-computed-torque", Kind::QPComputedTorque, "kp kd", false, false, true},
-    {"qp-inverse-dynamics", Kind::QPInverseDynamics, "kp kd", true, false, true}};
+    {"qp-inverse-dynamics", Kind::QPInverseDynamics, "kp kd", true, false, true},
+    {"adaptive-computed-torque", Kind::AdaptiveComputedTorque, "lam kd", false, false, true}};
 
 bool is_qp(Kind kind) { return kind == Kind::QPComputedTorque || kind == Kind::QPInverseDynamics; }
 
@@ -243,6 +246,7 @@ class Law {
       kd_n_ = to_matrix(p["kd"], nv_, nv_, "kd_posture");
     }
     if (is_qp(kind_)) read_qp(params);
+    if (kind_ == Kind::AdaptiveComputedTorque) read_adaptive(params);
   }
 
   // gain `name` of this law (its Python name), as an n × n matrix
@@ -282,6 +286,7 @@ class Law {
       case Kind::Backstepping: return backstepping();
       case Kind::QPComputedTorque: return qp_computed_torque(t);
       case Kind::QPInverseDynamics: return qp_inverse_dynamics(t);
+      case Kind::AdaptiveComputedTorque: return adaptive_computed_torque();
     }
     raise(PyExc_RuntimeError, "unknown law");
   }
@@ -300,6 +305,7 @@ class Law {
     if (name == "ki") return ki_;
     if (name == "k1") return k1_;
     if (name == "k2") return k2_;
+    if (name == "lam") return lam_;
     raise(PyExc_RuntimeError, "law " + std::string(spec_.name) + ": gain " + name +
                                   " has no member here (laws.cpp)");
   }
@@ -510,6 +516,71 @@ class Law {
     return out(n + M * (alpha_dot - J.transpose() * e1 - k2_ * e2));
   }
 
+  // ----------------------------------------------------------------- adaptive
+  // stack.controllers.adaptive.AdaptiveComputedTorque.compute (derivation there)
+  void read_adaptive(const bp::dict & params) {
+    if (!params.has_key("theta") || !params.has_key("gamma"))
+      raise(g_invalid_argument, "law adaptive-computed-torque needs params['theta'] and "
+                                "params['gamma']");
+    theta_obj_ = params["theta"];
+    auto * a = reinterpret_cast<PyArrayObject *>(theta_obj_.ptr());
+    n_theta_ = 10 * (model_.njoints - 1);
+    if (!PyArray_Check(theta_obj_.ptr()) || PyArray_TYPE(a) != NPY_DOUBLE ||
+        PyArray_NDIM(a) != 1 || PyArray_DIM(a, 0) != n_theta_ || !PyArray_ISCARRAY(a))
+      raise(g_invalid_argument, "theta must be a writable contiguous float64 array of " +
+                                  std::to_string(n_theta_) + " entries");
+    theta_ = static_cast<double *>(PyArray_DATA(a));
+    set_gamma(params["gamma"]);
+  }
+
+ public:
+  // Γ: a number (times the identity) or a matrix, one row per parameter
+  void set_gamma(const bp::object & value) {
+    bp::extract<double> scalar(value);
+    if (scalar.check()) {
+      gamma_scalar_ = scalar(), gamma_matrix_.resize(0, 0);
+      return;
+    }
+    gamma_matrix_ = to_matrix(value, n_theta_, n_theta_, "gamma");
+  }
+
+  // θ̂ after every step since the last clear, as an (N, p) array
+  bp::object history() const {
+    const auto rows = n_theta_ ? history_.size() / n_theta_ : 0;
+    npy_intp dims[2] = {static_cast<npy_intp>(rows), static_cast<npy_intp>(n_theta_)};
+    PyObject * arr = PyArray_SimpleNew(2, dims, NPY_DOUBLE);
+    if (arr == nullptr) bp::throw_error_already_set();
+    std::copy(history_.begin(), history_.end(),
+              static_cast<double *>(PyArray_DATA(reinterpret_cast<PyArrayObject *>(arr))));
+    return bp::object(bp::handle<>(arr));
+  }
+  void clear_history() { history_.clear(); }
+
+ private:
+  bp::object adaptive_computed_torque() {
+    static const double kSqrt8Inv = 1.0 / std::sqrt(8.0);
+    const Vec & e = joint_error(q_, ref(RQ));
+    const Vec de = ref(RV) - v_;
+    const Vec v_r = ref(RV) + lam_ * e;
+    const Vec a_r = ref(RA) + lam_ * de;
+    const Vec s = de + lam_ * e;
+    // Y = 2 Y_p(q, (v + v_r)/(2√2), a_r) − Y_p(q, (v − v_r)/2, a_r)
+    const Vec w_plus = (v_ + v_r) * kSqrt8Inv, w_minus = 0.5 * (v_ - v_r);
+    Mat Y = 2.0 * pinocchio::computeJointTorqueRegressor(model_, data_, CRef(q_), CRef(w_plus),
+                                                         CRef(a_r));
+    Y -= pinocchio::computeJointTorqueRegressor(model_, data_, CRef(q_), CRef(w_minus),
+                                                CRef(a_r));
+    VecMap theta(theta_, n_theta_);
+    const Vec tau = Y * theta + kd_ * s;
+    const Vec step = Y.transpose() * s;
+    Vec next = gamma_matrix_.rows() ? Vec(theta + dt_ * (gamma_matrix_ * step))
+                                    : Vec(theta + dt_ * (gamma_scalar_ * step));
+    for (Eigen::Index i = 0; i < n_theta_; i += 10) next[i] = std::max(next[i], 0.0);
+    theta = next;
+    history_.insert(history_.end(), next.data(), next.data() + n_theta_);
+    return out(tau);
+  }
+
   // ----------------------------------------------------------------- QP laws
   // (stack.controllers.qp: the same QPs, settings and record; the docstring there derives them)
   void read_qp(const bp::dict & params) {
@@ -659,7 +730,7 @@ class Law {
   double dt_ = 0.0, rcond_ = 1e-3, last_lyapunov_ = std::numeric_limits<double>::quiet_NaN();
   pinocchio::FrameIndex frame_id_ = 0;
   bool pose_ = false, posture_ = false;
-  Mat S_, kp_, kd_, ki_, k1_, k2_, kp_n_, kd_n_, Minv_, M_;
+  Mat S_, kp_, kd_, ki_, k1_, k2_, lam_, kp_n_, kd_n_, Minv_, M_;
   Matrix6x J6_, dJ6_;
   Vec q_, v_, zero_v_, e_q_, q_home_;
   Vec ref_buf_[6];  // this step's reference fields (q, v, a, x, dx, ddx)
@@ -675,6 +746,14 @@ class Law {
          active_tol_ = 0.0;
   std::unique_ptr<stack_qp::DenseQP> qp_, relaxed_;
   std::vector<std::array<double, 4>> record_;  // status, iterations, active, solve_us
+  // the adaptive law: θ̂ (the Python controller's array, updated in place), Γ (a scalar, or a
+  // matrix when gamma_matrix_ has rows), θ̂ after every step
+  bp::object theta_obj_;
+  double * theta_ = nullptr;
+  Eigen::Index n_theta_ = 0;
+  double gamma_scalar_ = 1.0;
+  Mat gamma_matrix_;
+  std::vector<double> history_;
 };
 
 bp::object damped_inverse_spd_py(const bp::object & A, double rcond) {
@@ -728,5 +807,9 @@ BOOST_PYTHON_MODULE(_laws) {
       .def("record", &Law::record, bp::args("self"),
            "The QP laws' per-step record, (N, 4): status, iterations, active, solve_us.")
       .def("clear_record", &Law::clear_record, bp::args("self"))
+      .def("set_gamma", &Law::set_gamma, bp::args("self", "value"))
+      .def("history", &Law::history, bp::args("self"),
+           "The adaptive law's θ̂ after every step, (N, p).")
+      .def("clear_history", &Law::clear_history, bp::args("self"))
       .add_property("last_lyapunov", &Law::last_lyapunov, &Law::set_last_lyapunov);
 }
