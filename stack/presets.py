@@ -104,6 +104,14 @@ PRESETS["adaptive-pe"] = dict(
     mass_scale=1.3, payload=0.5, dt=0.001, duration=60.0,
 )
 
+# stiff joint friction: xArm7's URDF <dynamics> (damping 2-10 N·m·s/rad, Coulomb 1 N·m on
+# links down to 1.4e-4 kg·m²), which explicit integration cannot step at any practical dt,
+# integrated implicitly (--compensate-friction reference | measured for the comparisons)
+PRESETS["friction-xarm7"] = dict(
+    robot="xarm7", space="joint", friction="urdf", implicit_friction=True,
+    integrator="semi-implicit", dt=0.001, duration=10.0, controller="computed-torque",
+)
+
 PRESET_HELP = {
     "report-e1": "kinematic open loop on the unit arm: the 0.1 rad offset stays",
     "report-e2": "kinematic P, λ = 4: the offset shrinks by (1 − λ dt) = 0.6 per step",
@@ -124,6 +132,9 @@ PRESET_HELP = {
                            "limits)",
     "limits-panda-joint": "Panda joint 4 asked 2.5 rad about home, past both of its position "
                           "limits: QP computed torque stops it at them",
+    "friction-xarm7": "xArm7 with its URDF friction, integrated implicitly: computed torque "
+                      "leaves the light joints stuck; --compensate-friction reference frees "
+                      "them",
     "adaptive-pe": "the same plant on a two-frequency sine, Γ shaped by its excitation: the "
                    "estimate converges to the plant's parameters",
     "adaptive-e6": "E6 on a plant 30 % heavier with a 0.5 kg payload: adaptive computed torque "

@@ -67,7 +67,10 @@ class Scenario:
     integrator: str = "rk4"
     gravity: bool = True
     friction: object = (0.0, 0.0)  # viscous b [N·m·s/rad], Coulomb c [N·m]; or "urdf"
-    compensate_friction: bool = False  # torque laws add the plant's friction model
+    # torque laws add the plant's friction model: False, True or "measured" (of the measured
+    # velocity), "reference" (of the reference's: a feed-forward)
+    compensate_friction: object = False
+    implicit_friction: bool = False  # the plant's friction by a backward-Euler step
     torque_limit: object = "urdf"  # "urdf", "none" or numbers [N·m]
     velocity_limit: object = "urdf"  # "urdf", "none" or numbers [rad/s]
     limit_scale: float = 1.0  # multiplies the URDF's effort and velocity limits [-]
@@ -145,7 +148,12 @@ def build(scenario: Scenario) -> Setup:
         position_limits=s.position_limits,
         velocity_limit=s.velocity_limit,
         limit_scale=s.limit_scale,
+        implicit_friction=s.implicit_friction,
     )
+    if s.implicit_friction:
+        from stack.sim.integrators import step_of
+
+        step_of(plant, s.integrator)  # refuses a scheme it does not combine with
     limits = plant.limits  # the run's limits: what a timed reference keeps, too
     trajectory = build_trajectory(trajectory_name, robot, task, dict(s.params), defaults,
                                   limits=limits)
@@ -213,6 +221,7 @@ def build(scenario: Scenario) -> Setup:
                 "joint velocities: pick a torque law"
             )
         controller.friction_compensation = plant.friction
+        controller.friction_compensation_from = compensation_source(s.compensate_friction)
     if cls.command == "torque":  # the plant needs M(q) invertible (forward dynamics)
         require_dynamics(robot, q0)
     settings = {
@@ -239,7 +248,9 @@ def build(scenario: Scenario) -> Setup:
         "duration": s.duration,
         "friction": {"b": list(plant.friction.b), "c": list(plant.friction.c),
                      "source": "urdf" if s.friction == "urdf" else "given",
-                     "compensated": s.compensate_friction},
+                     "compensated": (compensation_source(s.compensate_friction)
+                                     if s.compensate_friction else False),
+                     "integration": "implicit" if s.implicit_friction else "explicit"},
         "torque_limit": None if plant.torque_limit is None else plant.torque_limit.tolist(),
         "velocity_limit": plant.limits.v_max.tolist(),
         "limit_scale": s.limit_scale,
@@ -289,6 +300,19 @@ def law_inputs(scenario: Scenario) -> list[tuple]:
     setup.controller.compute = recording
     simulate_setup(setup)
     return inputs
+
+
+COMPENSATION_SOURCES = ("measured", "reference")
+
+
+def compensation_source(value) -> str:
+    """What --compensate-friction compensates from: True means "measured"."""
+    if value is True:
+        return "measured"
+    if value in COMPENSATION_SOURCES:
+        return value
+    raise InvalidArgument(f"--compensate-friction {value!r}: give "
+                          f"{' or '.join(COMPENSATION_SOURCES)} (bare: measured)")
 
 
 def _refuse_plant_options(s: Scenario, controller: str) -> None:

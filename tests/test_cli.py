@@ -140,7 +140,7 @@ def test_per_axis_gains_and_friction_and_mismatch(tmp_path):
     s = json.loads((tmp_path / "summary.json").read_text())["settings"]
     assert s["gains"] == {"kp": [4.0, 9.0], "kd": [4.0, 6.0]}
     assert s["friction"] == {"b": [0.5, 0.5], "c": [0.0, 0.0], "source": "given",
-                             "compensated": False}
+                             "compensated": False, "integration": "explicit"}
     assert s["mismatch"] == {"mass_scale": 1.2, "payload": 0.5}
 
 

@@ -83,7 +83,8 @@ def test_friction_flags_on_the_command_line(tmp_path, capsys):
     assert main([*run_, "--friction", "urdf", "--compensate-friction", "--out",
                  str(tmp_path / "a")]) == 0
     friction = json.loads((tmp_path / "a" / "summary.json").read_text())["settings"]["friction"]
-    assert friction == {"b": [0.5, 0.5], "c": [0.3, 0.3], "source": "urdf", "compensated": True}
+    assert friction == {"b": [0.5, 0.5], "c": [0.3, 0.3], "source": "urdf",
+                        "compensated": "measured", "integration": "explicit"}
     assert main([*run_, "--friction", "1", "2", "3", "--out", str(tmp_path / "b")]) == 2
     assert "--friction takes two values B C" in capsys.readouterr().err
     assert main([*run_, "--controller", "kinematic-p", "--compensate-friction", "--out",
@@ -108,3 +109,123 @@ def test_a_sweep_takes_urdf_friction_but_not_beside_a_friction_grid(tmp_path, ca
     spec = json.loads((tmp_path / "b" / "sweep.json").read_text())
     assert spec["identity"]["scenario"]["friction"] == "urdf"
     assert spec["identity"]["scenario"]["compensate_friction"] is True
+
+
+# ------------------------------------------------------------------ implicit friction
+def test_the_implicit_friction_step_is_backward_euler():
+    """One joint: the closed form v⁺ = sign(v)·max(m|v| − c dt, 0)/(m + b dt) (a joint whose
+    stopping impulse is within c dt sticks). Seven coupled joints: the step's impulse
+    f = M (v − v⁺) − dt B v⁺ meets the optimality conditions of the backward-Euler problem,
+    |f_i| ≤ c_i dt, and f_i = c_i dt sign(v⁺_i) where the joint moves, on states that stick
+    some joints and not others (both solution paths)."""
+    from stack.sim.friction_step import FrictionStep
+
+    rng = np.random.default_rng(0)
+    dt = 1e-3
+    for _ in range(200):
+        m, b, c = rng.uniform(1e-4, 2.0), rng.uniform(0, 10), rng.uniform(0, 2)
+        v = rng.normal(0, 1) * rng.choice([1e-3, 1.0])
+        got = FrictionStep(np.array([b]), np.array([c]))(np.array([[m]]), np.array([v]), dt)
+        want = np.sign(v) * max(m * abs(v) - c * dt, 0.0) / (m + b * dt)
+        assert got[0] == pytest.approx(want, rel=1e-9, abs=1e-12)
+    stuck_seen = moving_seen = 0
+    for _ in range(100):
+        L = rng.normal(size=(7, 7))
+        M = L @ L.T * rng.uniform(1e-3, 1) + np.diag(rng.uniform(1e-4, 1e-2, 7))
+        b, c = rng.uniform(0, 10, 7), rng.uniform(0, 2, 7)
+        v = rng.normal(0, 1, 7) * rng.choice([1e-3, 1e-2, 1.0], 7)
+        u = FrictionStep(b, c)(M, v, dt)
+        f = M @ (v - u) - dt * b * u
+        scale = dt * max(c.max(), 1e-12)
+        assert np.all(np.abs(f) <= dt * c + 1e-9 * scale)
+        moving = np.abs(u) > 1e-12
+        assert np.allclose(f[moving], dt * c[moving] * np.sign(u[moving]), rtol=0,
+                           atol=1e-9 * scale)
+        stuck_seen += int(np.count_nonzero(~moving))
+        moving_seen += int(np.count_nonzero(moving))
+    assert stuck_seen > 50 and moving_seen > 50
+
+
+def test_a_joint_below_its_breakaway_torque_sticks():
+    """At rest under a torque within its Coulomb friction a joint stays exactly at rest with
+    implicit friction; explicit friction (sign(0) = 0) lets it creep. Above it, it moves."""
+    from stack.robot import load_robot
+    from stack.sim.integrators import step_of
+    from stack.sim.plant import Plant
+
+    robot = load_robot("two_link")
+    robot.model.gravity.linear[:] = 0.0
+    friction = Friction.make(2, 0.0, 0.5)
+    q0, dt = robot.home.copy(), 1e-3
+    for implicit, tau, moves in ((True, [0.4, -0.45], False), (True, [0.6, 0.0], True),
+                                 (False, [0.4, -0.45], True)):
+        plant = Plant(robot, friction=friction, torque_limit="none", implicit_friction=implicit)
+        step = step_of(plant, "semi-implicit")
+        q, v = q0.copy(), np.zeros(2)
+        for _ in range(500):
+            q, v = step(plant, q, v, np.array(tau), dt)
+        assert (np.abs(q - q0).max() > 1e-6) == moves, (implicit, tau)
+        if not moves:
+            assert np.array_equal(q, q0) and np.array_equal(v, np.zeros(2))
+
+
+def test_implicit_friction_agrees_with_explicit_where_both_are_stable(tmp_path):
+    """The 2-DOF arm with damping 0.5 and Coulomb 0.3 (explicit is stable at these steps): the
+    two runs differ by an amount that shrinks about linearly with dt (first order)."""
+    urdf = with_dynamics(tmp_path, 0.5, 0.3)
+    gaps = []
+    for dt in (0.002, 0.001):
+        base = Scenario(robot=urdf, space="joint", controller="computed-torque", dt=dt,
+                        duration=5.0, friction="urdf", integrator="semi-implicit")
+        explicit, _ = run(base)
+        implicit, _ = run(base.replace(implicit_friction=True))
+        gaps.append(np.abs(explicit.q - implicit.q).max())
+    assert gaps[1] < 2e-3  # rad
+    assert 1.5 < gaps[0] / gaps[1] < 3.0
+
+
+def test_xarm7_friction_preset_with_and_without_compensation():
+    """xArm7's URDF friction: explicit integration diverges within 2 ms at dt = 1 ms; implicit,
+    computed torque leaves joints 5-7 stuck for the whole second half (0.41 rad RMS), and so
+    does compensation from the measured velocity (zero at rest); compensation from the
+    reference's velocity (a feed-forward) brings the RMS to that of the arm without friction
+    (2.06 against 1.94 mrad)."""
+    from stack.presets import preset
+
+    explicit, _ = run(preset("friction-xarm7").replace(implicit_friction=False,
+                                                       integrator="rk4", duration=0.1))
+    assert explicit.diverged and explicit.divergence["time"] <= 0.002
+    out = {}
+    for comp in (False, True, "reference"):
+        log, setup = run(preset("friction-xarm7").replace(compensate_friction=comp))
+        assert not log.diverged
+        late = log.t >= 5.0
+        stuck = np.all(log.v[late][:, 4:] == 0.0, axis=0)
+        out[comp] = (log.metrics()["joint"]["rms"], stuck)
+    free, _ = run(preset("friction-xarm7").replace(friction=(0.0, 0.0), implicit_friction=False))
+    free_rms = free.metrics()["joint"]["rms"]
+    assert out[False][0] > 0.2 and out[False][1].all()
+    assert out[True][0] > 0.2 and out[True][1].all()
+    assert out["reference"][0] < 1.2 * free_rms and not out["reference"][1].any()
+
+
+def test_implicit_friction_flags(tmp_path, capsys):
+    run_ = ["--space", "joint", "--duration", "0.2", "--no-plot", "--quiet"]
+    assert main([*run_, "--implicit-friction", "--out", str(tmp_path / "a")]) == 2
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and "--implicit-friction integrates the plant's friction" in err
+    assert main([*run_, "--friction", "0.5", "0.3", "--implicit-friction",
+                 "--out", str(tmp_path / "b")]) == 2
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and "--integrator semi-implicit or report, not rk4" in err
+    assert main([*run_, "--friction", "0.5", "0.3", "--implicit-friction", "--integrator",
+                 "semi-implicit", "--compensate-friction", "reference",
+                 "--out", str(tmp_path / "c")]) == 0
+    friction = json.loads((tmp_path / "c" / "summary.json").read_text())["settings"]["friction"]
+    assert friction["integration"] == "implicit" and friction["compensated"] == "reference"
+    with pytest.raises(SystemExit) as stop:
+        main([*run_, "--friction", "0.5", "0.3", "--compensate-friction", "sideways",
+              "--out", str(tmp_path / "d")])
+    assert stop.value.code == 2
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and "invalid choice: 'sideways'" in err

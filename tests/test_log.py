@@ -90,7 +90,7 @@ def test_summary_json(task_run):
     assert settings["integrator"] == "report" and settings["dt"] == 0.01
     assert settings["duration"] == 30.0
     assert settings["friction"] == {"b": [0.0, 0.0], "c": [0.0, 0.0], "source": "given",
-                                    "compensated": False}
+                                    "compensated": False, "integration": "explicit"}
     assert settings["mismatch"] == {"mass_scale": 1.0, "payload": 0.0}
     assert settings["initial_state"]["q0"] == pytest.approx([-np.pi / 4, np.pi / 3])
     assert settings["initial_state"]["v0"] == [0.0, 0.0]

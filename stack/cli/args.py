@@ -222,8 +222,15 @@ def add_run_arguments(p: argparse.ArgumentParser) -> dict:
     )
     sim.add_argument(
         "--compensate-friction",
+        nargs="?",
+        const="measured",
+        choices=("measured", "reference"),
+        help="torque laws add the plant's friction model to their command (unknown to them otherwise): B v + C tanh(v / 0.01 rad/s) of the measured v (measured, the default), or of the reference's v_d (reference: a feed-forward, which also breaks a joint away from stiction)",
+    )
+    sim.add_argument(
+        "--implicit-friction",
         action="store_true",
-        help="torque laws add the plant's friction model to their command: B v + C tanh(v / 0.01 rad/s) (unknown to them otherwise)",
+        help="integrate the plant's friction implicitly: the integrator steps the rigid arm, then a backward-Euler friction step (stable for any damping, with stiction: a joint whose stopping impulse is within c·dt sticks); default: friction in every stage's acceleration",
     )
     sim.add_argument(
         "--torque-limit",
@@ -388,7 +395,11 @@ def scenario_from_args(args) -> Scenario:
     if args.friction:
         changes["friction"] = parse_friction(args.friction)
     if args.compensate_friction:
-        changes["compensate_friction"] = True
+        # (True for the measured velocity, as before the choice existed: sweep identities keep)
+        changes["compensate_friction"] = (True if args.compensate_friction == "measured"
+                                          else args.compensate_friction)
+    if args.implicit_friction:
+        changes["implicit_friction"] = True
     if args.torque_limit is not None:
         text = args.torque_limit.strip()
         try:

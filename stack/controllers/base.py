@@ -103,8 +103,10 @@ class Controller(ABC):
         self._dt = 0.0
         self._gain_matrices: dict[str, np.ndarray] = {}
         self.kernel = None  # a compiled kernel of this law, or None: compute runs in Python
-        # a Friction whose model_torque(v) step adds to the command (--compensate-friction)
+        # a Friction whose model_torque step adds to the command (--compensate-friction), of
+        # the measured velocity or of the reference's ("measured" or "reference")
         self.friction_compensation = None
+        self.friction_compensation_from = "measured"
 
     # ------------------------------------------------------------------ the law
     @abstractmethod
@@ -114,15 +116,21 @@ class Controller(ABC):
     @property
     def step(self) -> Callable[[float, np.ndarray, np.ndarray, Reference], np.ndarray]:
         """``compute`` on the chosen backend: the kernel's when there is one, else the Python
-        body, plus ``friction_compensation.model_torque(v)`` where that is set
-        (``--compensate-friction``). Take it once per run and call it at every step (the
-        simulator does)."""
+        body, plus ``friction_compensation.model_torque`` where that is set
+        (``--compensate-friction``): of the measured v, or of the reference's v_d when
+        ``friction_compensation_from`` is ``"reference"``. Take it once per run and call it
+        at every step (the simulator does)."""
         kernel = self.kernel
         body = self.compute if kernel is None else kernel.compute
         friction = getattr(self, "friction_compensation", None)
         if friction is None:
             return body
         model_torque = friction.model_torque
+        if getattr(self, "friction_compensation_from", "measured") == "reference":
+            def feed_forward(t, q, v, ref):
+                return body(t, q, v, ref) + model_torque(ref.v)
+
+            return feed_forward
 
         def compensated(t, q, v, ref):
             return body(t, q, v, ref) + model_torque(v)

@@ -38,7 +38,7 @@ from stack.errors import ControlFailed, InvalidArgument, NotConverged
 from stack.kinematics import ik_dls, reach
 from stack.log import RunLog
 from stack.reference import Reference
-from stack.sim.integrators import STEPS, step_kinematic
+from stack.sim.integrators import step_kinematic, step_of
 from stack.sim.runner import STATE_BOUND
 from stack.trajectories.online import RuckigTrajectory
 
@@ -120,7 +120,7 @@ class LiveSession:
                 "an interactive run moves an end-effector position; the pose task has no "
                 "slider for its orientation: give --task position (or planar)"
             )
-        self._step = STEPS[setup.scenario.integrator]
+        self._step = step_of(setup.plant, setup.scenario.integrator)
         self.push_force = (default_push_force(self.robot) if push_force is None
                            else np.asarray(push_force, dtype=float).reshape(3))
         if not np.all(np.isfinite(self.push_force)):

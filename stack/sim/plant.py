@@ -3,10 +3,14 @@
 Friction (unknown to the controller unless ``--compensate-friction``)
     τ_f = b ⊙ v + c ⊙ sign(v), b [N·m·s/rad], c [N·m], per joint: given, or the URDF's
     ``<dynamics damping="b" friction="c"/>`` (:meth:`Friction.of` with ``"urdf"``). A
-    compensating law adds b v + c tanh(v / SMOOTHING) (:meth:`Friction.model_torque`). At
-    v = 0 the plant's Coulomb term is zero (sign(0) = 0): there is no stiction model, so a
-    joint at rest under a torque below c starts to move, and with explicit integration the
-    Coulomb term can chatter around v = 0 with an amplitude of about c·dt/M per step.
+    compensating law adds b v + c tanh(v / SMOOTHING) (:meth:`Friction.model_torque`). By
+    default the friction is part of the acceleration each integrator stage sees (explicit):
+    at v = 0 the Coulomb term is zero (sign(0) = 0), so there is no stiction, a joint at rest
+    under a torque below c starts to move, the Coulomb term can chatter around v = 0 by about
+    c·dt/M per step, and a large b on a light link is unstable (dt < 2/λ_max(M⁻¹B)). With
+    ``implicit_friction`` (semi-implicit or report integrator) the velocity step is backward
+    Euler in the friction (:mod:`stack.sim.friction_step`): stable for any b, and a joint
+    whose stopping impulse is within c·dt sticks.
 
 Torque saturation
     The applied torque is the command clipped to ±limit: the URDF's effort limits (``"urdf"``,
@@ -33,6 +37,7 @@ import numpy as np
 import pinocchio as pin
 
 from stack._checks import as_vector
+from stack._pin import mass_matrix
 from stack.errors import InvalidArgument
 from stack.limits import JointLimits, resolve_limit
 from stack.robot import Robot
@@ -132,6 +137,7 @@ class Plant:
         position_limits: bool = False,
         velocity_limit="urdf",
         limit_scale: float = 1.0,
+        implicit_friction: bool = False,
     ):
         self.robot = robot
         self.mismatch = mismatch or Mismatch()
@@ -141,10 +147,22 @@ class Plant:
         self.friction = friction or Friction.make(robot.nv)
         self._friction_on = self.friction.active
         self._b, self._c = self.friction.b, self.friction.c
+        # the backward-Euler friction step after each rigid step, or None: friction explicit
+        self.friction_step = None
+        if implicit_friction:
+            if not self._friction_on:
+                raise InvalidArgument(
+                    "--implicit-friction integrates the plant's friction, and this run has "
+                    "none: give --friction urdf or --friction B C"
+                )
+            from stack.sim.friction_step import FrictionStep
+
+            self.friction_step = FrictionStep(self._b, self._c)
         # acceleration(q, v, τ) [rad/s²] under the applied torque τ, friction subtracted
+        # (unless it is integrated implicitly, after the step)
         self.acceleration = (
             self._acceleration_with_friction
-            if self._friction_on
+            if self._friction_on and self.friction_step is None
             else partial(pin.aba, self.model, self.data)
         )
         self.torque_limit = resolve_torque_limit(robot, torque_limit, limit_scale)
@@ -170,6 +188,10 @@ class Plant:
 
     def _integrate_manifold(self, q: np.ndarray, dq: np.ndarray) -> np.ndarray:
         return pin.integrate(self.model, q, dq)
+
+    def mass_matrix(self, q: np.ndarray) -> np.ndarray:
+        """M(q) of the plant's model [kg·m²], full and symmetric."""
+        return mass_matrix(self.model, self.data, q)
 
     def saturate(self, tau: np.ndarray) -> np.ndarray:
         limit = self.torque_limit

@@ -34,7 +34,7 @@ from stack.errors import ControlFailed, InvalidArgument, RunInterrupted
 from stack.limits import ExcessMeter
 from stack.log import RunLog, run_metrics
 from stack.reference import Reference, ReferenceArrays
-from stack.sim.integrators import INTEGRATORS, STEPS, step_kinematic
+from stack.sim.integrators import INTEGRATORS, step_kinematic, step_of
 from stack.sim.plant import Plant
 from stack.task_space import TaskSpace
 
@@ -132,7 +132,7 @@ class _Loop:
         self.robot = plant.robot
         self.kinematic = controller.command == "velocity"
         self.compute = controller.step  # the chosen backend's compute
-        self.step = STEPS[integrator]
+        self.step = step_of(plant, integrator)
         self.plant, self.model, self.t, self.progress = plant, plant.model, t, progress
         self.limit = None if self.kinematic else plant.torque_limit
         self.saturate = plant.saturate if plant.torque_limit is not None else None
