@@ -220,6 +220,12 @@ def build(scenario: Scenario) -> Setup:
                 f"--compensate-friction adds a torque; controller {controller_name!r} commands "
                 "joint velocities: pick a torque law"
             )
+        if cls.uses_limits:
+            raise InvalidArgument(
+                f"--compensate-friction with {controller_name!r}: the compensation would be "
+                "added after the QP, outside its torque bounds, and the command could exceed "
+                "its limit; pick a classic torque law"
+            )
         controller.friction_compensation = plant.friction
         controller.friction_compensation_from = compensation_source(s.compensate_friction)
     if cls.command == "torque":  # the plant needs M(q) invertible (forward dynamics)

@@ -111,10 +111,25 @@ def test_the_lyapunov_function_rises_only_by_the_discretisation_error(gamma):
         setup = build(scenario)
         log = simulate_setup(setup)
         V = lyapunov(setup, log)
-        assert V[-1] < 0.6 * V[0]  # it decreases over the run
+        # it decreases over the run (with the shaped Γ, V also weighs the directions the
+        # reference does not excite, where θ̃ stays: a smaller share decreases)
+        assert V[-1] < (0.6 if gamma == 1.0 else 0.9) * V[0]
         rises.append(np.diff(V).clip(min=0).sum())
     assert rises[0] < 1e-3 * V[0]
     assert rises[0] / rises[1] > 4 and rises[1] / rises[2] > 4  # at least O(dt²)
+
+
+def test_the_shaped_gain_stays_bounded_on_a_poorly_exciting_reference():
+    """The E6 sine (slow, joint 1 over ±π/2 at 0.2 rad/s) excites some directions barely: the
+    shaped Γ gives those the smallest gain, not the largest, so at dt = 10 ms the estimate
+    stays bounded and V never rises (with the largest, it ran away to 4e4)."""
+    setup = build(Scenario(space="joint", controller="adaptive-computed-torque", dt=0.01,
+                           duration=10.0, kp=4.0, kd=10.0, gamma="excitation", **MISMATCH))
+    log = simulate_setup(setup)
+    V = lyapunov(setup, log)
+    assert np.diff(V).clip(min=0).sum() <= 1e-6 * V[0] and V[-1] < V[0]
+    c = setup.controller
+    assert np.abs(log.diagnostics["theta_hat"]).max() < 10 * np.abs(c.theta_nominal).max()
 
 
 def _base_error(log, setup):
@@ -184,7 +199,7 @@ def test_the_estimate_is_in_the_log_and_the_summary(tmp_path):
 
 
 @pytest.mark.skipif(not kernels.NAMES, reason=f"no compiled kernels: {kernels.UNAVAILABLE}")
-@pytest.mark.parametrize("gamma", [1.0, "excitation"])
+@pytest.mark.parametrize("gamma", [3.0, "excitation"])  # (3: not the kernel's default 1)
 def test_the_kernel_follows_the_python_body(gamma):
     """The compiled law against its Python body over 5 s of adaptive-pe (Γ set after the
     kernel is built, as the scenario sets it): the same θ̂ history and joint trajectory."""

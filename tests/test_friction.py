@@ -117,7 +117,7 @@ def test_the_implicit_friction_step_is_backward_euler():
     stopping impulse is within c dt sticks). Seven coupled joints: the step's impulse
     f = M (v − v⁺) − dt B v⁺ meets the optimality conditions of the backward-Euler problem,
     |f_i| ≤ c_i dt, and f_i = c_i dt sign(v⁺_i) where the joint moves, on states that stick
-    some joints and not others (both solution paths)."""
+    some joints and not others (both solution paths), some joints without Coulomb friction."""
     from stack.sim.friction_step import FrictionStep
 
     rng = np.random.default_rng(0)
@@ -133,11 +133,12 @@ def test_the_implicit_friction_step_is_backward_euler():
         L = rng.normal(size=(7, 7))
         M = L @ L.T * rng.uniform(1e-3, 1) + np.diag(rng.uniform(1e-4, 1e-2, 7))
         b, c = rng.uniform(0, 10, 7), rng.uniform(0, 2, 7)
+        c[rng.random(7) < 0.3] = 0.0  # some joints with no Coulomb term (f_i = 0 there)
         v = rng.normal(0, 1, 7) * rng.choice([1e-3, 1e-2, 1.0], 7)
         u = FrictionStep(b, c)(M, v, dt)
         f = M @ (v - u) - dt * b * u
         scale = dt * max(c.max(), 1e-12)
-        assert np.all(np.abs(f) <= dt * c + 1e-9 * scale)
+        assert np.all(np.abs(f) <= dt * c + 1e-9 * scale)  # (= 0 where c_i = 0)
         moving = np.abs(u) > 1e-12
         assert np.allclose(f[moving], dt * c[moving] * np.sign(u[moving]), rtol=0,
                            atol=1e-9 * scale)

@@ -77,10 +77,10 @@ def test_a_signal_mid_run_saves_the_steps_done(tmp_path, signum, status, name):
 
 
 def test_an_interrupt_in_process_saves_the_partial_log(tmp_path, capsys, monkeypatch):
-    import stack.sim.runner as runner
+    import stack.sim.integrators as integrators
 
     calls = {"n": 0}
-    step = runner.STEPS["rk4"]
+    step = integrators.STEPS["rk4"]
 
     def interrupted_at_step_150(*args, **kwargs):
         calls["n"] += 1
@@ -88,7 +88,7 @@ def test_an_interrupt_in_process_saves_the_partial_log(tmp_path, capsys, monkeyp
             raise interrupts.Terminated()  # as SIGTERM's handler raises it
         return step(*args, **kwargs)
 
-    monkeypatch.setitem(runner.STEPS, "rk4", interrupted_at_step_150)
+    monkeypatch.setitem(integrators.STEPS, "rk4", interrupted_at_step_150)
     out = tmp_path / "run"
     assert main([*RUN, "--duration", "5", "--out", str(out)]) == 143
     err = capsys.readouterr().err

@@ -10,13 +10,14 @@ import pytest
 
 import stack
 import stack.controllers.qp as qp
+import stack.errors
 from stack.cli.track import main
 from stack.controllers import kernels
 from stack.controllers.registry import make_controller
 from stack.limits import JointLimits, acceleration_bounds, exact_acceleration_bounds
 from stack.presets import preset
 from stack.reference import Reference
-from stack.scenario import Scenario, build, law_inputs, run
+from stack.scenario import Scenario, build, law_inputs, run, simulate_setup
 from stack.task_space import TaskSpace
 
 ARMS = ("two_link", "ur5", "panda")
@@ -160,12 +161,20 @@ def test_constrained_solutions_meet_the_kkt_conditions(arms):
                 if name != "qp-resolved-rate" else make_controller(name, robot, task, kp=400,
                                                                     limits=tight)
             c.reset(1e-2)
+            twin = None
+            if name != "qp-resolved-rate" and kernels.NAMES:
+                twin = make_controller(name, robot, task, kp=400, kd=40, limits=tight,
+                                       backend="compiled")
+                twin.reset(1e-2)
             for q, v in interior_states(robot, rng, n=4):
                 ref = task_reference(task, q, rng)
                 ref = Reference(q + 0.5, v + 1.0, np.full(robot.nv, 5.0), ref.x + 0.3, ref.dx,
                                 ref.ddx)
                 u = c.step(0, q, v * 20, ref)
                 assert np.all(np.isfinite(u))
+                if twin is not None:  # the kernel on the same (far, fast, tight) state
+                    u_fast = twin.step(0, q, v * 20, ref)
+                    assert np.abs(u_fast - u).max() <= 1e-9 * max(1.0, np.abs(u).max())
                 if c.command == "torque":
                     assert np.all(np.abs(u) <= tight.tau_max)  # never beyond its limit
                 if c.last is not None:
@@ -265,6 +274,7 @@ def test_the_kernel_solves_the_same_qps_as_the_python_body(name):
         c.reset(scenario.dt)
     for t, q, v, ref in states:
         tau_slow, tau_fast = slow.step(t, q, v, ref), fast.step(t, q, v, ref)
+        assert np.all(np.isfinite(tau_fast))
         worst = max(worst, np.abs(tau_fast - tau_slow).max() / np.abs(tau_slow).max())
     assert worst <= 1e-9
     d_slow, d_fast = slow.diagnostics(), fast.diagnostics()
@@ -303,6 +313,14 @@ def test_a_failed_solve_stops_the_run_naming_the_step_and_the_reason(monkeypatch
     assert np.all(np.isfinite(log.tau_cmd))  # every logged command a real one, never NaN
 
 
+def test_friction_compensation_is_refused_with_a_qp_law(tmp_path, capsys):
+    assert main(["--robot", "panda", "--space", "joint", "--controller", "qp-computed-torque",
+                 "--friction", "0.5", "0.3", "--compensate-friction", "--duration", "0.1",
+                 "--no-plot", "--quiet", "--out", str(tmp_path / "a")]) == 2
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and "outside its torque bounds" in err
+
+
 def test_limit_flags_and_a_start_outside_the_limits(tmp_path, capsys):
     run_ = ["--robot", "panda", "--space", "joint", "--duration", "0.1", "--no-plot", "--quiet"]
     assert main([*run_, "--velocity-limit", "fast", "--out", str(tmp_path / "a")]) == 2
@@ -327,3 +345,27 @@ def test_scenario_limits_reach_the_law_and_the_metrics():
     assert np.all(setup.controller.limits.v_max == 0.2)
     assert log.metrics()["limits"]["velocity"]["time_beyond"] == 0.0
     assert np.max(np.abs(log.v)) <= 0.2
+
+
+@pytest.mark.parametrize("backend", BACKENDS)
+def test_two_runs_of_one_setup_are_the_same(backend):
+    """reset() starts ProxQP's problems afresh: a warm start, preconditioner and step sizes
+    kept from the first run made the second differ (0.48 mrad on this preset)."""
+    setup = build(preset("limits-panda-joint").replace(duration=2.0, backend=backend))
+    first, second = simulate_setup(setup), simulate_setup(setup)
+    np.testing.assert_array_equal(first.q, second.q)
+    for key, value in first.diagnostics.items():
+        if key != "qp_solve_us":
+            np.testing.assert_array_equal(second.diagnostics[key], value, err_msg=key)
+
+
+@pytest.mark.skipif(not kernels.NAMES, reason=f"no compiled kernels: {kernels.UNAVAILABLE}")
+def test_the_qp_kernels_need_the_proxsuite_they_were_built_with(arms, monkeypatch):
+    monkeypatch.setattr(kernels.EXTENSION, "PROXSUITE_VERSION", "0.0.1")
+    robot = arms["panda"]
+    c = make_controller("qp-computed-torque", robot)
+    assert c.backend == "python"
+    assert "compiled with ProxQP 0.0.1" in kernels.why_not(c, type(c))
+    with pytest.raises(stack.errors.InvalidArgument, match="compiled with ProxQP 0.0.1"):
+        make_controller("qp-computed-torque", robot, backend="compiled")
+    assert make_controller("computed-torque", robot).backend == "compiled"  # the others stay

@@ -30,7 +30,8 @@ by the reference's excitation (``--gamma excitation[:RATE]``, :func:`excitation_
 
     Γ = RATE · R⁻¹,   R = mean over the reference of Yᵀ K_D⁻¹ Y at (q_d, v_d, v_d, a_d)
 
-(R's eigenvalues floored at 1e-4 of its largest). While s is small, s ≈ K_D⁻¹ Y θ̃ and so
+(directions where R's eigenvalue is below 1e-4 of its largest, which the reference barely
+excites, get the gain of the most excited one, RATE/λ_max). While s is small, s ≈ K_D⁻¹ Y θ̃ and so
 θ̃̇ ≈ −Γ Yᵀ K_D⁻¹ Y θ̃: R is the adaptation's rate matrix per unit Γ, and this Γ gives every
 direction the reference excites the same rate, RATE [1/s] (default 0.2). With a scalar Γ the
 rates spread as R's eigenvalues do: on the 2-DOF arm under gravity over a two-frequency sine
@@ -54,7 +55,7 @@ from stack.robot import Robot
 
 GAMMA = 1.0  # adaptation gain Γ (× identity) [parameter units² per (N·m·rad/s·s)]
 EXCITATION_RATE = 0.2  # the rate [1/s] of every excited direction under an excitation-shaped Γ
-EXCITATION_FLOOR = 1e-4  # R's eigenvalues floored at this share of its largest
+EXCITATION_FLOOR = 1e-4  # R's eigenvalues below this share of its largest: the largest's gain
 EXCITATION_SAMPLES = 2000  # reference samples R is averaged over (evenly spaced)
 # the default K_D: 20 1/s times each joint's diagonal of M at home [N·m·s/rad] (a K_D in
 # torque units that suits a shoulder makes a light wrist unstable at dt = 10 ms)
@@ -207,7 +208,8 @@ def excitation_gain(controller: AdaptiveComputedTorque, reference, rate=EXCITATI
                     floor=EXCITATION_FLOOR, samples=EXCITATION_SAMPLES) -> np.ndarray:
     """Γ = rate · R⁻¹ with R the mean of Yᵀ K_D⁻¹ Y along ``reference`` (its q, v, a rows, at
     most ``samples`` of them evenly spaced), where Y(q_d, v_d, v_d, a_d) = Y_p(q_d, v_d, a_d);
-    R's eigenvalues floored at ``floor`` × its largest (module docstring). ``rate`` [1/s]."""
+    directions whose eigenvalue is below ``floor`` × the largest get the largest's gain
+    (module docstring). ``rate`` [1/s]."""
     rate = float(rate)
     if not (rate > 0 and np.isfinite(rate)):
         raise InvalidArgument(f"the adaptation rate must be a positive number [1/s], got {rate}")
@@ -223,7 +225,11 @@ def excitation_gain(controller: AdaptiveComputedTorque, reference, rate=EXCITATI
     R /= len(rows)
     R = 0.5 * (R + R.T)
     w, V = np.linalg.eigh(R)
-    w = np.maximum(w, floor * max(w[-1], np.finfo(float).tiny))
+    top = max(w[-1], np.finfo(float).tiny)
+    # a direction the reference leaves (nearly) unexcited gets the smallest gain, not the
+    # largest: off the reference it may be excited, and a gain of rate / (floor·w_max) there
+    # ran the estimate away at coarse steps
+    w = np.where(w >= floor * top, w, top)
     return rate * (V / w) @ V.T
 
 

@@ -194,10 +194,17 @@ class QPLaw(Controller):
         self.solved: list[Problem] = []  # the QPs ProxQP solved at the last step (bench)
 
     def reset(self, dt: float) -> None:
+        """Start a run: the record cleared and ProxQP's solvers new (a warm start, a
+        preconditioner and step sizes from an earlier run would make two runs of the same
+        setup differ)."""
         super().reset(dt)
         self._record = []
+        self._new_solvers()
         if self.kernel is not None:
-            self.kernel.clear_record()
+            self.kernel.reset_qp()
+
+    def _new_solvers(self) -> None:
+        """Fresh ProxQP problems for the next run."""
 
     def kernel_params(self) -> dict:
         """What the compiled kernel copies besides gains and task: the limits kept and the
@@ -250,7 +257,10 @@ class _AccelerationQP(QPLaw):
 
     def __init__(self, robot: Robot, limits: JointLimits | None = None):
         super().__init__(robot, limits)
-        nv = robot.nv
+        self._new_solvers()
+
+    def _new_solvers(self) -> None:
+        nv = self.robot.nv
         self._qp = DenseQP(nv, 0, nv)
         self._relaxed = DenseQP(2 * nv, 0, 3 * nv)
 
@@ -383,7 +393,10 @@ class QPResolvedRate(QPLaw):
         self.set_gains(kp=kp)
         self.damping = float(damping)
         self._zero = np.zeros(robot.nv)
-        self._qp = DenseQP(robot.nv, 0, 0)
+        self._new_solvers()
+
+    def _new_solvers(self) -> None:
+        self._qp = DenseQP(self.robot.nv, 0, 0)
 
     def bounds(self, q: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """The joint velocities [rad/s] that keep |q̇| ≤ v_max and q + q̇ dt inside the limits

@@ -29,7 +29,8 @@ BODY = 10  # dynamic parameters of a body
 
 
 def regressor_rows(model: pin.Model, q, v, a, *, friction: bool = True) -> np.ndarray:
-    """W stacked over samples: (N·nv, 10·(njoints−1) [+ 2·nv]) for (N, nv) arrays q, v, a."""
+    """W stacked over samples: (N·nv, 10·(njoints−1) [+ 2·nv]) for (N, nq) q and (N, nv)
+    v, a."""
     q, v, a = (np.atleast_2d(np.asarray(x, dtype=float)) for x in (q, v, a))
     n, nv = q.shape[0], model.nv
     cols = BODY * (model.njoints - 1)
@@ -92,7 +93,12 @@ def base_parameters(model: pin.Model, *, friction: bool = True, seed: int = 0
     hi = np.where(np.isfinite(model.upperPositionLimit), model.upperPositionLimit, np.pi)
     lo, hi = np.maximum(lo, -np.pi), np.minimum(hi, np.pi)
     shape = (RANK_SAMPLES, model.nv)
-    q = rng.uniform(lo, hi, shape)
+    if model.nq == model.nv:
+        q = rng.uniform(lo, hi, shape)
+    else:  # continuous joints (cos, sin pairs): configurations on the manifold
+        q = np.array([pin.integrate(model, pin.neutral(model), rng.uniform(-np.pi, np.pi,
+                                                                           model.nv))
+                      for _ in range(RANK_SAMPLES)])
     v, a = rng.normal(0, 1, shape), rng.normal(0, 1, shape)
     W = regressor_rows(model, q, v, a, friction=friction)
     _, R, perm = qr(W, mode="economic", pivoting=True)

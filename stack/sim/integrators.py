@@ -73,7 +73,7 @@ def step_of(plant, integrator: str):
     friction, trapezoid = plant.friction_step, integrator == "report"
 
     def with_friction(plant, q, v, tau, dt):
-        v_rigid = v + plant.acceleration(q, v, tau) * dt
+        v_rigid = v + plant.rigid_acceleration(q, v, tau) * dt
         v_next = friction(plant.mass_matrix(q), v_rigid, dt)
         return plant.integrate(q, (0.5 * (v + v_next) if trapezoid else v_next) * dt), v_next
 

@@ -158,12 +158,12 @@ class Plant:
             from stack.sim.friction_step import FrictionStep
 
             self.friction_step = FrictionStep(self._b, self._c)
-        # acceleration(q, v, τ) [rad/s²] under the applied torque τ, friction subtracted
-        # (unless it is integrated implicitly, after the step)
+        # acceleration(q, v, τ) [rad/s²] under the applied torque τ, friction subtracted (the
+        # explicit form, whatever the integration); rigid_acceleration without the friction
+        # (the rigid step before an implicit friction step)
+        self.rigid_acceleration = partial(pin.aba, self.model, self.data)
         self.acceleration = (
-            self._acceleration_with_friction
-            if self._friction_on and self.friction_step is None
-            else partial(pin.aba, self.model, self.data)
+            self._acceleration_with_friction if self._friction_on else self.rigid_acceleration
         )
         self.torque_limit = resolve_torque_limit(robot, torque_limit, limit_scale)
         # the limits a run is measured against (and a QP law keeps): the same torque limits

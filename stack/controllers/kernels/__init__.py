@@ -85,7 +85,29 @@ def why_not(controller, law_class: type) -> str | None:
         return UNAVAILABLE
     if name not in NAMES:
         return f"the built kernels have none for {name!r} (built from an older laws.cpp?)"
+    if name in QP_LAWS and proxsuite_mismatch() is not None:
+        return proxsuite_mismatch()
     return None
+
+
+#: the laws whose kernel holds a copy of ProxQP's solver (compiled from its headers)
+QP_LAWS = frozenset({"qp-computed-torque", "qp-inverse-dynamics"})
+
+
+def proxsuite_mismatch() -> str | None:
+    """Why the QP laws' kernels are not used with the ProxQP that is installed (None: the
+    same version they were compiled with, so they solve as the Python body's ProxQP does)."""
+    from importlib.metadata import PackageNotFoundError, version
+
+    built = getattr(EXTENSION, "PROXSUITE_VERSION", None)
+    try:
+        running = version("proxsuite")
+    except PackageNotFoundError:
+        running = None
+    if built == running:
+        return None
+    return (f"the QP kernels were compiled with ProxQP {built} but {running} is installed; "
+            "reinstall to rebuild them: pip install -e .")
 
 
 def params(controller) -> dict:

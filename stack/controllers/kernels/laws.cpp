@@ -621,7 +621,12 @@ class Law {
     for (const auto & row : record_) data = std::copy(row.begin(), row.end(), data);
     return bp::object(bp::handle<>(arr));
   }
-  void clear_record() { record_.clear(); }
+  // a new run: the record cleared and ProxQP's problems new (QPLaw.reset)
+  void reset_qp() {
+    record_.clear();
+    qp_ = std::make_unique<stack_qp::DenseQP>(nv_, nv_, qp_settings_);
+    relaxed_ = std::make_unique<stack_qp::DenseQP>(2 * nv_, 3 * nv_, qp_settings_);
+  }
 
  private:
   bp::object qp_computed_torque(double t) {
@@ -786,6 +791,8 @@ BOOST_PYTHON_MODULE(_laws) {
   g_control_failed = bp::object(errors.attr("ControlFailed")).ptr();
   Py_INCREF(g_control_failed);
   bp::scope().attr("PINOCCHIO_VERSION") = PINOCCHIO_VERSION;
+  // the ProxQP the QP laws' kernels were compiled with (header-only: its solver is in here)
+  bp::scope().attr("PROXSUITE_VERSION") = PROXSUITE_VERSION;
   bp::list names;
   bp::dict gains;
   for (const auto & k : kLaws) {
@@ -806,7 +813,8 @@ BOOST_PYTHON_MODULE(_laws) {
       .def("set_dt", &Law::set_dt, bp::args("self", "dt"))
       .def("record", &Law::record, bp::args("self"),
            "The QP laws' per-step record, (N, 4): status, iterations, active, solve_us.")
-      .def("clear_record", &Law::clear_record, bp::args("self"))
+      .def("reset_qp", &Law::reset_qp, bp::args("self"),
+           "A new run of a QP law: its record cleared, its ProxQP problems new.")
       .def("set_gamma", &Law::set_gamma, bp::args("self", "value"))
       .def("history", &Law::history, bp::args("self"),
            "The adaptive law's θ̂ after every step, (N, p).")
