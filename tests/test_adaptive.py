@@ -215,3 +215,17 @@ def test_the_kernel_follows_the_python_body(gamma):
     np.testing.assert_allclose(th_fast, th_slow, rtol=0, atol=1e-9 * np.abs(th_slow).max())
     np.testing.assert_allclose(fast.q, slow.q, rtol=0, atol=1e-9)
     np.testing.assert_array_equal(setup_fast.controller.theta, th_fast[-1])
+
+
+def test_an_excitation_gain_from_a_reference_that_excites_nothing_is_refused():
+    from stack.controllers.adaptive import excitation_gain
+    from stack.errors import InvalidArgument
+    from stack.reference import Reference
+
+    robot = stack.load_robot("two_link")
+    robot.model.gravity.linear[:] = 0.0
+    c = make_controller("adaptive-computed-torque", robot)
+    rest = np.tile(robot.home, (10, 1))
+    ref = Reference(rest, np.zeros_like(rest), np.zeros_like(rest), None, None, None)
+    with pytest.raises(InvalidArgument, match="the reference excites no parameter"):
+        excitation_gain(c, ref)

@@ -117,7 +117,8 @@ def test_the_implicit_friction_step_is_backward_euler():
     stopping impulse is within c dt sticks). Seven coupled joints: the step's impulse
     f = M (v − v⁺) − dt B v⁺ meets the optimality conditions of the backward-Euler problem,
     |f_i| ≤ c_i dt, and f_i = c_i dt sign(v⁺_i) where the joint moves, on states that stick
-    some joints and not others (both solution paths), some joints without Coulomb friction."""
+    some joints and not others, some joints without Coulomb friction; a stuck joint's
+    velocity exactly zero."""
     from stack.sim.friction_step import FrictionStep
 
     rng = np.random.default_rng(0)
@@ -139,7 +140,7 @@ def test_the_implicit_friction_step_is_backward_euler():
         f = M @ (v - u) - dt * b * u
         scale = dt * max(c.max(), 1e-12)
         assert np.all(np.abs(f) <= dt * c + 1e-9 * scale)  # (= 0 where c_i = 0)
-        moving = np.abs(u) > 1e-12
+        moving = u != 0.0  # a stuck joint's velocity is exactly zero
         assert np.allclose(f[moving], dt * c[moving] * np.sign(u[moving]), rtol=0,
                            atol=1e-9 * scale)
         stuck_seen += int(np.count_nonzero(~moving))
@@ -230,3 +231,27 @@ def test_implicit_friction_flags(tmp_path, capsys):
     assert stop.value.code == 2
     err = capsys.readouterr().err
     assert err.count("\n") == 1 and "invalid choice: 'sideways'" in err
+
+
+def test_the_friction_box_qp_where_the_primal_dual_method_cycles():
+    """A 3-joint dual (condition 1e5) on which the primal-dual active set method cycles
+    between sets (found by a review: about 0.1 % of calls on physical mass matrices): it says
+    so, and the primal active set method finds the point meeting the optimality conditions,
+    the same as enumerating every active set."""
+    import itertools
+
+    from stack.sim.friction_step import _optimal, _primal_dual, _solve_free, box_qp
+
+    H = np.array([[89307.22079076426, -8159.229576824922, -3146.5490009057285],
+                  [-8159.229576824922, 996.8633983399909, 275.80525841878034],
+                  [-3146.5490009057285, 275.80525841878034, 122.14553510227239]])
+    g = np.array([0.03260742957731139, -0.012902918292670542, 0.0036162406885387995])
+    hi = np.array([2.6059120622606365e-06, 2.3685502595161266e-06, 1.1760912515022567e-05])
+    assert _primal_dual(H, g, hi) is None
+    f = box_qp(H, g, hi)
+    assert _optimal(H, g, hi, f)
+    best = min((_solve_free(H, g, hi, np.array(side)) for side in
+                itertools.product((-1, 0, 1), repeat=3)
+                if np.all(np.abs(_solve_free(H, g, hi, np.array(side))) <= hi * (1 + 1e-12))),
+               key=lambda x: 0.5 * x @ H @ x + g @ x)
+    np.testing.assert_allclose(f, best, rtol=0, atol=1e-12 * hi.max())

@@ -22,8 +22,10 @@ from stack.task_space import TaskSpace
 
 ARMS = ("two_link", "ur5", "panda")
 # the compiled kernels where they are built (a C++ compiler at install), as in test_kernels.py
+QP_KERNELS = bool(kernels.NAMES) and kernels.proxsuite_mismatch() is None
+WHY_NO_QP_KERNELS = f"no QP kernels: {kernels.UNAVAILABLE or kernels.proxsuite_mismatch()}"
 BACKENDS = ["python", pytest.param("compiled", marks=pytest.mark.skipif(
-    not kernels.NAMES, reason=f"no compiled kernels: {kernels.UNAVAILABLE}"))]
+    not QP_KERNELS, reason=WHY_NO_QP_KERNELS))]
 
 
 @pytest.fixture(scope="module")
@@ -162,7 +164,7 @@ def test_constrained_solutions_meet_the_kkt_conditions(arms):
                                                                     limits=tight)
             c.reset(1e-2)
             twin = None
-            if name != "qp-resolved-rate" and kernels.NAMES:
+            if name != "qp-resolved-rate" and QP_KERNELS:
                 twin = make_controller(name, robot, task, kp=400, kd=40, limits=tight,
                                        backend="compiled")
                 twin.reset(1e-2)
@@ -257,7 +259,7 @@ def test_fast_circle_the_qp_keeps_every_limit_where_operational_space_saturates(
     assert solver["steps"] == ours["steps"]
 
 
-@pytest.mark.skipif(not kernels.NAMES, reason=f"no compiled kernels: {kernels.UNAVAILABLE}")
+@pytest.mark.skipif(not QP_KERNELS, reason=WHY_NO_QP_KERNELS)
 @pytest.mark.parametrize("name", ["limits-ur5-circle", "limits-panda-circle",
                                   "limits-panda-joint"])
 def test_the_kernel_solves_the_same_qps_as_the_python_body(name):
@@ -359,7 +361,7 @@ def test_two_runs_of_one_setup_are_the_same(backend):
             np.testing.assert_array_equal(second.diagnostics[key], value, err_msg=key)
 
 
-@pytest.mark.skipif(not kernels.NAMES, reason=f"no compiled kernels: {kernels.UNAVAILABLE}")
+@pytest.mark.skipif(not QP_KERNELS, reason=WHY_NO_QP_KERNELS)
 def test_the_qp_kernels_need_the_proxsuite_they_were_built_with(arms, monkeypatch):
     monkeypatch.setattr(kernels.EXTENSION, "PROXSUITE_VERSION", "0.0.1")
     robot = arms["panda"]

@@ -225,7 +225,10 @@ def excitation_gain(controller: AdaptiveComputedTorque, reference, rate=EXCITATI
     R /= len(rows)
     R = 0.5 * (R + R.T)
     w, V = np.linalg.eigh(R)
-    top = max(w[-1], np.finfo(float).tiny)
+    if not w[-1] > 0:
+        raise InvalidArgument("--gamma excitation: the reference excites no parameter (it is "
+                              "at rest, without gravity?); give a number")
+    top = w[-1]
     # a direction the reference leaves (nearly) unexcited gets the smallest gain, not the
     # largest: off the reference it may be excited, and a gain of rate / (floor·w_max) there
     # ran the estimate away at coarse steps

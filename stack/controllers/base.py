@@ -125,6 +125,10 @@ class Controller(ABC):
         friction = getattr(self, "friction_compensation", None)
         if friction is None:
             return body
+        if getattr(self, "uses_limits", False):  # (the scenario refuses it before a run)
+            raise InvalidArgument(
+                f"friction compensation with {self.name!r}: it would be added outside the "
+                "QP's torque bounds; pick a classic torque law")
         model_torque = friction.model_torque
         if getattr(self, "friction_compensation_from", "measured") == "reference":
             def feed_forward(t, q, v, ref):

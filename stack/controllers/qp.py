@@ -199,6 +199,7 @@ class QPLaw(Controller):
         setup differ)."""
         super().reset(dt)
         self._record = []
+        self.last, self.solved = None, []
         self._new_solvers()
         if self.kernel is not None:
             self.kernel.reset_qp()

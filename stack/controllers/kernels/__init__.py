@@ -85,7 +85,7 @@ def why_not(controller, law_class: type) -> str | None:
         return UNAVAILABLE
     if name not in NAMES:
         return f"the built kernels have none for {name!r} (built from an older laws.cpp?)"
-    if name in QP_LAWS and proxsuite_mismatch() is not None:
+    if name in QP_LAWS:
         return proxsuite_mismatch()
     return None
 
@@ -96,18 +96,20 @@ QP_LAWS = frozenset({"qp-computed-torque", "qp-inverse-dynamics"})
 
 def proxsuite_mismatch() -> str | None:
     """Why the QP laws' kernels are not used with the ProxQP that is installed (None: the
-    same version they were compiled with, so they solve as the Python body's ProxQP does)."""
+    version they were compiled with, so that they solve as the Python body's ProxQP does; or
+    an installed ProxQP without package metadata, whose version cannot be read)."""
     from importlib.metadata import PackageNotFoundError, version
 
     built = getattr(EXTENSION, "PROXSUITE_VERSION", None)
     try:
         running = version("proxsuite")
     except PackageNotFoundError:
-        running = None
+        return None
     if built == running:
         return None
     return (f"the QP kernels were compiled with ProxQP {built} but {running} is installed; "
-            "reinstall to rebuild them: pip install -e .")
+            "rebuild them against it: pip install scikit-build-core cmeel-eigen "
+            "'cmeel-urdfdom[build]' && pip install --no-build-isolation -e .")
 
 
 def params(controller) -> dict:
