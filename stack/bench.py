@@ -18,7 +18,7 @@ import pinocchio as pin
 
 from stack._timing import best_time, best_times  # noqa: F401 (best_time: the bench API)
 from stack.batch import BatchPlant, make_batch_controller, simulate_batch
-from stack.bench_ident import format_ident, identification_time
+from stack.bench_ident import format_adaptive, format_ident, identification_time
 from stack.bench_live import format_live, interactive_figures
 from stack.bench_qp import (
     format_along,
@@ -425,25 +425,7 @@ def _format_latency(latency: list[dict]) -> list[str]:
     lines.append(f"worst ratio {np.nanmax([r['ratio'] for r in latency]):.2f}; "
                  + ("every row within its target" if not missed else
                     "over target: " + ", ".join(f"{r['arm']}/{r['controller']}" for r in missed)))
-    lines += _format_adaptive(latency)
-    return lines
-
-
-ADAPTIVE_TARGET = 3.0  # the adaptive law within 3× computed torque's µs per step
-
-
-def _format_adaptive(latency: list[dict]) -> list[str]:
-    """The adaptive law beside computed torque, per arm, on the same backend."""
-    by = {(r["arm"], r["controller"]): r for r in latency}
-    lines = []
-    for (arm, name), r in by.items():
-        ct = by.get((arm, "computed-torque"))
-        if name != "adaptive-computed-torque" or ct is None:
-            continue
-        ours, py = r["ours_us"] / ct["ours_us"], r["python_us"] / ct["python_us"]
-        lines.append(f"adaptive / computed torque on {arm}: {ours:.2f}× ({r['backend']}), "
-                     f"{py:.2f}× (python); target ≤ {ADAPTIVE_TARGET:g}×"
-                     + ("" if ours <= ADAPTIVE_TARGET else ": over"))
+    lines += format_adaptive(latency)
     return lines
 
 

@@ -1,4 +1,5 @@
-"""Bench row of identification: the time to identify a UR5 from 10 s of data at 1 kHz.
+"""Bench rows of unknown models: the time to identify a UR5 from 10 s of data at 1 kHz, and
+the adaptive law's µs per step beside computed torque's (:func:`format_adaptive`).
 
 The recording (a simulated UR5 with a 1 kg payload and friction, excited by an optimised
 Fourier series) is made once; what is timed is what ``identify.py`` does with the data:
@@ -55,4 +56,23 @@ def format_ident(r: dict) -> list[str]:
         lines.append(f"{label:11s} {x['seconds']:6.3f} s ({x['samples_used']} samples used)"
                      f" {'met' if x['seconds'] <= r['target_s'] else 'missed'}")
     lines.append(f"base-parameter structure (once per model) {r['base_parameters_s']:.3f} s")
+    return lines
+
+
+ADAPTIVE_TARGET = 3.0  # the adaptive law within 3× computed torque's µs per step
+
+
+def format_adaptive(latency: list[dict]) -> list[str]:
+    """The adaptive law beside computed torque, per arm, on the same backend (rows of
+    ``stack.bench.control_latency``)."""
+    by = {(r["arm"], r["controller"]): r for r in latency}
+    lines = []
+    for (arm, name), r in by.items():
+        ct = by.get((arm, "computed-torque"))
+        if name != "adaptive-computed-torque" or ct is None:
+            continue
+        ours, py = r["ours_us"] / ct["ours_us"], r["python_us"] / ct["python_us"]
+        lines.append(f"adaptive / computed torque on {arm}: {ours:.2f}× ({r['backend']}), "
+                     f"{py:.2f}× (python); target ≤ {ADAPTIVE_TARGET:g}×"
+                     + ("" if ours <= ADAPTIVE_TARGET else ": over"))
     return lines

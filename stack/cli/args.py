@@ -18,6 +18,13 @@ from pathlib import Path
 import numpy as np
 
 from stack import catalogue
+from stack.cli.values import (  # (also imported from here by the other fronts)
+    parse_friction,
+    parse_mismatch,
+    parse_numbers,
+    parse_param,
+    parse_waypoints,
+)
 from stack.controllers.base import BACKENDS
 from stack.controllers.integral import ANTI_WINDUP
 from stack.controllers.plugin import is_plugin, resolve_path
@@ -43,50 +50,6 @@ class OneLineParser(argparse.ArgumentParser):
 
     def error(self, message: str):
         self.exit(EXIT_USAGE, f"{self.prog}: error: {message} (see --help)\n")
-
-
-def parse_numbers(text: str) -> float | list[float]:
-    """'4' → 4.0; '4,8' or '4 8' → [4.0, 8.0]; raises InvalidArgument naming the text."""
-    parts = [p for p in text.replace(",", " ").split() if p]
-    try:
-        values = [float(p) for p in parts]
-    except ValueError:
-        raise InvalidArgument(
-            f"malformed number(s) {text!r}: give a value or a comma list"
-        ) from None
-    if not values:
-        raise InvalidArgument("empty number list")
-    return values[0] if len(values) == 1 else values
-
-
-def parse_waypoints(text: str) -> list[list[float]]:
-    """'0,1;2,3' → [[0, 1], [2, 3]]; a CSV file's rows likewise (one waypoint a row)."""
-    path = Path(text)
-    try:
-        is_file = ";" not in text and path.is_file()
-    except OSError:  # (a name too long for a file: a list of numbers)
-        is_file = False
-    if is_file:
-        try:
-            rows = [line for line in path.read_text().splitlines() if line.strip()]
-        except (OSError, UnicodeDecodeError) as exc:
-            raise InvalidArgument(f"--waypoints: cannot read {text!r}: {exc}") from None
-    else:
-        rows = [row for row in text.split(";") if row.strip()]
-    out = []
-    for i, row in enumerate(rows, start=1):
-        values = parse_numbers(row)
-        out.append([values] if isinstance(values, float) else values)
-        if not out[-1]:
-            raise InvalidArgument(f"--waypoints: waypoint {i} is empty")
-    return out
-
-
-def parse_param(text: str) -> tuple[str, object]:
-    key, sep, value = text.partition("=")
-    if not sep or not key:
-        raise InvalidArgument(f"--param takes KEY=VALUE, got {text!r}")
-    return key.strip(), parse_numbers(value)
 
 
 def add_run_arguments(p: argparse.ArgumentParser) -> dict:
@@ -286,26 +249,6 @@ def _gains_of(spec) -> str:
     """The gain flags a law takes, with its own name where it differs: ``kp (k1), kd (k2)``."""
     return ", ".join(flag if flag == gain else f"{flag} ({gain})"
                      for flag, gain in zip(spec.gain_flags, spec.gains))
-
-
-def parse_friction(values: list[str]):
-    """--friction's values: "urdf", or (B, C) (viscous [N·m·s/rad], Coulomb [N·m])."""
-    if values == ["urdf"]:
-        return "urdf"
-    if len(values) == 2:
-        return tuple(parse_numbers(x) for x in values)
-    raise InvalidArgument(
-        f"--friction takes two values B C (viscous [N·m·s/rad], Coulomb [N·m]) or "
-        f"'urdf'; got {' '.join(values)!r}"
-    )
-
-
-def parse_mismatch(values: list[str]) -> tuple:
-    """--mismatch's values: (mass scale, or one per link; payload [kg])."""
-    scale, payload = parse_numbers(values[0]), parse_numbers(values[1])
-    if isinstance(payload, list):
-        raise InvalidArgument("the payload is one mass [kg]")
-    return scale, payload
 
 
 def listing(args) -> str | None:
