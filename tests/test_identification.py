@@ -169,3 +169,28 @@ def test_bad_input_is_one_line_and_exit_2(args, message, tmp_path):
     r = run("identify.py", *args, "--out", str(tmp_path / "id"))
     assert r.returncode == 2 and message in r.stderr and "Traceback" not in r.stderr, r.stderr
     assert len(r.stderr.strip().splitlines()) == 1
+
+
+def test_the_ur5_identification_presets(tmp_path, capsys):
+    """identify.py --preset ur5-payload: the UR5 with an unknown 1 kg payload and friction
+    (a short excitation here); a flag beside it overrides the preset's value, and the report
+    says which plant was identified."""
+    from stack.cli.identify import main as identify
+
+    assert identify(["--list-presets"]) == 0
+    listed = capsys.readouterr().out
+    assert "ur5-payload " in listed and "ur5-payload-noisy" in listed
+    short = ["--duration", "2", "--maxiter", "3", "--no-plot", "--quiet"]
+    assert identify(["--preset", "ur5-payload", *short, "--out", str(tmp_path / "a")]) == 0
+    report = json.loads((tmp_path / "a" / "report.json").read_text())
+    assert report["robot"] == "ur5" and report["preset"] == "ur5-payload"
+    assert report["plant"] == {"mismatch": [1.0, 1.0], "friction": {"b": [0.5] * 6,
+                                                                    "c": [0.3] * 6}}
+    assert report["true_base_error"]["max_relative_to_largest"] < 1e-6
+    assert identify(["--preset", "ur5-payload", "--mismatch", "1", "0.5", *short,
+                     "--out", str(tmp_path / "b")]) == 0
+    report = json.loads((tmp_path / "b" / "report.json").read_text())
+    assert report["plant"]["mismatch"] == [1.0, 0.5]
+    assert identify(["--preset", "nope", *short, "--out", str(tmp_path / "c")]) == 2
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and "unknown preset 'nope'; presets: ur5-payload" in err

@@ -27,11 +27,28 @@ from stack.cli.args import (
 )
 from stack.errors import InvalidArgument, StackError
 
+# identification runs to reproduce, by name (--preset): flags given beside one override it
+PRESETS = {
+    "ur5-payload": dict(robot="ur5", mismatch=["1", "1.0"], friction=["0.5", "0.3"]),
+    "ur5-payload-noisy": dict(robot="ur5", mismatch=["1", "1.0"], friction=["0.5", "0.3"],
+                              noise=[1e-5, 0.5]),
+}
+PRESET_HELP = {
+    "ur5-payload": "UR5 carrying an unknown 1 kg payload, friction B 0.5 C 0.3: the base "
+                   "parameters to about 1e-9, noise-free",
+    "ur5-payload-noisy": "the same with sensor noise σ_q = 1e-5 rad, σ_τ = 0.5 N·m: σ reported "
+                         "with each parameter",
+}
+
 
 def build_parser(prog: str = "identify.py") -> OneLineParser:
     p = OneLineParser(prog=prog, description="Identify an arm's base inertial and friction "
                       "parameters from a simulated excitation or an earlier run's log, and "
                       "write a URDF with the identified inertials.")
+    p.add_argument("--preset", metavar="NAME",
+                   help="a named identification run (see --list-presets); flags given beside "
+                   "it override its values")
+    p.add_argument("--list-presets", action="store_true", help="list the presets and exit")
     arm = p.add_argument_group("arm")
     which = arm.add_mutually_exclusive_group()
     which.add_argument("--robot", metavar="NAME", help="catalogued arm (default ur5)")
@@ -97,7 +114,12 @@ def _main(argv, prog: str) -> int:
     from stack.sim import Friction, Mismatch, Plant
 
     args = build_parser(prog).parse_args(argv)
+    if args.list_presets:
+        print("\n".join(f"{name:18s} {PRESET_HELP[name]}" for name in PRESETS))
+        return EXIT_OK
     try:
+        if args.preset is not None:
+            _apply_preset(args)
         name = args.robot or (resolve_path(args.urdf) if args.urdf else "ur5")
         robot = load_robot(name, package_dirs=list(args.package_dir or ()),
                            locked_joints=list(args.lock or ()))
@@ -129,6 +151,11 @@ def _main(argv, prog: str) -> int:
                           mismatch=Mismatch(scale, payload),
                           limit_scale=options.limit_scale)
         result = identify(robot, plant, options, log=log)
+        result.report["preset"] = args.preset
+        if plant is not None:  # what the simulated truth was, to rerun it
+            result.report["plant"] = {"mismatch": [scale, payload],
+                                      "friction": {"b": plant.friction.b.tolist(),
+                                                   "c": plant.friction.c.tolist()}}
         with interrupts.deferred():
             write_outputs(result, out, plot=not args.no_plot)
     except StackError as exc:
@@ -141,6 +168,15 @@ def _main(argv, prog: str) -> int:
     if not args.quiet:
         print(summary(result, out))
     return EXIT_OK
+
+
+def _apply_preset(args) -> None:
+    """Fill the flags left out with the preset's values (InvalidArgument for an unknown one)."""
+    if args.preset not in PRESETS:
+        raise InvalidArgument(f"unknown preset {args.preset!r}; presets: {', '.join(PRESETS)}")
+    for key, value in PRESETS[args.preset].items():
+        if getattr(args, key) is None and not (key == "robot" and args.urdf):
+            setattr(args, key, value)
 
 
 def _check(o) -> None:
