@@ -4,6 +4,8 @@ presets. Figures only; nothing here is a test."""
 
 from __future__ import annotations
 
+import time
+
 import numpy as np
 
 from stack._timing import best_times
@@ -88,8 +90,6 @@ def qp_latency(arms=("two_link", "ur5", "panda"), number=1000) -> list[dict]:
 
 def _time_each(step, states) -> np.ndarray:
     """µs of each call of ``step`` on the recorded states, in order."""
-    import time
-
     out = np.empty(len(states))
     for k, (t, q, v, ref) in enumerate(states):
         start = time.perf_counter()
@@ -106,8 +106,6 @@ def qp_along_runs(names=("limits-ur5-circle", "limits-panda-circle", "limits-pan
     as the law solves them), the solve alone as the law times it (``qp_solve_us``) and the
     unconstrained law on the same states. Unlike :func:`qp_latency`'s single state, the
     solver's iterations are those of a real run."""
-    import time
-
     rows = []
     for name in names:
         scenario = preset(name)

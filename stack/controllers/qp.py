@@ -192,6 +192,7 @@ class QPLaw(Controller):
         self._record: list[tuple[int, int, int, float]] = []
         self.last: Problem | None = None
         self.solved: list[Problem] = []  # the QPs ProxQP solved at the last step (bench)
+        self._new_solvers()
 
     def reset(self, dt: float) -> None:
         """Start a run: the record cleared and ProxQP's solvers new (a warm start, a
@@ -205,7 +206,8 @@ class QPLaw(Controller):
             self.kernel.reset_qp()
 
     def _new_solvers(self) -> None:
-        """Fresh ProxQP problems for the next run."""
+        """Fresh ProxQP problems for the next run (built here, at construction and at
+        every reset; a subclass that solves QPs of its own overrides it)."""
 
     def kernel_params(self) -> dict:
         """What the compiled kernel copies besides gains and task: the limits kept and the
@@ -255,10 +257,6 @@ class QPLaw(Controller):
 
 class _AccelerationQP(QPLaw):
     """The torque QP in a: cost ½ aᵀ H a + gᵀ a, torque rows M a + n, acceleration box."""
-
-    def __init__(self, robot: Robot, limits: JointLimits | None = None):
-        super().__init__(robot, limits)
-        self._new_solvers()
 
     def _new_solvers(self) -> None:
         nv = self.robot.nv
@@ -394,7 +392,6 @@ class QPResolvedRate(QPLaw):
         self.set_gains(kp=kp)
         self.damping = float(damping)
         self._zero = np.zeros(robot.nv)
-        self._new_solvers()
 
     def _new_solvers(self) -> None:
         self._qp = DenseQP(self.robot.nv, 0, 0)

@@ -57,7 +57,8 @@ class FrictionStep:
             return u
         A_inv = cho_solve(factor, np.eye(len(v)))
         f = np.zeros(len(v))
-        f[S] = box_qp(0.5 * (A_inv[np.ix_(S, S)] + A_inv[np.ix_(S, S)].T), -u0[S], limit[S])
+        H = A_inv[np.ix_(S, S)]
+        f[S] = box_qp(0.5 * (H + H.T), -u0[S], limit[S])
         u = u0 - cho_solve(factor, f)
         # a joint whose impulse is inside its bound sticks: v⁺_i = 0 exactly (optimality)
         u[S[np.abs(f[S]) < limit[S]]] = 0.0
