@@ -80,10 +80,10 @@ def _floor_calls(name: str, robot, task: TaskSpace, q, v, ref: Reference):
     calls["qp-computed-torque"] = lambda: (pin.crba(m, d, q), pin.nonLinearEffects(m, d, q, v))
     calls["qp-inverse-dynamics"] = calls["operational-space"]
     calls["qp-resolved-rate"] = calls["resolved-rate"]
-    # the adaptive law: its two regressor evaluations (Y by polarisation)
-    calls["adaptive-computed-torque"] = lambda: (
-        pin.computeJointTorqueRegressor(m, d, q, v + ref.v, ref.a),
-        pin.computeJointTorqueRegressor(m, d, q, v - ref.v, ref.a))
+    # the adaptive law: two forward passes and one backward pass over the bodies (the
+    # kernel's Y θ̂ and Yᵀ s without forming Y), about two rnea calls
+    calls["adaptive-computed-torque"] = lambda: (pin.rnea(m, d, q, v + ref.v, ref.a),
+                                                 pin.rnea(m, d, q, v - ref.v, ref.a))
     return calls.get(name)
 
 
@@ -124,10 +124,15 @@ def control_latency(arms=("two_link", "ur5", "panda"), number=3000) -> list[dict
             times = best_times(calls, number)
             ours, py = times[0], times[-1]
             floor_us = times[1] if floor is not None else float("nan")
-            rows.append({"arm": arm, "nv": robot.nv, "controller": name,
-                         "backend": controller.backend, "floor_us": floor_us, "ours_us": ours,
-                         "python_us": py, "ratio": ours / floor_us,
-                         "target": latency_target(name)})
+            row = {"arm": arm, "nv": robot.nv, "controller": name,
+                   "backend": controller.backend, "floor_us": floor_us, "ours_us": ours,
+                   "python_us": py, "ratio": ours / floor_us, "target": latency_target(name)}
+            if name == "adaptive-computed-torque":  # Γ a dense matrix (--gamma excitation)
+                shaped = make_controller(name, robot, task, gamma=np.eye(10 * robot.nv))
+                shaped.reset(1e-3)
+                row["ours_matrix_gamma_us"] = best_times(
+                    [lambda f=shaped.step, q=q, v=v, ref=ref: f(0.0, q, v, ref)], number)[0]
+            rows.append(row)
     return rows
 
 

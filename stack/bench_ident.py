@@ -72,7 +72,9 @@ def format_adaptive(latency: list[dict]) -> list[str]:
         if name != "adaptive-computed-torque" or ct is None:
             continue
         ours, py = r["ours_us"] / ct["ours_us"], r["python_us"] / ct["python_us"]
+        shaped = r.get("ours_matrix_gamma_us", float("nan")) / ct["ours_us"]
         lines.append(f"adaptive / computed torque on {arm}: {ours:.2f}× ({r['backend']}), "
-                     f"{py:.2f}× (python); target ≤ {ADAPTIVE_TARGET:g}×"
-                     + ("" if ours <= ADAPTIVE_TARGET else ": over"))
+                     f"{shaped:.2f}× with a matrix Γ, {py:.2f}× (python); "
+                     f"target ≤ {ADAPTIVE_TARGET:g}×"
+                     + ("" if max(ours, shaped) <= ADAPTIVE_TARGET else ": over"))
     return lines

@@ -13,6 +13,7 @@ from stack.cli.track import main
 from stack.controllers import kernels
 from stack.controllers.adaptive import parameters_of
 from stack.controllers.registry import make_controller
+from stack.reference import Reference
 from stack.scenario import Scenario, build, run, simulate_setup
 
 MISMATCH = {"mass_scale": 1.3, "payload": 0.5}  # the plant 30 % heavier, 0.5 kg unknown payload
@@ -215,6 +216,36 @@ def test_the_kernel_follows_the_python_body(gamma):
     np.testing.assert_allclose(th_fast, th_slow, rtol=0, atol=1e-9 * np.abs(th_slow).max())
     np.testing.assert_allclose(fast.q, slow.q, rtol=0, atol=1e-9)
     np.testing.assert_array_equal(setup_fast.controller.theta, th_fast[-1])
+
+
+@pytest.mark.skipif(not kernels.NAMES, reason=f"no compiled kernels: {kernels.UNAVAILABLE}")
+@pytest.mark.parametrize("arm", ["two_link", "ur5", "panda", "xarm7"])
+def test_the_kernels_one_pass_products_are_the_explicit_regressors(arm):
+    """The kernel forms neither Y nor Yᵀ: Y θ̂ is rnea's backward pass of the body wrenches
+    and Yᵀ s each body's regressor against its velocity under s. One step from random states
+    with a random θ̂ (negative and zero masses among its bodies, an indefinite inertia) gives
+    the torque and the updated θ̂ of the Python body, which forms Y, to 1e-10."""
+    robot = stack.load_robot(arm)
+    rng = np.random.default_rng(1)
+    for trial in range(5):
+        gamma = 2.0 if trial % 2 else np.diag(rng.uniform(0.5, 2.0, 10 * robot.nv))
+        laws = [make_controller("adaptive-computed-torque", robot, backend=b, gamma=gamma)
+                for b in ("compiled", "python")]
+        theta = parameters_of(robot.model) * rng.uniform(-1.0, 2.0, 10 * robot.nv)
+        theta[10 * (trial % robot.nv)] = 0.0
+        q = robot.home + rng.uniform(-0.5, 0.5, robot.nv)
+        v = rng.standard_normal(robot.nv)
+        ref = Reference(q + rng.uniform(-0.1, 0.1, robot.nv), *rng.standard_normal((2, robot.nv)))
+        out = []
+        for law in laws:
+            law.reset(1e-3)
+            law.theta = theta
+            out.append((law.step(0.0, q, v, ref), law.theta.copy()))
+        assert laws[0].backend == "compiled"
+        (tau_c, th_c), (tau_p, th_p) = out
+        assert np.max(np.abs(tau_c - tau_p)) <= 1e-10 * np.abs(tau_p).max()
+        assert np.max(np.abs(th_c - th_p)) <= 1e-10 * np.abs(th_p).max()
+        assert np.max(np.abs(th_p - theta)) > 1e-6 * np.abs(theta).max()  # it did adapt
 
 
 def test_an_excitation_gain_from_a_reference_that_excites_nothing_is_refused():

@@ -16,7 +16,12 @@ B(v, v_r) of c(q, v) = C(q, v) v = B(v, v):
 
 (the second form, two calls instead of three, is the one computed; Pinocchio's
 ``computeCoriolisMatrix`` is that C, to 1e-15, and Ṁ − 2C is skew-symmetric as the stability
-proof needs). With the Lyapunov function
+proof needs). The compiled kernel forms neither Y nor Yᵀ: Y_p θ is the rnea backward pass of
+the body wrenches B_i θ_i (B_i = ``bodyRegressor`` at body i's velocity and acceleration), and
+Y_pᵀ s is B_iᵀ V_i(s) per body, V_i(s) body i's velocity under the joint velocity s (virtual
+power; V_i(s) = −2 V_i((v − v_r)/2)). That is two forward passes and one backward pass where
+two ``computeJointTorqueRegressor`` calls walk from every body to the root, and the same
+numbers to 1e-10 (tested). With the Lyapunov function
 V = ½ sᵀ M s + ½ θ̃ᵀ Γ⁻¹ θ̃, V̇ = −sᵀ K_D s ≤ 0 in continuous time; the update here is explicit
 Euler over the control period, with θ̂ used, then updated.
 

@@ -559,26 +559,72 @@ class Law {
  private:
   bp::object adaptive_computed_torque() {
     static const double kSqrt8Inv = 1.0 / std::sqrt(8.0);
+    AdaptiveBuffers & b = adaptive_;
     const Vec & e = joint_error(q_, ref(RQ));
-    const Vec de = ref(RV) - v_;
-    const Vec v_r = ref(RV) + lam_ * e;
-    const Vec a_r = ref(RA) + lam_ * de;
-    const Vec s = de + lam_ * e;
-    // Y = 2 Y_p(q, (v + v_r)/(2√2), a_r) − Y_p(q, (v − v_r)/2, a_r)
-    const Vec w_plus = (v_ + v_r) * kSqrt8Inv, w_minus = 0.5 * (v_ - v_r);
-    Mat Y = 2.0 * pinocchio::computeJointTorqueRegressor(model_, data_, CRef(q_), CRef(w_plus),
-                                                         CRef(a_r));
-    Y -= pinocchio::computeJointTorqueRegressor(model_, data_, CRef(q_), CRef(w_minus),
-                                                CRef(a_r));
+    b.v_r = ref(RV) + lam_ * e;
+    b.a_r = ref(RA) + lam_ * (ref(RV) - v_);
+    b.s = b.v_r - v_;  // = ė + Λe
+    // Y = 2 Y_p(q, w₊, a_r) − Y_p(q, w₋, a_r), w₊ = (v + v_r)/(2√2), w₋ = (v − v_r)/2 = −s/2
+    b.w_plus = (v_ + b.v_r) * kSqrt8Inv;
+    b.w_minus = -0.5 * b.s;
     VecMap theta(theta_, n_theta_);
-    const Vec tau = Y * theta + kd_ * s;
-    const Vec step = Y.transpose() * s;
-    Vec next = gamma_matrix_.rows() ? Vec(theta + dt_ * (gamma_matrix_ * step))
-                                    : Vec(theta + dt_ * (gamma_scalar_ * step));
-    for (Eigen::Index i = 0; i < n_theta_; i += 10) next[i] = std::max(next[i], 0.0);
-    theta = next;
-    history_.insert(history_.end(), next.data(), next.data() + n_theta_);
-    return out(tau);
+    b.step.resize(n_theta_);
+    b.tau = regressor_products(b.w_plus, b.w_minus, b.a_r, theta, b.step);
+    b.tau.noalias() += kd_ * b.s;
+    if (gamma_matrix_.rows())
+      theta.noalias() += dt_ * (gamma_matrix_ * b.step);
+    else
+      theta += dt_ * (gamma_scalar_ * b.step);
+    for (Eigen::Index i = 0; i < n_theta_; i += 10) theta[i] = std::max(theta[i], 0.0);
+    history_.insert(history_.end(), theta_, theta_ + n_theta_);
+    return out(b.tau);
+  }
+
+  // Y θ and Yᵀ s (returned in `step`) without forming Y, in one pass over the bodies where
+  // computeJointTorqueRegressor walks from every body to the root. Pinocchio's regressor is
+  // Y_p = [S_jᵀ ʲX_i* B_i] over j ⪯ i, B_i = bodyRegressor(v_i, a_i) at body i's velocity and
+  // acceleration (gravity included) under (q, w, a). So
+  //   Y_p θ = the rnea backward pass of the body wrenches f_i = B_i θ_i, and
+  //   Y_pᵀ s = [B_iᵀ V_i(s)] per body, V_i(s) = Σ_j ⁱX_j S_j s_j body i's velocity under s
+  // (virtual power). Here B_i = 2 B_i(w₊) − B_i(w₋) for the polarised Y, and V_i(s) =
+  // −2 V_i(w₋), as w₋ = −s/2. Pinocchio's own passes do the kinematics (its regressor's forward
+  // step) and the wrench sums (rnea's backward step); tests compare the result with the
+  // Python body's explicit Y.
+  const Vec & regressor_products(const Vec & w_plus, const Vec & w_minus, const Vec & a_r,
+                                 const VecMap & theta, Vec & step) {
+    using Pass1 = pinocchio::JointTorqueRegressorForwardStep<double, 0,
+                                                             pinocchio::JointCollectionDefaultTpl,
+                                                             Vec, Vec, Vec>;
+    using Pass2 = pinocchio::impl::RneaBackwardStep<double, 0,
+                                                    pinocchio::JointCollectionDefaultTpl>;
+    const auto n = static_cast<pinocchio::JointIndex>(model_.njoints);
+    data_.v[0].setZero();
+    data_.a_gf[0] = -model_.gravity;
+    {
+      Pass1::ArgsType args(model_, data_, q_, w_minus, a_r);
+      for (pinocchio::JointIndex i = 1; i < n; ++i)
+        Pass1::run(model_.joints[i], data_.joints[i], args);
+    }
+    v_minus_.assign(data_.v.begin(), data_.v.end());
+    a_minus_.assign(data_.a_gf.begin(), data_.a_gf.end());
+    {
+      Pass1::ArgsType args(model_, data_, q_, w_plus, a_r);
+      for (pinocchio::JointIndex i = 1; i < n; ++i)
+        Pass1::run(model_.joints[i], data_.joints[i], args);
+    }
+    Eigen::Matrix<double, 6, 10> B;
+    for (pinocchio::JointIndex i = 1; i < n; ++i) {
+      B = 2.0 * pinocchio::bodyRegressor(data_.v[i], data_.a_gf[i]) -
+          pinocchio::bodyRegressor(v_minus_[i], a_minus_[i]);
+      const auto col = 10 * static_cast<Eigen::Index>(i - 1);
+      data_.f[i].toVector().noalias() = B * theta.segment<10>(col);
+      step.segment<10>(col).noalias() = -2.0 * (B.transpose() * v_minus_[i].toVector());
+    }
+    data_.tau.setZero();
+    Pass2::ArgsType args(model_, data_);
+    for (pinocchio::JointIndex i = n - 1; i > 0; --i)
+      Pass2::run(model_.joints[i], data_.joints[i], args);
+    return data_.tau;
   }
 
   // ----------------------------------------------------------------- QP laws
@@ -759,6 +805,12 @@ class Law {
   double gamma_scalar_ = 1.0;
   Mat gamma_matrix_;
   std::vector<double> history_;
+  // the adaptive law's work vectors, and its first forward pass: each body's velocity and
+  // acceleration under w₋
+  struct AdaptiveBuffers {
+    Vec v_r, a_r, s, w_plus, w_minus, step, tau;
+  } adaptive_;
+  pinocchio::container::aligned_vector<pinocchio::Motion> v_minus_, a_minus_;
 };
 
 bp::object damped_inverse_spd_py(const bp::object & A, double rcond) {
