@@ -18,7 +18,13 @@ import pinocchio as pin
 
 from stack._timing import best_time, best_times  # noqa: F401 (best_time: the bench API)
 from stack.batch import BatchPlant, make_batch_controller, simulate_batch
-from stack.bench_ident import format_adaptive, format_ident, identification_time
+from stack.bench_ident import (
+    adaptive_along,
+    format_adaptive,
+    format_adaptive_along,
+    format_ident,
+    identification_time,
+)
 from stack.bench_live import format_live, interactive_figures
 from stack.bench_qp import (
     format_along,
@@ -358,6 +364,7 @@ def blocks(quick: bool = False) -> dict:
         "toppra": lambda: toppra_time(repeats=1 if quick else 3),
         "retarget": lambda: retarget_time(number=300 if quick else 2000),
         "identification": lambda: identification_time(repeats=1 if quick else 3),
+        "adaptive_along": lambda: adaptive_along(duration=5.0 if quick else None),
         "interactive": lambda: interactive_figures(duration=10.0 if quick else 30.0,
                                                    moves=4 if quick else 12),
     }
@@ -411,6 +418,8 @@ def format_tables(results: dict) -> str:
         lines += format_traj(results.get("toppra", {}), results.get("retarget", {}))
     if "identification" in results:
         lines += format_ident(results["identification"])
+    if results.get("adaptive_along"):
+        lines += format_adaptive_along(results["adaptive_along"])
     if "interactive" in results:
         lines += format_live(results["interactive"])
     return "\n".join(lines)

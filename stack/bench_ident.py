@@ -78,3 +78,52 @@ def format_adaptive(latency: list[dict]) -> list[str]:
                      f"target ≤ {ADAPTIVE_TARGET:g}×"
                      + ("" if max(ours, shaped) <= ADAPTIVE_TARGET else ": over"))
     return lines
+
+
+def adaptive_along(duration=None) -> list[dict]:
+    """The adaptive law (default backend) on every state of a closed-loop run, beside
+    computed torque on the same states: µs per step with θ̂ evolving and projected as in the
+    run (the single state of ``control_latency`` starts from a consistent θ̂, where the
+    projection is a Cholesky check per body). adaptive-pe (2-DOF, Γ shaped, 60 s at 1 ms)
+    and UR5 under the E6 mismatch (defaults, 30 s at 2 ms)."""
+    import numpy as np
+
+    from stack.bench_qp import _time_each
+    from stack.presets import preset
+    from stack.scenario import Scenario, build, law_inputs
+
+    runs = {"adaptive-pe": preset("adaptive-pe"),
+            "ur5-mismatch": Scenario(robot="ur5", space="joint", duration=30.0,
+                                     controller="adaptive-computed-torque", mass_scale=1.3,
+                                     payload=0.5)}
+    rows = []
+    for name, scenario in runs.items():
+        if duration is not None:
+            scenario = scenario.replace(duration=duration)
+        states = law_inputs(scenario)
+        law = build(scenario).controller
+        classic = build(scenario.replace(controller="computed-torque", gamma=None)).controller
+        for c in (law, classic):
+            c.reset(scenario.dt)
+        law_us, classic_us = _time_each(law.step, states), _time_each(classic.step, states)
+        record = law.projection_record()
+        rows.append({"run": name, "arm": scenario.robot, "steps": len(states),
+                     "backend": law.backend, "mean_us": float(law_us.mean()),
+                     "p99_us": float(np.percentile(law_us, 99)),
+                     "computed_torque_us": float(classic_us.mean()),
+                     "ratio": float(law_us.mean() / classic_us.mean()),
+                     "projected_share": record.get("active_steps", 0) / len(states),
+                     "rounds_max": record.get("rounds_max", 0),
+                     "capped_steps": record.get("capped_steps", 0)})
+    return rows
+
+
+def format_adaptive_along(rows: list[dict]) -> list[str]:
+    lines = ["", "adaptive law along a run [µs per step]: mean, 99th percentile, computed "
+             "torque's mean on the same states, their ratio; share of steps projected"]
+    for r in rows:
+        lines.append(f"{r['run']:13s} {r['arm']:9s} {r['mean_us']:7.2f} {r['p99_us']:7.2f} "
+                     f"{r['computed_torque_us']:7.2f} {r['ratio']:5.2f}× ({r['backend']}); "
+                     f"projected {100 * r['projected_share']:.0f} %, at most "
+                     f"{r['rounds_max']} rounds, {r['capped_steps']} capped")
+    return lines

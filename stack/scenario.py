@@ -59,6 +59,7 @@ class Scenario:
     ki: object = None
     anti_windup: str | None = None
     gamma: object = None  # the adaptive law's Γ: a number, "excitation[:RATE]" or None (default)
+    projection: str | None = None  # the adaptive law's: "consistent", "none"; None: its default
     q0: object = None  # list [rad], "ref" (the reference at t = 0) or None (the default)
     v0: object = None  # list [rad/s], "ref" or None (zero)
     q0_offset: object = 0.0  # added to q0 [rad]
@@ -210,6 +211,13 @@ def build(scenario: Scenario) -> Setup:
         from stack.controllers.adaptive import resolve_gamma
 
         controller.gamma = resolve_gamma(controller, s.gamma, reference)
+    if s.projection is not None:
+        if not hasattr(controller, "projection"):
+            raise InvalidArgument(
+                f"--projection keeps the estimate of adaptive-computed-torque plausible; "
+                f"controller {controller_name!r} does not adapt"
+            )
+        controller.projection = s.projection
     if hasattr(controller, "true_parameters"):  # an adaptive law: what it should find
         from stack.controllers.adaptive import parameters_of
 
@@ -246,6 +254,7 @@ def build(scenario: Scenario) -> Setup:
         "gains": controller.gains,
         "anti_windup": s.anti_windup,
         "gamma": s.gamma,
+        "projection": getattr(controller, "projection", None),
         "trajectory": trajectory_name,
         "trajectory_params": dict(s.params),
         # a timed path's duration, peak ratios to the limits and solver status

@@ -12,7 +12,9 @@ from stack._pin import mass_matrix
 from stack.cli.track import main
 from stack.controllers import kernels
 from stack.controllers.adaptive import parameters_of
+from stack.controllers.consistency import TOL, inconsistency
 from stack.controllers.registry import make_controller
+from stack.identification.regressor import base_parameters
 from stack.reference import Reference
 from stack.scenario import Scenario, build, run, simulate_setup
 
@@ -55,9 +57,10 @@ def test_under_a_model_mismatch_it_leaves_a_far_smaller_error_than_computed_torq
     ss_ct = ct.metrics()["joint"]["steady_state"]
     ss_ad = ad.metrics()["joint"]["steady_state"]
     assert ss_ad * 10 < ss_ct
-    summary = ad.diagnostics_summary
-    # the estimate moved towards the plant's (not to it: a sine does not excite every direction)
-    assert summary["relative_error_final"] < summary["relative_error_nominal"]
+    summary = ad.diagnostics_summary["base_parameters"]
+    # the identifiable part of the estimate moved towards the plant's (not to it: a sine does
+    # not excite every direction; the rest of θ̂ goes wherever the projection needs it)
+    assert summary["relative_error_final"] < 0.5 * summary["relative_error_nominal"]
     assert ad.diagnostics["theta_hat"].shape == (len(ad.t), 20)
 
 
@@ -95,10 +98,13 @@ def test_on_ur5_with_its_default_gains_too():
 
 @pytest.mark.parametrize("gamma", [1.0, "excitation"])
 def test_the_lyapunov_function_rises_only_by_the_discretisation_error(gamma):
-    """V̇ = −sᵀ K_D s ≤ 0 in continuous time, for any constant SPD Γ; sampled and held, V may
-    rise within a step by an amount that vanishes faster than dt² (measured 2e-4, 5e-6,
-    4e-8 at dt = 10, 5, 2.5 ms with Γ = 1 on the E6 sine). The excitation-shaped Γ (on
-    adaptive-pe's sine, started off it) adapts far faster and needs finer steps."""
+    """V̇ = −sᵀ K_D s ≤ 0 in continuous time, for any constant SPD Γ, and the projection onto
+    consistent parameters never raises V (tested apart); sampled and held, V may rise within
+    a step by an amount that vanishes with dt (measured, projected, 6.0e-4, 2.1e-5, 3.3e-7 at
+    dt = 10, 5, 2.5 ms with Γ = 1 on the E6 sine; unprojected 2e-4, 5e-6, 4e-8). The
+    excitation-shaped Γ (on adaptive-pe's sine, started off it) adapts far faster and needs
+    finer steps (3.4e-5, 9.0e-6, 2.1e-6 at dt = 2, 1, 0.5 ms; unprojected 3.4e-5, 7.2e-6,
+    6.3e-7)."""
     rises = []
     dts = (0.01, 0.005, 0.0025) if gamma == 1.0 else (0.002, 0.001, 0.0005)
     for dt in dts:
@@ -116,8 +122,8 @@ def test_the_lyapunov_function_rises_only_by_the_discretisation_error(gamma):
         # reference does not excite, where θ̃ stays: a smaller share decreases)
         assert V[-1] < (0.6 if gamma == 1.0 else 0.9) * V[0]
         rises.append(np.diff(V).clip(min=0).sum())
-    assert rises[0] < 1e-3 * V[0]
-    assert rises[0] / rises[1] > 4 and rises[1] / rises[2] > 4  # at least O(dt²)
+    assert rises[0] < 3e-3 * V[0]
+    assert rises[0] / rises[1] > 3 and rises[1] / rises[2] > 3  # faster than O(dt^1.5)
 
 
 def test_the_shaped_gain_stays_bounded_on_a_poorly_exciting_reference():
@@ -195,8 +201,15 @@ def test_the_estimate_is_in_the_log_and_the_summary(tmp_path):
     assert summary["settings"]["gains"] == {"lam": [4.0, 4.0], "kd": [10.0, 10.0]}
     theta_hat = np.load(out / "log.npz")["theta_hat"]
     assert np.array_equal(theta_hat[-1], adaptation["theta_final"])
-    masses = theta_hat[:, ::10]
-    assert np.all(masses >= 0)  # the projection
+    # the projection: every body physically consistent at every step (it was projected on
+    # some of them), where the unprojected estimate is not within the first second
+    assert max(inconsistency(row).max() for row in theta_hat) <= TOL
+    assert adaptation["projection"]["kind"] == "consistent"
+    assert adaptation["projection"]["active_steps"] > 100
+    assert adaptation["projection"]["capped_steps"] == 0
+    free, _ = run(Scenario(space="joint", controller="adaptive-computed-torque", kp=4.0,
+                           kd=10.0, duration=1.0, projection="none", **MISMATCH))
+    assert max(inconsistency(row).max() for row in free.diagnostics["theta_hat"]) > 1e-3
 
 
 @pytest.mark.skipif(not kernels.NAMES, reason=f"no compiled kernels: {kernels.UNAVAILABLE}")
@@ -213,9 +226,22 @@ def test_the_kernel_follows_the_python_body(gamma):
                                                                               "python")
     th_fast, th_slow = fast.diagnostics["theta_hat"], slow.diagnostics["theta_hat"]
     assert th_fast.shape == th_slow.shape == (len(fast.t), 20)
-    np.testing.assert_allclose(th_fast, th_slow, rtol=0, atol=1e-9 * np.abs(th_slow).max())
-    np.testing.assert_allclose(fast.q, slow.q, rtol=0, atol=1e-9)
+    # the projection stops within TOL (1e-8 of ‖P‖) of the consistent set, and its cuts lie
+    # in near-degenerate eigenspaces of the point-mass links' pseudo-inertias, where numpy's
+    # and Eigen's eigensolvers pick different vectors: the two stop at different points. The
+    # directions no torque depends on differ by up to 5e-5 (measured), the base parameters by
+    # 7e-7 and the joints by 1.4e-8 rad
+    base = base_parameters(setup_fast.controller.model, friction=False)
+    np.testing.assert_allclose(base.of(th_fast.T).T, base.of(th_slow.T).T, rtol=0,
+                               atol=1e-5 * np.abs(base.of(th_slow.T)).max())
+    np.testing.assert_allclose(th_fast, th_slow, rtol=0, atol=1e-3 * np.abs(th_slow).max())
+    np.testing.assert_allclose(fast.q, slow.q, rtol=0, atol=1e-7)
     np.testing.assert_array_equal(setup_fast.controller.theta, th_fast[-1])
+    record_fast = setup_fast.controller.projection_record()
+    record_slow = setup_slow.controller.projection_record()
+    assert abs(record_fast["active_steps"] - record_slow["active_steps"]) <= 0.01 * len(fast.t)
+    assert record_fast["active_steps"] > 1000
+    assert record_fast["capped_steps"] == record_slow["capped_steps"] == 0
 
 
 @pytest.mark.skipif(not kernels.NAMES, reason=f"no compiled kernels: {kernels.UNAVAILABLE}")
@@ -229,8 +255,8 @@ def test_the_kernels_one_pass_products_are_the_explicit_regressors(arm):
     rng = np.random.default_rng(1)
     for trial in range(5):
         gamma = 2.0 if trial % 2 else np.diag(rng.uniform(0.5, 2.0, 10 * robot.nv))
-        laws = [make_controller("adaptive-computed-torque", robot, backend=b, gamma=gamma)
-                for b in ("compiled", "python")]
+        laws = [make_controller("adaptive-computed-torque", robot, backend=b, gamma=gamma,
+                                projection="none") for b in ("compiled", "python")]
         theta = parameters_of(robot.model) * rng.uniform(-1.0, 2.0, 10 * robot.nv)
         theta[10 * (trial % robot.nv)] = 0.0
         q = robot.home + rng.uniform(-0.5, 0.5, robot.nv)

@@ -25,6 +25,7 @@ from stack.cli.values import (  # (also imported from here by the other fronts)
     parse_param,
     parse_waypoints,
 )
+from stack.controllers.adaptive import PROJECTIONS
 from stack.controllers.base import BACKENDS
 from stack.controllers.integral import ANTI_WINDUP
 from stack.controllers.plugin import is_plugin, resolve_path
@@ -107,6 +108,11 @@ def add_run_arguments(p: argparse.ArgumentParser) -> dict:
         "--gamma",
         metavar="G",
         help="adaptive-computed-torque's adaptation gain Γ: a number (times the identity, default 1), or 'excitation[:RATE]' to shape it by the reference so that every direction it excites adapts at RATE [1/s] (default 0.2)",
+    )
+    ctrl.add_argument(
+        "--projection",
+        choices=PROJECTIONS,
+        help="what keeps adaptive-computed-torque's estimate plausible after each update: a projection onto physically consistent inertial parameters (consistent, the default) or none",
     )
     ctrl.add_argument(
         "--anti-windup",
@@ -299,6 +305,7 @@ def scenario_from_args(args) -> Scenario:
         "trajectory",
         "anti_windup",
         "gamma",
+        "projection",
         "duration",
         "dt",
         "integrator",

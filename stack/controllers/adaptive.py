@@ -25,9 +25,13 @@ numbers to 1e-10 (tested). With the Lyapunov function
 V = ½ sᵀ M s + ½ θ̃ᵀ Γ⁻¹ θ̃, V̇ = −sᵀ K_D s ≤ 0 in continuous time; the update here is explicit
 Euler over the control period, with θ̂ used, then updated.
 
-Projection: after each update every body's mass is kept ≥ 0 (a negative mass is the first
-thing an unprojected estimate reaches on a light link); the inertias themselves are not
-projected onto the physically consistent set.
+Projection (``projection="consistent"``, the default): after each update the estimate is
+mapped back onto the physically consistent parameters (every body's pseudo-inertia positive
+semidefinite: a mass ≥ 0 and an inertia some mass distribution has), by a projection in the
+metric of the Lyapunov function below, so that it keeps V from rising
+(:mod:`stack.controllers.consistency`). Unprojected (``projection="none"``) the estimate
+leaves that set within the first steps of every preset (a negative mass or an inertia that
+breaks the triangle inequality).
 
 Λ [1/s] is ``--kp`` (default 10), K_D [N·m·s/rad] is ``--kd`` (default 20 1/s × each joint's
 diagonal of M(q_home)). Γ (``--gamma``) is a scalar times the identity (default 1), or shaped
@@ -43,7 +47,9 @@ rates spread as R's eigenvalues do: on the 2-DOF arm under gravity over a two-fr
 they span 3500×, the weakest (link 1's inertia beside the gravity terms) a time constant of
 about an hour at Γ = 1; shaped, the base parameters converge within 60 s (tested). Any
 constant symmetric positive definite Γ keeps the Lyapunov argument. The initial estimate is
-the controller's (nominal) model.
+the controller's (nominal) model. With the projection, V's Γ is the projection's Γ' =
+Γ + g N Nᵀ (N the directions no torque depends on, :mod:`stack.controllers.consistency`):
+the same law, since Nᵀ Yᵀ = 0.
 """
 
 from __future__ import annotations
@@ -53,6 +59,7 @@ import pinocchio as pin
 
 from stack._pin import mass_matrix
 from stack.controllers.base import Controller
+from stack.controllers.consistency import BASIS, ROUNDS, TOL, ConsistentProjection
 from stack.errors import InvalidArgument
 from stack.identification.regressor import model_parameters
 from stack.reference import Reference
@@ -66,6 +73,7 @@ EXCITATION_SAMPLES = 2000  # reference samples R is averaged over (evenly spaced
 # torque units that suits a shoulder makes a light wrist unstable at dt = 10 ms)
 KD_PER_INERTIA = 20.0
 _SQRT8_INV = 1.0 / np.sqrt(8.0)
+PROJECTIONS = ("consistent", "none")  # the estimate kept physically consistent, or not
 
 
 def parameters_of(model: pin.Model) -> np.ndarray:
@@ -82,15 +90,17 @@ class AdaptiveComputedTorque(Controller):
     gain_units = {"lam": "1/s", "kd": "N·m·s/rad"}
     diagnostics_name = "adaptation"  # summary.json's key for diagnostics_summary()
 
-    def __init__(self, robot: Robot, lam=10.0, kd=None, gamma=GAMMA):
+    def __init__(self, robot: Robot, lam=10.0, kd=None, gamma=GAMMA, projection="consistent"):
         super().__init__(robot)
+        self._projection_kind, self._projection = "none", None
+        self._gamma = None
+        self.projection = projection
         if kd is None:  # scaled by each joint's inertia: a light wrist gets a light K_D
             kd = KD_PER_INERTIA * np.diag(mass_matrix(robot.model, self.data, robot.home))
         self.set_gains(lam=lam, kd=kd)
         self.theta_nominal = parameters_of(robot.model)
         self._theta = self.theta_nominal.copy()  # θ̂, updated in place (a kernel shares it)
         self.gamma = gamma
-        self._masses = np.arange(0, len(self._theta), 10)  # the mass entry of every body
         self._history: list[np.ndarray] = []
         self.true_parameters: np.ndarray | None = None  # the plant's, where a run knows them
 
@@ -104,8 +114,33 @@ class AdaptiveComputedTorque(Controller):
         self._theta[:] = value
 
     def kernel_params(self) -> dict:
-        """What the compiled kernel shares besides the gains: θ̂'s array and Γ."""
-        return {"theta": self._theta, "gamma": self._gamma}
+        """What the compiled kernel shares besides the gains: θ̂'s array, Γ and the
+        projection's metric (None: no projection) and constants."""
+        return {"theta": self._theta, "gamma": self._gamma,
+                "projection": self._projection_params()}
+
+    def _projection_params(self):
+        if self._projection is None:
+            return None
+        return {"G": self._projection.gamma_metric, "basis": BASIS, "tol": TOL,
+                "rounds": ROUNDS}
+
+    @property
+    def projection(self) -> str:
+        """What keeps θ̂ plausible after each update: ``"consistent"`` (every body's
+        pseudo-inertia positive semidefinite) or ``"none"``."""
+        return self._projection_kind
+
+    @projection.setter
+    def projection(self, value: str) -> None:
+        if value not in PROJECTIONS:
+            raise InvalidArgument(f"unknown projection {value!r}; valid projections: "
+                                  f"{', '.join(PROJECTIONS)}")
+        self._projection_kind = value
+        self._projection = (ConsistentProjection(self.model) if value == "consistent"
+                            else None)
+        if self._gamma is not None:
+            self._gamma_changed()
 
     @property
     def gamma(self) -> float | np.ndarray:
@@ -120,9 +155,8 @@ class AdaptiveComputedTorque(Controller):
         if G.ndim == 0:
             if not (G > 0 and np.isfinite(G)):
                 raise InvalidArgument(f"gamma must be a positive number, got {value}")
-            self._gamma, self._gamma_inv = float(G), 1.0 / float(G)
-            if self.kernel is not None:
-                self.kernel.set_gamma(self._gamma)
+            self._gamma = float(G)
+            self._gamma_changed()
             return
         if G.shape != (p, p) or not np.all(np.isfinite(G)) or not np.allclose(G, G.T):
             raise InvalidArgument(f"gamma must be a number or a symmetric {p}x{p} matrix "
@@ -131,12 +165,23 @@ class AdaptiveComputedTorque(Controller):
         if w[0] <= 0:
             raise InvalidArgument(f"gamma must be positive definite (smallest eigenvalue "
                                   f"{w[0]:.3g})")
-        self._gamma, self._gamma_inv = G.copy(), np.linalg.inv(G)
+        self._gamma = G.copy()
+        self._gamma_changed()
+
+    def _gamma_changed(self) -> None:
+        """V's Γ⁻¹ (the projection's metric, with one) and the kernel's copies."""
+        if self._projection is None:
+            G = self._gamma
+            self._gamma_inv = 1.0 / G if np.ndim(G) == 0 else np.linalg.inv(G)
+        else:
+            self._projection.set_gamma(self._gamma)
+            self._gamma_inv = np.linalg.inv(self._projection.gamma_metric)
         if self.kernel is not None:
             self.kernel.set_gamma(self._gamma)
+            self.kernel.set_projection(self._projection_params())
 
     def lyapunov_weight(self, theta_error: np.ndarray) -> float:
-        """θ̃ᵀ Γ⁻¹ θ̃ (twice the parameter part of V)."""
+        """θ̃ᵀ Γ⁻¹ θ̃ (twice the parameter part of V; Γ' with the projection)."""
         g = self._gamma_inv
         return float(theta_error @ (g * theta_error if np.ndim(g) == 0 else g @ theta_error))
 
@@ -144,6 +189,8 @@ class AdaptiveComputedTorque(Controller):
         super().reset(dt)
         self._theta[:] = self.theta_nominal
         self._history = []
+        if self._projection is not None:
+            self._projection.reset()
         if self.kernel is not None:
             self.kernel.clear_history()
 
@@ -167,8 +214,8 @@ class AdaptiveComputedTorque(Controller):
         step = Y.T @ s
         gamma = self._gamma
         theta = self._theta + self.dt * (gamma * step if np.ndim(gamma) == 0 else gamma @ step)
-        masses = theta[self._masses]
-        theta[self._masses] = np.maximum(masses, 0.0)
+        if self._projection is not None:
+            theta = self._projection(theta)
         self._theta[:] = theta
         self._history.append(theta)
         return tau
@@ -184,8 +231,18 @@ class AdaptiveComputedTorque(Controller):
         p = len(self._theta)
         return {"theta_hat": np.array(self._history).reshape(-1, p)}
 
+    def projection_record(self) -> dict:
+        """The projection's counts over the run: steps projected, most rounds, capped steps."""
+        if self._projection is None:
+            return {}
+        if self.kernel is not None:
+            return dict(zip(("active_steps", "rounds_max", "capped_steps"),
+                            (int(x) for x in self.kernel.projection_record())))
+        return self._projection.record()
+
     def diagnostics_summary(self) -> dict:
-        out = {"theta_final": self.theta.tolist(), "theta_nominal": self.theta_nominal.tolist()}
+        out = {"theta_final": self.theta.tolist(), "theta_nominal": self.theta_nominal.tolist(),
+               "projection": {"kind": self.projection, **self.projection_record()}}
         if self.true_parameters is not None:
             true = self.true_parameters
             scale = max(float(np.linalg.norm(true)), 1e-12)

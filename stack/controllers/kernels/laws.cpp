@@ -30,6 +30,7 @@
 #include <Eigen/Eigenvalues>
 #include <boost/python.hpp>
 
+#include "consistency.hpp"
 #include "qp.hpp"
 
 #define NPY_NO_DEPRECATED_API NPY_1_7_API_VERSION
@@ -531,6 +532,7 @@ class Law {
                                   std::to_string(n_theta_) + " entries");
     theta_ = static_cast<double *>(PyArray_DATA(a));
     set_gamma(params["gamma"]);
+    set_projection(params.has_key("projection") ? bp::object(params["projection"]) : bp::object());
   }
 
  public:
@@ -544,6 +546,28 @@ class Law {
     gamma_matrix_ = to_matrix(value, n_theta_, n_theta_, "gamma");
   }
 
+  // the projection onto consistent parameters: None (none), or a dict of Γ' (its metric's
+  // inverse, G), the pseudo-inertia basis (10, 4, 4), tol and rounds
+  void set_projection(const bp::object & value) {
+    projection_.reset();
+    if (value.is_none()) return;
+    auto proj = std::make_unique<stack_consistency::ConsistentProjection>();
+    proj->G = to_matrix(value["G"], n_theta_, n_theta_, "projection G");
+    const Mat basis = to_matrix(bp::object(value["basis"]).attr("reshape")(40, 4), 40, 4,
+                                "projection basis");
+    for (int k = 0; k < 10; ++k) proj->E[k] = basis.middleRows(4 * k, 4);
+    proj->tol = bp::extract<double>(value["tol"]);
+    proj->rounds = bp::extract<int>(value["rounds"]);
+    projection_ = std::move(proj);
+  }
+
+  // the projection's counts since the last clear: steps projected, most rounds, capped steps
+  bp::tuple projection_record() const {
+    if (!projection_) return bp::make_tuple(0, 0, 0);
+    return bp::make_tuple(projection_->active_steps, projection_->rounds_max,
+                          projection_->capped_steps);
+  }
+
   // θ̂ after every step since the last clear, as an (N, p) array
   bp::object history() const {
     const auto rows = n_theta_ ? history_.size() / n_theta_ : 0;
@@ -554,7 +578,10 @@ class Law {
               static_cast<double *>(PyArray_DATA(reinterpret_cast<PyArrayObject *>(arr))));
     return bp::object(bp::handle<>(arr));
   }
-  void clear_history() { history_.clear(); }
+  void clear_history() {
+    history_.clear();
+    if (projection_) projection_->reset();
+  }
 
  private:
   bp::object adaptive_computed_torque() {
@@ -575,7 +602,7 @@ class Law {
       theta.noalias() += dt_ * (gamma_matrix_ * b.step);
     else
       theta += dt_ * (gamma_scalar_ * b.step);
-    for (Eigen::Index i = 0; i < n_theta_; i += 10) theta[i] = std::max(theta[i], 0.0);
+    if (projection_) (*projection_)(theta);
     history_.insert(history_.end(), theta_, theta_ + n_theta_);
     return out(b.tau);
   }
@@ -805,6 +832,7 @@ class Law {
   double gamma_scalar_ = 1.0;
   Mat gamma_matrix_;
   std::vector<double> history_;
+  std::unique_ptr<stack_consistency::ConsistentProjection> projection_;  // null: none
   // the adaptive law's work vectors, and its first forward pass: each body's velocity and
   // acceleration under w₋
   struct AdaptiveBuffers {
@@ -826,6 +854,27 @@ bp::object damped_inverse_spd_py(const bp::object & A, double rcond) {
   Eigen::Map<RowMat>(static_cast<double *>(PyArray_DATA(reinterpret_cast<PyArrayObject *>(res))),
                      n, n) = inv;
   return bp::object(bp::handle<>(res));
+}
+
+// stack.controllers.consistency.ConsistentProjection.__call__, as the adaptive kernel computes
+// it (for the tests): x's projection and the rounds it took
+bp::tuple consistent_projection_py(const bp::object & x, const bp::dict & params) {
+  Vec theta(static_cast<Eigen::Index>(bp::len(x)));
+  read_vector(x.ptr(), theta, "x");
+  stack_consistency::ConsistentProjection proj;
+  const auto p = theta.size();
+  proj.G = to_matrix(params["G"], p, p, "G");
+  const Mat basis = to_matrix(bp::object(params["basis"]).attr("reshape")(40, 4), 40, 4, "basis");
+  for (int k = 0; k < 10; ++k) proj.E[k] = basis.middleRows(4 * k, 4);
+  proj.tol = bp::extract<double>(params["tol"]);
+  proj.rounds = bp::extract<int>(params["rounds"]);
+  proj(theta);
+  npy_intp dims[1] = {static_cast<npy_intp>(p)};
+  PyObject * res = PyArray_SimpleNew(1, dims, NPY_DOUBLE);
+  if (res == nullptr) bp::throw_error_already_set();
+  std::copy(theta.data(), theta.data() + p,
+            static_cast<double *>(PyArray_DATA(reinterpret_cast<PyArrayObject *>(res))));
+  return bp::make_tuple(bp::object(bp::handle<>(res)), proj.rounds_max);
 }
 
 void * init_numpy() {
@@ -857,6 +906,9 @@ BOOST_PYTHON_MODULE(_laws) {
   bp::scope().attr("GAINS") = gains;
   bp::def("damped_inverse_spd", &damped_inverse_spd_py, bp::args("A", "rcond"),
           "stack.task_space.damped_inverse_spd, as the kernels compute it (for the tests).");
+  bp::def("consistent_projection", &consistent_projection_py, bp::args("x", "params"),
+          "ConsistentProjection's step as the adaptive kernel computes it (for the tests): "
+          "(the projection of x, rounds).");
   bp::class_<Law, boost::noncopyable>(
       "Law", "The compiled kernel of one control law (stack/controllers/kernels/laws.cpp).",
       bp::init<bp::object, std::string, bp::dict>(bp::args("self", "model", "name", "params")))
@@ -871,5 +923,9 @@ BOOST_PYTHON_MODULE(_laws) {
       .def("history", &Law::history, bp::args("self"),
            "The adaptive law's θ̂ after every step, (N, p).")
       .def("clear_history", &Law::clear_history, bp::args("self"))
+      .def("set_projection", &Law::set_projection, bp::args("self", "value"))
+      .def("projection_record", &Law::projection_record, bp::args("self"),
+           "The adaptive law's projection since the last clear: (steps projected, most "
+           "rounds, capped steps).")
       .add_property("last_lyapunov", &Law::last_lyapunov, &Law::set_last_lyapunov);
 }
