@@ -16,15 +16,9 @@ import tracemalloc
 import numpy as np
 import pinocchio as pin
 
+from stack import bench_ident as ident
 from stack._timing import best_time, best_times  # noqa: F401 (best_time: the bench API)
 from stack.batch import BatchPlant, make_batch_controller, simulate_batch
-from stack.bench_ident import (
-    adaptive_along,
-    format_adaptive,
-    format_adaptive_along,
-    format_ident,
-    identification_time,
-)
 from stack.bench_live import format_live, interactive_figures
 from stack.bench_qp import (
     format_along,
@@ -93,6 +87,7 @@ def _floor_calls(name: str, robot, task: TaskSpace, q, v, ref: Reference):
     return calls.get(name)
 
 
+ADAPTIVE_GAMMA = 1e-12  # Γ of the adaptive law's single-state row (θ̂ stays consistent)
 LATENCY_TARGET = 2.0  # every controller within 2× its floor …
 LATENCY_TARGET_COMPUTED_TORQUE = 1.5  # … and joint-space computed torque within 1.5×
 
@@ -118,8 +113,12 @@ def control_latency(arms=("two_link", "ur5", "panda"), number=3000) -> list[dict
         ref = Reference(robot.home, np.zeros(robot.nv), np.zeros(robot.nv), x,
                         np.zeros(task.m), np.zeros(task.m))
         for name in LAWS:
-            controller = make_controller(name, robot, task)
-            python = make_controller(name, robot, task, backend="python")
+            # the adaptive law with a tiny Γ: thousands of calls at one state would otherwise
+            # drive θ̂ far out of the consistent set (its projection along a real run is
+            # timed in stack.bench_ident.adaptive_along)
+            opts = {"gamma": ADAPTIVE_GAMMA} if name == "adaptive-computed-torque" else {}
+            controller = make_controller(name, robot, task, **opts)
+            python = make_controller(name, robot, task, backend="python", **opts)
             for c in (controller, python):
                 c.reset(1e-3)
             floor = _floor_calls(name, robot, task, q, v, ref)
@@ -134,7 +133,8 @@ def control_latency(arms=("two_link", "ur5", "panda"), number=3000) -> list[dict
                    "backend": controller.backend, "floor_us": floor_us, "ours_us": ours,
                    "python_us": py, "ratio": ours / floor_us, "target": latency_target(name)}
             if name == "adaptive-computed-torque":  # Γ a dense matrix (--gamma excitation)
-                shaped = make_controller(name, robot, task, gamma=np.eye(10 * robot.nv))
+                shaped = make_controller(name, robot, task,
+                                         gamma=ADAPTIVE_GAMMA * np.eye(10 * robot.nv))
                 shaped.reset(1e-3)
                 row["ours_matrix_gamma_us"] = best_times(
                     [lambda f=shaped.step, q=q, v=v, ref=ref: f(0.0, q, v, ref)], number)[0]
@@ -363,8 +363,8 @@ def blocks(quick: bool = False) -> dict:
         "qp_vs_pink": lambda: resolved_rate_vs_pink(number=100 if quick else 300),
         "toppra": lambda: toppra_time(repeats=1 if quick else 3),
         "retarget": lambda: retarget_time(number=300 if quick else 2000),
-        "identification": lambda: identification_time(repeats=1 if quick else 3),
-        "adaptive_along": lambda: adaptive_along(duration=5.0 if quick else None),
+        "identification": lambda: ident.identification_time(repeats=1 if quick else 3),
+        "adaptive_along": lambda: ident.adaptive_along(duration=5.0 if quick else None),
         "interactive": lambda: interactive_figures(duration=10.0 if quick else 30.0,
                                                    moves=4 if quick else 12),
     }
@@ -417,9 +417,9 @@ def format_tables(results: dict) -> str:
     if "toppra" in results or "retarget" in results:
         lines += format_traj(results.get("toppra", {}), results.get("retarget", {}))
     if "identification" in results:
-        lines += format_ident(results["identification"])
+        lines += ident.format_ident(results["identification"])
     if results.get("adaptive_along"):
-        lines += format_adaptive_along(results["adaptive_along"])
+        lines += ident.format_adaptive_along(results["adaptive_along"])
     if "interactive" in results:
         lines += format_live(results["interactive"])
     return "\n".join(lines)
@@ -439,7 +439,7 @@ def _format_latency(latency: list[dict]) -> list[str]:
     lines.append(f"worst ratio {np.nanmax([r['ratio'] for r in latency]):.2f}; "
                  + ("every row within its target" if not missed else
                     "over target: " + ", ".join(f"{r['arm']}/{r['controller']}" for r in missed)))
-    lines += format_adaptive(latency)
+    lines += ident.format_adaptive(latency)
     return lines
 
 
