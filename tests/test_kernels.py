@@ -108,8 +108,11 @@ def _spd(rng, n, scale):
 def test_compiled_equals_python_step_by_step(arms, arm, kind, name, rng):
     robot = arms[arm]
     task = TaskSpace(robot, kind)
-    fast = make_controller(name, robot, task, backend="compiled")
-    slow = make_controller(name, robot, task, backend="python")
+    # (the adaptive law unprojected: its projection stops within a tolerance of the
+    # consistent set, not at one point; test_consistency.py and test_adaptive.py compare it)
+    opts = {"projection": "none"} if name == "adaptive-computed-torque" else {}
+    fast = make_controller(name, robot, task, backend="compiled", **opts)
+    slow = make_controller(name, robot, task, backend="python", **opts)
     assert fast.backend == "compiled" and slow.backend == "python"
     for c in (fast, slow):
         c.reset(2e-3)
