@@ -190,6 +190,26 @@ def test_gamma_from_the_command_line(tmp_path, capsys):
     assert "does not adapt" in capsys.readouterr().err
 
 
+def test_projection_from_the_command_line(tmp_path, capsys):
+    run_ = ["--space", "joint", "--controller", "adaptive-computed-torque", "--duration", "0.5",
+            "--no-plot", "--quiet"]
+    for kind in ("none", "consistent"):
+        out = tmp_path / kind
+        assert main([*run_, "--projection", kind, "--out", str(out)]) == 0
+        summary = json.loads((out / "summary.json").read_text())
+        assert summary["settings"]["projection"] == kind
+        assert summary["adaptation"]["projection"]["kind"] == kind
+    assert main([*run_[:2], "--controller", "computed-torque", *run_[4:], "--projection", "none",
+                 "--out", str(tmp_path / "c")]) == 2
+    err = capsys.readouterr().err.strip()
+    assert "\n" not in err and "does not adapt" in err, err
+    with pytest.raises(SystemExit) as exit_:
+        main([*run_, "--projection", "masses", "--out", str(tmp_path / "d")])
+    assert exit_.value.code == 2
+    err = capsys.readouterr().err
+    assert "invalid choice: 'masses'" in err and "consistent" in err and "none" in err
+
+
 def test_the_estimate_is_in_the_log_and_the_summary(tmp_path):
     out = tmp_path / "a"
     assert main(["--space", "joint", "--controller", "adaptive-computed-torque", "--kp", "4",
