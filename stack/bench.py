@@ -87,7 +87,6 @@ def _floor_calls(name: str, robot, task: TaskSpace, q, v, ref: Reference):
     return calls.get(name)
 
 
-ADAPTIVE_GAMMA = 1e-12  # Γ of the adaptive law's single-state row (θ̂ stays consistent)
 LATENCY_TARGET = 2.0  # every controller within 2× its floor …
 LATENCY_TARGET_COMPUTED_TORQUE = 1.5  # … and joint-space computed torque within 1.5×
 
@@ -109,14 +108,10 @@ def control_latency(arms=("two_link", "ur5", "panda"), number=3000) -> list[dict
         task = TaskSpace(robot)
         q = robot.home + 0.05
         v = np.full(robot.nv, 0.1)
-        x = task.x(robot.home)
-        ref = Reference(robot.home, np.zeros(robot.nv), np.zeros(robot.nv), x,
-                        np.zeros(task.m), np.zeros(task.m))
+        ref = Reference(robot.home, np.zeros(robot.nv), np.zeros(robot.nv),
+                        task.x(robot.home), np.zeros(task.m), np.zeros(task.m))
         for name in LAWS:
-            # the adaptive law with a tiny Γ: thousands of calls at one state would otherwise
-            # drive θ̂ far out of the consistent set (its projection along a real run is
-            # timed in stack.bench_ident.adaptive_along)
-            opts = {"gamma": ADAPTIVE_GAMMA} if name == "adaptive-computed-torque" else {}
+            opts = ident.single_state_options(name)
             controller = make_controller(name, robot, task, **opts)
             python = make_controller(name, robot, task, backend="python", **opts)
             for c in (controller, python):
@@ -132,13 +127,7 @@ def control_latency(arms=("two_link", "ur5", "panda"), number=3000) -> list[dict
             row = {"arm": arm, "nv": robot.nv, "controller": name,
                    "backend": controller.backend, "floor_us": floor_us, "ours_us": ours,
                    "python_us": py, "ratio": ours / floor_us, "target": latency_target(name)}
-            if name == "adaptive-computed-torque":  # Γ a dense matrix (--gamma excitation)
-                shaped = make_controller(name, robot, task,
-                                         gamma=ADAPTIVE_GAMMA * np.eye(10 * robot.nv))
-                shaped.reset(1e-3)
-                row["ours_matrix_gamma_us"] = best_times(
-                    [lambda f=shaped.step, q=q, v=v, ref=ref: f(0.0, q, v, ref)], number)[0]
-            rows.append(row)
+            rows.append(row | ident.matrix_gamma_row(name, robot, task, q, v, ref, number))
     return rows
 
 

@@ -60,6 +60,30 @@ def format_ident(r: dict) -> list[str]:
 
 
 ADAPTIVE_TARGET = 3.0  # the adaptive law within 3× computed torque's µs per step
+# Γ of the adaptive law's single-state rows: thousands of calls at one state would otherwise
+# drive θ̂ far out of the consistent set (its projection along a run: adaptive_along)
+ADAPTIVE_GAMMA = 1e-12
+
+
+def single_state_options(name: str) -> dict:
+    """The constructor options of law ``name`` in the single-state latency rows."""
+    return {"gamma": ADAPTIVE_GAMMA} if name == "adaptive-computed-torque" else {}
+
+
+def matrix_gamma_row(name, robot, task, q, v, ref, number) -> dict:
+    """For the adaptive law, its µs per step (default backend) with a dense matrix Γ, as
+    ``--gamma excitation`` gives: ``ours_matrix_gamma_us`` (no entry for other laws)."""
+    import numpy as np
+
+    from stack._timing import best_times
+    from stack.controllers.registry import make_controller
+
+    if name != "adaptive-computed-torque":
+        return {}
+    law = make_controller(name, robot, task, gamma=ADAPTIVE_GAMMA * np.eye(10 * robot.nv))
+    law.reset(1e-3)
+    return {"ours_matrix_gamma_us": best_times([lambda f=law.step: f(0.0, q, v, ref)],
+                                               number)[0]}
 
 
 def format_adaptive(latency: list[dict]) -> list[str]:
