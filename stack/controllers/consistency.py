@@ -54,12 +54,17 @@ def pseudo_inertias(theta: np.ndarray) -> np.ndarray:
     return np.einsum("bk,kij->bij", theta.reshape(-1, 10), BASIS)
 
 
+def _spectra(theta: np.ndarray):
+    """Every body's pseudo-inertia eigenvalues (ascending), eigenvectors and ‖P‖_F."""
+    P = pseudo_inertias(theta)
+    w, V = np.linalg.eigh(P)
+    return w, V, np.linalg.norm(P, axis=(1, 2))
+
+
 def inconsistency(theta: np.ndarray) -> np.ndarray:
     """Per body, −λ_min(P) / ‖P‖_F (≤ TOL: consistent; 0 for an all-zero body)."""
-    P = pseudo_inertias(theta)
-    lowest = np.linalg.eigvalsh(P)[:, 0]
-    norm = np.linalg.norm(P, axis=(1, 2))
-    return np.where(norm > 0, -lowest / np.where(norm > 0, norm, 1.0), 0.0)
+    w, _, norm = _spectra(theta)
+    return np.where(norm > 0, -w[:, 0] / np.where(norm > 0, norm, 1.0), 0.0)
 
 
 def unidentifiable_directions(model: pin.Model) -> np.ndarray:
@@ -114,9 +119,9 @@ def nnls(Q: np.ndarray, b: np.ndarray, tol: np.ndarray, max_iter: int) -> np.nda
 class ConsistentProjection:
     """The projection onto C in the metric Γ'⁻¹ (module docstring), for one law's Γ."""
 
-    def __init__(self, model: pin.Model, null_directions: np.ndarray | None = None):
+    def __init__(self, model: pin.Model):
         self.p = 10 * (model.njoints - 1)
-        self.N = unidentifiable_directions(model) if null_directions is None else null_directions
+        self.N = unidentifiable_directions(model)
         self.set_gamma(1.0)
 
     def set_gamma(self, gamma) -> None:
@@ -162,9 +167,7 @@ class ConsistentProjection:
     @staticmethod
     def _violations(theta):
         """The inconsistent bodies and, per body, its most negative eigenvector."""
-        P = pseudo_inertias(theta)
-        w, V = np.linalg.eigh(P)
-        norm = np.linalg.norm(P, axis=(1, 2))
+        w, V, norm = _spectra(theta)
         bad = np.flatnonzero(w[:, 0] < -TOL * norm)
         return bad, V[bad, :, 0]
 
