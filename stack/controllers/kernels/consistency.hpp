@@ -4,12 +4,20 @@
 // semidefinite; an inconsistent estimate x is projected in the metric Γ'⁻¹ onto the
 // intersection of the half-spaces uᵀ P u ≥ 0 of each round's most negative eigenvectors, by
 // nonnegative least squares in their multipliers.
+//
+// As Python's, with the work of a step kept for the next round and the next step: each
+// round computes the metric products (Γ' aⱼ, the dual's Q) of its new cuts only, the NNLS
+// resumes from the last round's multipliers and passive set (still the optimum of the cuts
+// before, so a valid Lawson-Hanson state; the projected point is the same, unique optimum),
+// its passive systems are solved by Cholesky factors in place (a complete orthogonal
+// decomposition where a factor fails, as lstsq does), and every buffer is sized once.
 #pragma once
 
 #include <Eigen/Cholesky>
 #include <Eigen/Dense>
 #include <Eigen/Eigenvalues>
 
+#include <algorithm>
 #include <array>
 #include <limits>
 #include <vector>
@@ -18,63 +26,6 @@ namespace stack_consistency {
 
 using Vec = Eigen::VectorXd;
 using Mat = Eigen::MatrixXd;
-
-// μ ≥ 0 minimising ½ μᵀ Q μ + bᵀ μ: Lawson and Hanson's active-set method for nonnegative
-// least squares on its normal equations (stack.controllers.consistency.nnls); a column enters
-// while its gradient w = −(Q μ + b) exceeds tol[j].
-inline Vec nnls(const Mat & Q, const Vec & b, const Vec & tol, int max_iter) {
-  const Eigen::Index k = b.size();
-  Vec mu = Vec::Zero(k), s = Vec::Zero(k);
-  std::vector<bool> passive(k, false);
-  std::vector<Eigen::Index> idx;
-  auto solve_passive = [&]() {
-    idx.clear();
-    for (Eigen::Index j = 0; j < k; ++j)
-      if (passive[j]) idx.push_back(j);
-    const auto n = static_cast<Eigen::Index>(idx.size());
-    Mat Qp(n, n);
-    Vec bp(n);
-    for (Eigen::Index i = 0; i < n; ++i) {
-      bp[i] = -b[idx[i]];
-      for (Eigen::Index j = 0; j < n; ++j) Qp(i, j) = Q(idx[i], idx[j]);
-    }
-    const Vec sp = Qp.completeOrthogonalDecomposition().solve(bp);  // (as lstsq)
-    s.setZero();
-    for (Eigen::Index i = 0; i < n; ++i) s[idx[i]] = sp[i];
-  };
-  for (int iter = 0; iter < max_iter; ++iter) {
-    const Vec w = -(Q * mu + b);
-    Eigen::Index j_max = -1;
-    for (Eigen::Index j = 0; j < k; ++j)
-      if (!passive[j] && w[j] > tol[j] && (j_max < 0 || w[j] / tol[j] > w[j_max] / tol[j_max]))
-        j_max = j;
-    if (j_max < 0) break;
-    passive[j_max] = true;
-    for (int inner = 0; inner < 3 * static_cast<int>(k) + 3; ++inner) {
-      solve_passive();
-      bool positive = true;
-      for (Eigen::Index j = 0; j < k; ++j)
-        if (passive[j] && s[j] <= 0) positive = false;
-      if (positive) break;
-      double alpha = std::numeric_limits<double>::infinity();
-      Eigen::Index leaving = -1;
-      for (Eigen::Index j = 0; j < k; ++j)
-        if (passive[j] && s[j] <= 0 && mu[j] / (mu[j] - s[j]) < alpha)
-          alpha = mu[j] / (mu[j] - s[j]), leaving = j;
-      mu += alpha * (s - mu);
-      const double zero = 1e-14 * mu.cwiseAbs().maxCoeff();
-      for (Eigen::Index j = 0; j < k; ++j)
-        if (passive[j] && (j == leaving || mu[j] <= zero)) passive[j] = false, mu[j] = 0.0;
-    }
-    for (Eigen::Index j = 0; j < k; ++j) mu[j] = passive[j] ? s[j] : 0.0;
-  }
-  return mu;
-}
-
-struct Cut {
-  Eigen::Index body;
-  Eigen::Matrix<double, 10, 1> a;  // uᵀ P(θ_body) u = aᵀ θ_body
-};
 
 struct ConsistentProjection {
   Mat G;                              // Γ', the metric's inverse
@@ -91,11 +42,11 @@ struct ConsistentProjection {
     return P;
   }
 
-  // the bodies with λ_min(P) < −tol ‖P‖_F, with their most negative eigenvectors; a Cholesky
-  // factor of P + tol ‖P‖_F 𝟙 settles the common, consistent case without an eigensolver
-  void violations(const Vec & theta, std::vector<Eigen::Index> & bad,
-                  std::vector<Eigen::Vector4d> & u) const {
-    bad.clear(), u.clear();
+  // the bodies with λ_min(P) < −tol ‖P‖_F, with their most negative eigenvectors (in bad_,
+  // u_); a Cholesky factor of P + tol ‖P‖_F 𝟙 settles the common, consistent case without an
+  // eigensolver
+  bool violations(const Vec & theta) {
+    bad_.clear(), u_.clear();
     for (Eigen::Index b = 0; b < theta.size() / 10; ++b) {
       const Eigen::Matrix4d P = pseudo_inertia(theta.data() + 10 * b);
       const double norm = P.norm();
@@ -103,52 +54,133 @@ struct ConsistentProjection {
       Eigen::LLT<Eigen::Matrix4d> llt(P + tol * norm * Eigen::Matrix4d::Identity());
       if (llt.info() == Eigen::Success) continue;
       Eigen::SelfAdjointEigenSolver<Eigen::Matrix4d> es(P);
-      if (es.eigenvalues()[0] < -tol * norm) bad.push_back(b), u.push_back(es.eigenvectors().col(0));
+      if (es.eigenvalues()[0] < -tol * norm)
+        bad_.push_back(b), u_.push_back(es.eigenvectors().col(0));
     }
+    return !bad_.empty();
   }
 
   // x in place: unchanged when consistent, else its projection
   void operator()(Eigen::Ref<Vec> x) {
-    std::vector<Eigen::Index> bad;
-    std::vector<Eigen::Vector4d> u;
-    violations(x, bad, u);
-    if (bad.empty()) return;
+    if (!violations(x)) return;
+    size_for(x.size());
     // min ½ ‖θ − x‖²_{Γ'⁻¹} s.t. a_jᵀ θ ≥ 0: θ = x + Γ' Aᵀ μ, μ ≥ 0 minimising
     // ½ μᵀ (A Γ' Aᵀ) μ + (A x)ᵀ μ
-    const Eigen::Index p = x.size();
-    std::vector<Cut> cuts;
-    Vec theta = x, mu;
-    Mat GAt;
+    Eigen::Index k = 0;
     int round = 0;
-    while (!bad.empty() && round < rounds) {
-      for (size_t j = 0; j < bad.size(); ++j) {
-        Cut c{bad[j], {}};
-        for (int k = 0; k < 10; ++k) c.a[k] = u[j].dot(E[k] * u[j]);
-        cuts.push_back(c);
+    while (!bad_.empty() && round < rounds) {
+      const Eigen::Index k0 = k;
+      for (size_t j = 0; j < bad_.size(); ++j, ++k) {
+        const Eigen::Index body = bad_[j];
+        auto a = A_.col(k);
+        for (int m = 0; m < 10; ++m) a[m] = u_[j].dot(E[m] * u_[j]);
+        body_[k] = body;
+        GAt_.col(k).noalias() = G.middleCols(10 * body, 10) * a;
+        const auto xb = x.segment<10>(10 * body);
+        b_[k] = a.dot(xb);
+        cut_tol_[k] = 1e-13 * a.cwiseAbs().sum() * xb.cwiseAbs().maxCoeff();
+        mu_[k] = 0.0, passive_[k] = false;
       }
-      const auto k = static_cast<Eigen::Index>(cuts.size());
-      GAt.resize(p, k);
-      Vec b(k), tol_cut(k);
-      for (Eigen::Index j = 0; j < k; ++j) {
-        const Cut & c = cuts[j];
-        GAt.col(j) = G.middleCols(10 * c.body, 10) * c.a;
-        const auto xb = x.segment<10>(10 * c.body);
-        b[j] = c.a.dot(xb);
-        tol_cut[j] = 1e-13 * c.a.cwiseAbs().sum() * xb.cwiseAbs().maxCoeff();
-      }
-      Mat Q(k, k);
-      for (Eigen::Index j = 0; j < k; ++j)
-        Q.col(j) = cuts[j].a.transpose() * GAt.middleRows(10 * cuts[j].body, 10);
-      Q = 0.5 * (Q + Q.transpose()).eval();
-      mu = nnls(Q, b, tol_cut, 50 * static_cast<int>(k));
-      theta = x + GAt * mu;
+      for (Eigen::Index j = k0; j < k; ++j)
+        for (Eigen::Index i = 0; i <= j; ++i)
+          Q_(i, j) = Q_(j, i) = 0.5 * (A_.col(i).dot(GAt_.block(10 * body_[i], j, 10, 1).col(0)) +
+                                       A_.col(j).dot(GAt_.block(10 * body_[j], i, 10, 1).col(0)));
+      nnls(k, 50 * static_cast<int>(k));
+      theta_ = x;
+      theta_.noalias() += GAt_.leftCols(k) * mu_.head(k);
       ++round;
-      violations(theta, bad, u);
+      violations(theta_);
     }
-    x = theta;
+    x = theta_;
     ++active_steps;
     rounds_max = std::max(rounds_max, round);
-    capped_steps += !bad.empty();
+    capped_steps += !bad_.empty();
+  }
+
+ private:
+  // the cuts so far: A_ (10 × k) their vectors aⱼ (uᵀ P(θ_body) u = aⱼᵀ θ_body), body_ theirs,
+  // GAt_ (p × k) Γ' Aᵀ, Q_ = A Γ' Aᵀ, b_ = A x, cut_tol_ the NNLS's tolerances
+  Eigen::Matrix<double, 10, Eigen::Dynamic> A_;
+  std::vector<Eigen::Index> body_, bad_, idx_;
+  std::vector<Eigen::Vector4d> u_;
+  std::vector<bool> passive_;
+  Mat GAt_, Q_, Qp_;
+  Vec b_, cut_tol_, mu_, s_, w_, rhs_, theta_;
+
+  // a passive system whose squared Cholesky pivots span more than 1/kWellPosed is solved
+  // rank-revealing, as lstsq does: the factor of a nearly singular one gives other
+  // multipliers, and points up to 1e-5 away (measured on UR5)
+  static constexpr double kWellPosed = 1e-10;
+
+  void size_for(Eigen::Index p) {
+    const Eigen::Index cuts = static_cast<Eigen::Index>(rounds) * (p / 10);
+    if (GAt_.rows() == p && GAt_.cols() == cuts) return;
+    A_.resize(10, cuts), GAt_.resize(p, cuts), Q_.resize(cuts, cuts), Qp_.resize(cuts, cuts);
+    body_.resize(cuts), passive_.resize(cuts), idx_.reserve(cuts);
+    for (Vec * v : {&b_, &cut_tol_, &mu_, &s_, &w_, &rhs_}) v->resize(cuts);
+    theta_.resize(p);
+  }
+
+  // s_ on the passive set: the minimiser of ½ μᵀ Q μ + bᵀ μ over it, others 0
+  void solve_passive(Eigen::Index k) {
+    idx_.clear();
+    for (Eigen::Index j = 0; j < k; ++j)
+      if (passive_[j]) idx_.push_back(j);
+    const auto n = static_cast<Eigen::Index>(idx_.size());
+    auto Qp = Qp_.topLeftCorner(n, n);
+    auto rhs = rhs_.head(n);
+    for (Eigen::Index i = 0; i < n; ++i) {
+      rhs[i] = -b_[idx_[i]];
+      for (Eigen::Index j = 0; j < n; ++j) Qp(i, j) = Q_(idx_[i], idx_[j]);
+    }
+    Eigen::LLT<Eigen::Ref<Mat>> llt(Qp);  // in place: no allocation
+    const auto pivots = Qp.diagonal().cwiseAbs2();  // L's diagonal, squared
+    if (llt.info() == Eigen::Success && pivots.minCoeff() > kWellPosed * pivots.maxCoeff()) {
+      llt.solveInPlace(rhs);
+    } else {  // a (nearly) singular passive system: the least-squares solution, as lstsq
+      Mat Qs(n, n);
+      for (Eigen::Index i = 0; i < n; ++i)
+        for (Eigen::Index j = 0; j < n; ++j) Qs(i, j) = Q_(idx_[i], idx_[j]);
+      rhs = Qs.completeOrthogonalDecomposition().solve(Vec(rhs));
+    }
+    s_.head(k).setZero();
+    for (Eigen::Index i = 0; i < n; ++i) s_[idx_[i]] = rhs[i];
+  }
+
+  // μ ≥ 0 minimising ½ μᵀ Q μ + bᵀ μ over the first k cuts, resumed from mu_ and passive_:
+  // Lawson and Hanson's active-set method for nonnegative least squares on its normal
+  // equations (stack.controllers.consistency.nnls); a column enters while its gradient
+  // w = −(Q μ + b) exceeds cut_tol_[j]
+  void nnls(Eigen::Index k, int max_iter) {
+    auto mu = mu_.head(k), s = s_.head(k), w = w_.head(k);
+    for (int iter = 0; iter < max_iter; ++iter) {
+      w.noalias() = -(Q_.topLeftCorner(k, k) * mu);
+      w -= b_.head(k);
+      Eigen::Index j_max = -1;
+      for (Eigen::Index j = 0; j < k; ++j)
+        if (!passive_[j] && w[j] > cut_tol_[j] &&
+            (j_max < 0 || w[j] / cut_tol_[j] > w[j_max] / cut_tol_[j_max]))
+          j_max = j;
+      if (j_max < 0) break;
+      passive_[j_max] = true;
+      for (int inner = 0; inner < 3 * static_cast<int>(k) + 3; ++inner) {
+        solve_passive(k);
+        bool positive = true;
+        for (Eigen::Index j = 0; j < k; ++j)
+          if (passive_[j] && s[j] <= 0) positive = false;
+        if (positive) break;
+        double alpha = std::numeric_limits<double>::infinity();
+        Eigen::Index leaving = -1;
+        for (Eigen::Index j = 0; j < k; ++j)
+          if (passive_[j] && s[j] <= 0 && mu[j] / (mu[j] - s[j]) < alpha)
+            alpha = mu[j] / (mu[j] - s[j]), leaving = j;
+        mu += alpha * (s - mu);
+        const double zero = 1e-14 * mu.cwiseAbs().maxCoeff();
+        for (Eigen::Index j = 0; j < k; ++j)
+          if (passive_[j] && (j == leaving || mu[j] <= zero)) passive_[j] = false, mu[j] = 0.0;
+      }
+      for (Eigen::Index j = 0; j < k; ++j) mu[j] = passive_[j] ? s[j] : 0.0;
+    }
   }
 };
 
