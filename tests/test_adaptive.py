@@ -12,7 +12,7 @@ from stack._pin import mass_matrix
 from stack.cli.track import main
 from stack.controllers import kernels
 from stack.controllers.adaptive import parameters_of
-from stack.controllers.consistency import TOL, inconsistency
+from stack.controllers.consistency import LAYER, TOL, inconsistency
 from stack.controllers.registry import make_controller
 from stack.identification.regressor import base_parameters
 from stack.reference import Reference
@@ -193,21 +193,25 @@ def test_gamma_from_the_command_line(tmp_path, capsys):
 def test_projection_from_the_command_line(tmp_path, capsys):
     run_ = ["--space", "joint", "--controller", "adaptive-computed-torque", "--duration", "0.5",
             "--no-plot", "--quiet"]
-    for kind in ("none", "consistent"):
-        out = tmp_path / kind
+    for kind, layer in (("none", None), ("consistent", 1e-3), ("consistent:0", 1e-8),
+                        ("consistent:0.01", 1e-2)):
+        out = tmp_path / kind.replace(":", "_")
         assert main([*run_, "--projection", kind, "--out", str(out)]) == 0
         summary = json.loads((out / "summary.json").read_text())
         assert summary["settings"]["projection"] == kind
         assert summary["adaptation"]["projection"]["kind"] == kind
+        assert summary["adaptation"]["projection"].get("layer") == layer
     assert main([*run_[:2], "--controller", "computed-torque", *run_[4:], "--projection", "none",
                  "--out", str(tmp_path / "c")]) == 2
     err = capsys.readouterr().err.strip()
     assert "\n" not in err and "does not adapt" in err, err
-    with pytest.raises(SystemExit) as exit_:
-        main([*run_, "--projection", "masses", "--out", str(tmp_path / "d")])
-    assert exit_.value.code == 2
-    err = capsys.readouterr().err
-    assert "invalid choice: 'masses'" in err and "consistent" in err and "none" in err
+    for value in ("masses", "consistent:", "consistent:x", "consistent:-1", "consistent:1",
+                  "consistent:nan", "none:1"):
+        assert main([*run_, "--projection", value, "--out", str(tmp_path / "d")]) == 2
+        err = capsys.readouterr().err.strip()
+        assert "\n" not in err and repr(value) in err, err
+        assert "consistent, consistent:DELTA (0 <= DELTA < 1), none" in err, err
+    assert not (tmp_path / "d").exists()
 
 
 def test_the_estimate_is_in_the_log_and_the_summary(tmp_path):
@@ -221,25 +225,33 @@ def test_the_estimate_is_in_the_log_and_the_summary(tmp_path):
     assert summary["settings"]["gains"] == {"lam": [4.0, 4.0], "kd": [10.0, 10.0]}
     theta_hat = np.load(out / "log.npz")["theta_hat"]
     assert np.array_equal(theta_hat[-1], adaptation["theta_final"])
-    # the projection: every body physically consistent at every step (it was projected on
-    # some of them), where the unprojected estimate is not within the first second
-    assert max(inconsistency(row).max() for row in theta_hat) <= TOL
+    # the projection: every body physically consistent to the layer δ = 1e-3 at every step
+    # (it was projected on some of them), where the unprojected estimate is not within the
+    # first second; projected on every step (consistent:0), to TOL
+    assert max(inconsistency(row).max() for row in theta_hat) <= LAYER
     assert adaptation["projection"]["kind"] == "consistent"
-    assert adaptation["projection"]["active_steps"] > 100
+    assert adaptation["projection"]["active_steps"] > 10
     assert adaptation["projection"]["capped_steps"] == 0
+    exact, _ = run(Scenario(space="joint", controller="adaptive-computed-torque", kp=4.0,
+                            kd=10.0, duration=1.0, projection="consistent:0", **MISMATCH))
+    assert max(inconsistency(row).max() for row in exact.diagnostics["theta_hat"]) <= TOL
     free, _ = run(Scenario(space="joint", controller="adaptive-computed-torque", kp=4.0,
                            kd=10.0, duration=1.0, projection="none", **MISMATCH))
     assert max(inconsistency(row).max() for row in free.diagnostics["theta_hat"]) > 1e-3
 
 
 @pytest.mark.skipif(not kernels.NAMES, reason=f"no compiled kernels: {kernels.UNAVAILABLE}")
-@pytest.mark.parametrize("gamma", [3.0, "excitation"])  # (3: not the kernel's default 1)
-def test_the_kernel_follows_the_python_body(gamma):
+@pytest.mark.parametrize(("gamma", "projection"), [(3.0, "consistent:0"),
+                                                   ("excitation", "consistent:0"),
+                                                   ("excitation", "consistent")])
+def test_the_kernel_follows_the_python_body(gamma, projection):
     """The compiled law against its Python body over 5 s of adaptive-pe (Γ set after the
-    kernel is built, as the scenario sets it): the same θ̂ history and joint trajectory."""
+    kernel is built, as the scenario sets it; 3: not the kernel's default 1): the same θ̂
+    history and joint trajectory, projected on every step (consistent:0); with the default
+    layer, the same to what the layer allows."""
     from stack.presets import preset
 
-    scenario = preset("adaptive-pe").replace(duration=5.0, gamma=gamma)
+    scenario = preset("adaptive-pe").replace(duration=5.0, gamma=gamma, projection=projection)
     fast, setup_fast = run(scenario.replace(backend="compiled"))
     slow, setup_slow = run(scenario.replace(backend="python"))
     assert (setup_fast.controller.backend, setup_slow.controller.backend) == ("compiled",
@@ -251,16 +263,22 @@ def test_the_kernel_follows_the_python_body(gamma):
     # and Eigen's eigensolvers pick different vectors: the two stop at different points. The
     # directions no torque depends on differ by up to 5e-5 (measured), the base parameters by
     # 7e-7 and the joints by 1.4e-8 rad
+    # With the layer, the rounds stop within δ/10 = 1e-4 of C, so the points each backend
+    # stops at differ by up to that, and a step near the layer's edge is projected on one
+    # backend and not the other: measured, 0.42 % in the base parameters, 2.1 % in the rest,
+    # 2.7e-6 rad in the joints, 463 projected steps on both.
+    exact = projection == "consistent:0"
     base = base_parameters(setup_fast.controller.model, friction=False)
     np.testing.assert_allclose(base.of(th_fast.T).T, base.of(th_slow.T).T, rtol=0,
-                               atol=1e-5 * np.abs(base.of(th_slow.T)).max())
-    np.testing.assert_allclose(th_fast, th_slow, rtol=0, atol=1e-3 * np.abs(th_slow).max())
-    np.testing.assert_allclose(fast.q, slow.q, rtol=0, atol=1e-7)
+                               atol=(1e-5 if exact else 2e-2) * np.abs(base.of(th_slow.T)).max())
+    np.testing.assert_allclose(th_fast, th_slow, rtol=0,
+                               atol=(1e-3 if exact else 1e-1) * np.abs(th_slow).max())
+    np.testing.assert_allclose(fast.q, slow.q, rtol=0, atol=1e-7 if exact else 1e-4)
     np.testing.assert_array_equal(setup_fast.controller.theta, th_fast[-1])
     record_fast = setup_fast.controller.projection_record()
     record_slow = setup_slow.controller.projection_record()
     assert abs(record_fast["active_steps"] - record_slow["active_steps"]) <= 0.01 * len(fast.t)
-    assert record_fast["active_steps"] > 1000
+    assert record_fast["active_steps"] > (1000 if exact else 200)
     assert record_fast["capped_steps"] == record_slow["capped_steps"] == 0
 
 

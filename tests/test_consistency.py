@@ -12,7 +12,9 @@ from stack.controllers import kernels
 from stack.controllers.adaptive import parameters_of
 from stack.controllers.consistency import (
     BASIS,
+    LAYER,
     ROUNDS,
+    STOP_SHARE,
     TOL,
     ConsistentProjection,
     inconsistency,
@@ -45,7 +47,7 @@ def test_it_is_consistent_and_never_farther_from_consistent_parameters(arm):
     robot = stack.load_robot(arm)
     theta = parameters_of(robot.model)
     rng = np.random.default_rng(0)
-    projection = ConsistentProjection(robot.model)
+    projection = ConsistentProjection(robot.model, layer=0.0)  # on every step, to TOL
     assert np.all(inconsistency(theta) <= TOL)
     for gamma in _gammas(len(theta), rng):
         projection.set_gamma(gamma)
@@ -73,6 +75,34 @@ def test_it_is_consistent_and_never_farther_from_consistent_parameters(arm):
                     assert after <= before * (1 + 1e-12)
             assert projection.capped == 0
         assert projected > 30
+
+
+@pytest.mark.parametrize("arm", ARMS)
+def test_with_a_layer_it_acts_only_outside_it_and_keeps_the_guarantee(arm):
+    """The default layer δ: an estimate within it (every body's λ_min(P) ≥ −δ ‖P‖_F) is left
+    as it is, even where inconsistent; one outside it is projected to within δ/10 of C, never
+    farther from any consistent θ* in the metric Γ'⁻¹."""
+    robot = stack.load_robot(arm)
+    theta = parameters_of(robot.model)
+    rng = np.random.default_rng(5)
+    projection = ConsistentProjection(robot.model)
+    assert projection.layer == LAYER and projection.stop == STOP_SHARE * LAYER
+    G = np.linalg.inv(projection.gamma_metric)
+    kept = projected = 0
+    for spread in (0.001, 0.003, 0.01, 0.03):
+        for _ in range(40):
+            x = theta * (1 + spread * rng.standard_normal(len(theta)))
+            y = projection(x)
+            if inconsistency(x).max() <= LAYER:
+                assert y is x
+                kept += inconsistency(x).max() > TOL
+                continue
+            projected += 1
+            assert inconsistency(y).max() <= STOP_SHARE * LAYER
+            for _ in range(5):
+                star = _consistent(theta, rng)
+                assert (y - star) @ G @ (y - star) <= (x - star) @ G @ (x - star) * (1 + 1e-12)
+    assert kept > 10 and projected > 10 and projection.active_steps == projected
 
 
 def test_a_consistent_estimate_is_left_as_it_is():
@@ -120,17 +150,28 @@ def test_the_kernel_projects_as_the_python_body(arm):
     robot = stack.load_robot(arm)
     theta = parameters_of(robot.model)
     rng = np.random.default_rng(4)
-    projection = ConsistentProjection(robot.model)
     base = base_parameters(robot.model, friction=False)
-    for gamma in _gammas(len(theta), rng):
-        projection.set_gamma(gamma)
-        params = {"G": projection.gamma_metric, "basis": BASIS, "tol": TOL, "rounds": ROUNDS}
-        for _ in range(30):
-            x = theta * (1 + 0.05 * rng.standard_normal(len(theta)))
-            y = projection(x)
-            z, rounds = _laws.consistent_projection(x, params)
-            # each stops within TOL of C, not always after the same rounds: the points agree
-            # to 1e-6, their identifiable parts (what the torque sees) to 1e-8
-            assert np.abs(base.of(z) - base.of(y)).max() <= 1e-8 * np.abs(base.of(y)).max()
-            assert np.abs(z - y).max() <= 1e-6 * np.abs(y).max()
-            assert inconsistency(z).max() <= TOL and 0 < rounds < ROUNDS
+    seen = set()
+    for layer in (0.0, LAYER):
+        projection = ConsistentProjection(robot.model, layer=layer)
+        for gamma in _gammas(len(theta), rng):
+            projection.set_gamma(gamma)
+            params = {"G": projection.gamma_metric, "basis": BASIS, "tol": projection.stop,
+                      "rounds": ROUNDS, "layer": projection.layer}
+            for spread in (0.05, 0.002):
+                for _ in range(15):
+                    x = theta * (1 + spread * rng.standard_normal(len(theta)))
+                    y = projection(x)
+                    z, rounds = _laws.consistent_projection(x, params)
+                    seen.add((layer, y is x))
+                    if y is x:  # within the layer: left alone by both
+                        assert np.array_equal(z, x) and rounds == 0
+                        continue
+                    # each stops within its stop of C, not always after the same rounds: the
+                    # points agree to 1e-6, their identifiable parts (what the torque sees) to
+                    # 1e-8
+                    assert np.abs(base.of(z) - base.of(y)).max() <= 1e-8 * np.abs(
+                        base.of(y)).max()
+                    assert np.abs(z - y).max() <= 1e-6 * np.abs(y).max()
+                    assert inconsistency(z).max() <= projection.stop and 0 < rounds < ROUNDS
+    assert {(0.0, False), (LAYER, True), (LAYER, False)} <= seen

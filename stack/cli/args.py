@@ -25,7 +25,6 @@ from stack.cli.values import (  # (also imported from here by the other fronts)
     parse_param,
     parse_waypoints,
 )
-from stack.controllers.adaptive import PROJECTIONS
 from stack.controllers.base import BACKENDS
 from stack.controllers.integral import ANTI_WINDUP
 from stack.controllers.plugin import is_plugin, resolve_path
@@ -111,8 +110,8 @@ def add_run_arguments(p: argparse.ArgumentParser) -> dict:
     )
     ctrl.add_argument(
         "--projection",
-        choices=PROJECTIONS,
-        help="what keeps adaptive-computed-torque's estimate plausible after each update: a projection onto physically consistent inertial parameters (consistent, the default) or none",
+        metavar="{consistent[:DELTA],none}",
+        help="what keeps adaptive-computed-torque's estimate plausible after each update: a projection onto physically consistent inertial parameters whenever a body's smallest pseudo-inertia eigenvalue falls below -DELTA times its norm (consistent, the default: DELTA = 1e-3; consistent:0 projects on every step), or none",
     )
     ctrl.add_argument(
         "--anti-windup",

@@ -59,7 +59,7 @@ import pinocchio as pin
 
 from stack._pin import mass_matrix
 from stack.controllers.base import Controller
-from stack.controllers.consistency import BASIS, ROUNDS, TOL, ConsistentProjection
+from stack.controllers.consistency import BASIS, LAYER, ROUNDS, ConsistentProjection
 from stack.errors import InvalidArgument
 from stack.identification.regressor import model_parameters
 from stack.reference import Reference
@@ -73,7 +73,27 @@ EXCITATION_SAMPLES = 2000  # reference samples R is averaged over (evenly spaced
 # torque units that suits a shoulder makes a light wrist unstable at dt = 10 ms)
 KD_PER_INERTIA = 20.0
 _SQRT8_INV = 1.0 / np.sqrt(8.0)
-PROJECTIONS = ("consistent", "none")  # the estimate kept physically consistent, or not
+
+
+def projection_layer(value) -> float | None:
+    """The boundary layer δ of a projection's name (module docstring): ``"consistent"``
+    gives ``LAYER``, ``"consistent:DELTA"`` DELTA (0 ≤ DELTA < 1), ``"none"`` None."""
+    valid = "valid projections: consistent, consistent:DELTA (0 <= DELTA < 1), none"
+    if value == "none":
+        return None
+    kind, _, delta = str(value).partition(":")
+    if kind != "consistent" or (value != "consistent" and not delta):
+        raise InvalidArgument(f"unknown projection {value!r}; {valid}")
+    if not delta:
+        return LAYER
+    try:
+        layer = float(delta)
+    except ValueError:
+        layer = float("nan")
+    if not 0.0 <= layer < 1.0:
+        raise InvalidArgument(f"projection {value!r}: the layer DELTA must be a number in "
+                              f"[0, 1); {valid}")
+    return layer
 
 
 def parameters_of(model: pin.Model) -> np.ndarray:
@@ -122,23 +142,24 @@ class AdaptiveComputedTorque(Controller):
     def _projection_params(self):
         if self._projection is None:
             return None
-        return {"G": self._projection.gamma_metric, "basis": BASIS, "tol": TOL,
-                "rounds": ROUNDS}
+        return {"G": self._projection.gamma_metric, "basis": BASIS,
+                "tol": self._projection.stop, "rounds": ROUNDS,
+                "layer": self._projection.layer}
 
     @property
     def projection(self) -> str:
         """What keeps θ̂ plausible after each update: ``"consistent"`` (every body's
-        pseudo-inertia positive semidefinite) or ``"none"``."""
+        pseudo-inertia positive semidefinite, to the boundary layer δ = ``LAYER`` of
+        :mod:`stack.controllers.consistency`), ``"consistent:DELTA"`` (to δ = DELTA; 0: on
+        every step, to TOL) or ``"none"``."""
         return self._projection_kind
 
     @projection.setter
     def projection(self, value: str) -> None:
-        if value not in PROJECTIONS:
-            raise InvalidArgument(f"unknown projection {value!r}; valid projections: "
-                                  f"{', '.join(PROJECTIONS)}")
+        layer = projection_layer(value)
         self._projection_kind = value
-        self._projection = (ConsistentProjection(self.model) if value == "consistent"
-                            else None)
+        self._projection = (None if layer is None
+                            else ConsistentProjection(self.model, layer))
         if self._gamma is not None:
             self._gamma_changed()
 
@@ -236,8 +257,9 @@ class AdaptiveComputedTorque(Controller):
         if self._projection is None:
             return {}
         if self.kernel is not None:
-            return dict(zip(("active_steps", "rounds_max", "capped_steps"),
-                            (int(x) for x in self.kernel.projection_record())))
+            record = dict(zip(("active_steps", "rounds_max", "capped_steps"),
+                              (int(x) for x in self.kernel.projection_record())))
+            return {"layer": self._projection.layer, **record}
         return self._projection.record()
 
     def diagnostics_summary(self) -> dict:

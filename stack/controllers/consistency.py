@@ -28,9 +28,21 @@ as it can along the identifiable directions the law is adapting. With Γ's own m
 instead, under the excitation-shaped Γ, the projection held the 2-DOF arm's base parameters
 at 7 % off after 60 s of adaptive-pe (0.15 % with this metric, as without a projection).
 
-Cost: a Cholesky factor per body on every step; where the estimate rides the boundary of C
-(UR5 under the E6 mismatch: 96 % of steps) also a few eigensolves and small NNLS per round,
-2–3 rounds on average (``python scripts/bench.py --only adaptive_along``).
+The boundary layer. The projection acts when a body leaves C_δ = {λ_min(P) ≥ −δ ‖P‖_F}
+(δ = ``layer``, default ``LAYER``), and its rounds then stop once every body is within
+δ/10 of C (``STOP_SHARE``; within ``TOL`` where δ is TOL or less). Every round is still a
+projection onto a superset of C, so the Lyapunov argument is the same for every δ (as for
+the projection operators of adaptive control, whose estimates live in a layer around the
+set the true parameters are in). What δ changes is how often it acts and how long: where
+the estimate rides the boundary of C (UR5 under the E6 mismatch), it is otherwise
+projected back onto it on nearly every step (96 % of the steps at δ = TOL, 1.5 % at
+δ = 1e-3), and the rounds from δ down to TOL are the most (the cuts converge linearly).
+Between projections the estimate is consistent to δ: its smallest pseudo-inertia eigenvalue
+is at least −δ ‖P‖_F (for a 1 kg body near its joint, a second moment of −1e-3 kg·m² along
+one direction, against the 0.6 kg·m² of the report's link 1).
+
+Cost: a Cholesky factor per body on every step; when the projection acts, a few eigensolves
+and small NNLS per round, 2–10 rounds (``python scripts/bench.py --only adaptive_along``).
 """
 
 from __future__ import annotations
@@ -43,6 +55,8 @@ import pinocchio as pin
 # of x + Γ' Aᵀ μ along N), round after round
 TOL = 1e-8
 ROUNDS = 50  # outer-approximation rounds at most per step
+LAYER = 1e-3  # δ: the estimate is projected when a body's λ_min(P) < −δ ‖P‖_F
+STOP_SHARE = 0.1  # ... and its rounds stop once every body's λ_min(P) ≥ −δ/10 ‖P‖_F (or TOL)
 NULL_GAIN = 1e3  # g / λ_max(Γ) on the unidentifiable directions
 
 # P(θ_i) = Σ_k θ_ik E_k: the pseudo-inertia of each unit parameter vector (Pinocchio's map)
@@ -119,8 +133,10 @@ def nnls(Q: np.ndarray, b: np.ndarray, tol: np.ndarray, max_iter: int) -> np.nda
 class ConsistentProjection:
     """The projection onto C in the metric Γ'⁻¹ (module docstring), for one law's Γ."""
 
-    def __init__(self, model: pin.Model):
+    def __init__(self, model: pin.Model, layer: float = LAYER):
         self.p = 10 * (model.njoints - 1)
+        self.layer = max(layer, TOL)  # δ (module docstring)
+        self.stop = max(TOL, STOP_SHARE * layer)  # where the rounds stop (module docstring)
         self.N = unidentifiable_directions(model)
         self.set_gamma(1.0)
 
@@ -137,8 +153,10 @@ class ConsistentProjection:
         self.capped = 0  # steps that ended after ROUNDS rounds, still (slightly) outside
 
     def __call__(self, x: np.ndarray) -> np.ndarray:
-        """x itself when consistent, else its projection (module docstring)."""
-        bad, U = self._violations(x)
+        """x itself when in C_δ, else its projection onto C (module docstring)."""
+        if self.layer > self.stop and not len(self._violations(x, self.layer)[0]):
+            return x
+        bad, U = self._violations(x, self.stop)
         if not len(bad):
             return x
         # min ½ ‖θ − x‖²_{Γ'⁻¹} s.t. a_jᵀ θ ≥ 0: θ = x + Γ' Aᵀ μ with μ ≥ 0 minimising
@@ -158,19 +176,20 @@ class ConsistentProjection:
             mu = nnls(A @ GAt, b, tol, 50 * len(cuts))
             theta = x + GAt @ mu
             rounds += 1
-            bad, U = self._violations(theta)
+            bad, U = self._violations(theta, self.stop)
         self.active_steps += 1
         self.rounds_max = max(self.rounds_max, rounds)
         self.capped += bool(len(bad))
         return theta
 
     @staticmethod
-    def _violations(theta):
-        """The inconsistent bodies and, per body, its most negative eigenvector."""
+    def _violations(theta, tol=TOL):
+        """The bodies with λ_min(P) < −tol ‖P‖_F and, per body, its most negative
+        eigenvector."""
         w, V, norm = _spectra(theta)
-        bad = np.flatnonzero(w[:, 0] < -TOL * norm)
+        bad = np.flatnonzero(w[:, 0] < -tol * norm)
         return bad, V[bad, :, 0]
 
     def record(self) -> dict:
-        return {"active_steps": self.active_steps, "rounds_max": self.rounds_max,
-                "capped_steps": self.capped}
+        return {"layer": self.layer, "active_steps": self.active_steps,
+                "rounds_max": self.rounds_max, "capped_steps": self.capped}

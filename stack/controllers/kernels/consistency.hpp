@@ -30,11 +30,17 @@ using Mat = Eigen::MatrixXd;
 struct ConsistentProjection {
   Mat G;                              // Γ', the metric's inverse
   std::array<Eigen::Matrix4d, 10> E;  // P(θ_i) = Σ_k θ_ik E_k
-  double tol = 0.0;  // TOL and ROUNDS of stack.controllers.consistency, given at construction
+  // the projection's stop (where its rounds end: TOL or δ/10), ROUNDS and the layer δ of
+  // stack.controllers.consistency.ConsistentProjection
+  double tol = 0.0;
   int rounds = 0;
+  double layer = 0.0;
   long active_steps = 0, capped_steps = 0;
   int rounds_max = 0;
-  void reset() { active_steps = capped_steps = rounds_max = 0; }
+  void reset() {
+    active_steps = capped_steps = rounds_max = 0;
+    bounds_.clear();
+  }
 
   Eigen::Matrix4d pseudo_inertia(const double * theta_i) const {
     Eigen::Matrix4d P = Eigen::Matrix4d::Zero();
@@ -42,27 +48,73 @@ struct ConsistentProjection {
     return P;
   }
 
-  // the bodies with λ_min(P) < −tol ‖P‖_F, with their most negative eigenvectors (in bad_,
-  // u_); a Cholesky factor of P + tol ‖P‖_F 𝟙 settles the common, consistent case without an
-  // eigensolver
-  bool violations(const Vec & theta) {
+  // the bodies with λ_min(P) < −threshold ‖P‖_F, with their most negative eigenvectors (in
+  // bad_, u_); a Cholesky factor of P + threshold ‖P‖_F 𝟙 settles the common, consistent case
+  // without an eigensolver
+  bool violations(const Vec & theta, double threshold) {
     bad_.clear(), u_.clear();
     for (Eigen::Index b = 0; b < theta.size() / 10; ++b) {
       const Eigen::Matrix4d P = pseudo_inertia(theta.data() + 10 * b);
       const double norm = P.norm();
       if (norm == 0.0) continue;
-      Eigen::LLT<Eigen::Matrix4d> llt(P + tol * norm * Eigen::Matrix4d::Identity());
+      Eigen::LLT<Eigen::Matrix4d> llt(P + threshold * norm * Eigen::Matrix4d::Identity());
       if (llt.info() == Eigen::Success) continue;
       Eigen::SelfAdjointEigenSolver<Eigen::Matrix4d> es(P);
-      if (es.eigenvalues()[0] < -tol * norm)
+      if (es.eigenvalues()[0] < -threshold * norm)
         bad_.push_back(b), u_.push_back(es.eigenvectors().col(0));
     }
     return !bad_.empty();
   }
 
-  // x in place: unchanged when consistent, else its projection
+  // λ_min(P) < −threshold ‖P‖_F, by its eigenvalues (after a failed factor)
+  static bool violations_of(const Eigen::Matrix4d & P, double norm, double threshold) {
+    return Eigen::SelfAdjointEigenSolver<Eigen::Matrix4d>(P, Eigen::EigenvaluesOnly)
+               .eigenvalues()[0] < -threshold * norm;
+  }
+
+  // whether every body of x is in the layer, λ_min(P) ≥ −δ ‖P‖_F (as violations(x, layer)
+  // finds none), checking only the bodies whose bound does not settle it. Each body keeps
+  // lower bounds on λ_min(P) and ‖P‖_F from its last check, lowered on every step by
+  // c ‖Δθ_i‖ (Weyl: λ_min(P + ΔP) ≥ λ_min(P) − ‖ΔP‖₂, and ‖ΔP‖₂ ≤ ‖ΔP‖_F ≤ c ‖Δθ_i‖ with c
+  // the norm of the map θ_i ↦ P): while λ_min's bound is at least −δ times the norm's, the
+  // body is in the layer, and no factor is needed. A check that passes at half the layer
+  // leaves a margin of δ/2 ‖P‖_F for the steps after.
+  bool in_layer(const Vec & x) {
+    const Eigen::Index bodies = x.size() / 10;
+    if (lipschitz_ < 0.0) {
+      Eigen::Matrix<double, 16, 10> L;
+      for (int k = 0; k < 10; ++k) L.col(k) = E[k].reshaped();
+      lipschitz_ = Eigen::JacobiSVD<Eigen::Matrix<double, 16, 10>>(L).singularValues()[0];
+    }
+    const bool tracked = bounds_.size() == static_cast<size_t>(bodies);
+    if (!tracked) bounds_.assign(bodies, {-1.0, 0.0}), last_ = x;
+    bool inside = true;
+    for (Eigen::Index b = 0; b < bodies && inside; ++b) {
+      Bound & bound = bounds_[b];
+      const double drift = lipschitz_ * (x.segment<10>(10 * b) - last_.segment<10>(10 * b)).norm();
+      bound.lambda -= drift, bound.norm -= drift;
+      if (tracked && bound.lambda >= -layer * std::max(bound.norm, 0.0)) continue;
+      const Eigen::Matrix4d P = pseudo_inertia(x.data() + 10 * b);
+      const double norm = P.norm();
+      bound = {0.0, norm};
+      if (norm == 0.0) continue;
+      for (const double share : {0.5, 1.0}) {
+        bound.lambda = -share * layer * norm;
+        if (Eigen::LLT<Eigen::Matrix4d>(P - bound.lambda * Eigen::Matrix4d::Identity()).info() ==
+            Eigen::Success)
+          break;
+        if (share == 1.0 && violations_of(P, norm, layer)) inside = false;
+      }
+    }
+    if (inside) last_ = x;
+    else bounds_.clear();  // projected: every body checked afresh on the next step
+    return inside;
+  }
+
+  // x in place: unchanged when in C_δ, else its projection onto C
   void operator()(Eigen::Ref<Vec> x) {
-    if (!violations(x)) return;
+    if (layer > tol && in_layer(x)) return;
+    if (!violations(x, tol)) return;
     size_for(x.size());
     // min ½ ‖θ − x‖²_{Γ'⁻¹} s.t. a_jᵀ θ ≥ 0: θ = x + Γ' Aᵀ μ, μ ≥ 0 minimising
     // ½ μᵀ (A Γ' Aᵀ) μ + (A x)ᵀ μ
@@ -89,7 +141,7 @@ struct ConsistentProjection {
       theta_ = x;
       theta_.noalias() += GAt_.leftCols(k) * mu_.head(k);
       ++round;
-      violations(theta_);
+      violations(theta_, tol);
     }
     x = theta_;
     ++active_steps;
@@ -98,6 +150,12 @@ struct ConsistentProjection {
   }
 
  private:
+  struct Bound {
+    double lambda, norm;  // lower bounds on a body's λ_min(P) and ‖P‖_F (in_layer)
+  };
+  std::vector<Bound> bounds_;  // per body; empty: none yet
+  Vec last_;                   // the estimate the bounds are of
+  double lipschitz_ = -1.0;    // c, the 2-norm of θ_i ↦ P (16 × 10); < 0: not yet computed
   // the cuts so far: A_ (10 × k) their vectors aⱼ (uᵀ P(θ_body) u = aⱼᵀ θ_body), body_ theirs,
   // GAt_ (p × k) Γ' Aᵀ, Q_ = A Γ' Aᵀ, b_ = A x, cut_tol_ the NNLS's tolerances
   Eigen::Matrix<double, 10, Eigen::Dynamic> A_;

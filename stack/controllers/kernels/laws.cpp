@@ -547,7 +547,7 @@ class Law {
   }
 
   // the projection onto consistent parameters: None (none), or a dict of Γ' (its metric's
-  // inverse, G), the pseudo-inertia basis (10, 4, 4), tol and rounds
+  // inverse, G), the pseudo-inertia basis (10, 4, 4), tol, rounds and the layer δ
   void set_projection(const bp::object & value) {
     projection_.reset();
     if (value.is_none()) return;
@@ -558,6 +558,7 @@ class Law {
     for (int k = 0; k < 10; ++k) proj->E[k] = basis.middleRows(4 * k, 4);
     proj->tol = bp::extract<double>(value["tol"]);
     proj->rounds = bp::extract<int>(value["rounds"]);
+    proj->layer = bp::extract<double>(value["layer"]);
     projection_ = std::move(proj);
   }
 
@@ -868,6 +869,7 @@ bp::tuple consistent_projection_py(const bp::object & x, const bp::dict & params
   for (int k = 0; k < 10; ++k) proj.E[k] = basis.middleRows(4 * k, 4);
   proj.tol = bp::extract<double>(params["tol"]);
   proj.rounds = bp::extract<int>(params["rounds"]);
+  proj.layer = params.has_key("layer") ? bp::extract<double>(params["layer"])() : 0.0;
   proj(theta);
   npy_intp dims[1] = {static_cast<npy_intp>(p)};
   PyObject * res = PyArray_SimpleNew(1, dims, NPY_DOUBLE);
