@@ -109,24 +109,26 @@ def adaptive_along(duration=None) -> list[dict]:
     computed torque on the same states: µs per step with θ̂ evolving and projected as in the
     run (the single state of ``control_latency`` starts from a consistent θ̂, where the
     projection is a Cholesky check per body). adaptive-pe (2-DOF, Γ shaped, 60 s at 1 ms)
-    and UR5 under the E6 mismatch (defaults, 30 s at 2 ms)."""
+    and UR5 under the E6 mismatch (defaults, 30 s at 10 ms), that one also projected on every
+    step (``consistent:0``, where the default's layer is 1e-3)."""
     import numpy as np
 
     from stack.bench_qp import _time_each
     from stack.presets import preset
     from stack.scenario import Scenario, build, law_inputs
 
-    runs = {"adaptive-pe": preset("adaptive-pe"),
-            "ur5-mismatch": Scenario(robot="ur5", space="joint", duration=30.0,
-                                     controller="adaptive-computed-torque", mass_scale=1.3,
-                                     payload=0.5)}
+    ur5 = Scenario(robot="ur5", space="joint", duration=30.0,
+                   controller="adaptive-computed-torque", mass_scale=1.3, payload=0.5)
+    runs = {"adaptive-pe": preset("adaptive-pe"), "ur5-mismatch": ur5,
+            "ur5-every-step": ur5.replace(projection="consistent:0")}
     rows = []
     for name, scenario in runs.items():
         if duration is not None:
             scenario = scenario.replace(duration=duration)
         states = law_inputs(scenario)
         law = build(scenario).controller
-        classic = build(scenario.replace(controller="computed-torque", gamma=None)).controller
+        classic = build(scenario.replace(controller="computed-torque", gamma=None,
+                                          projection=None)).controller
         for c in (law, classic):
             c.reset(scenario.dt)
         law_us, classic_us = _time_each(law.step, states), _time_each(classic.step, states)
@@ -146,7 +148,7 @@ def format_adaptive_along(rows: list[dict]) -> list[str]:
     lines = ["", "adaptive law along a run [µs per step]: mean, 99th percentile, computed "
              "torque's mean on the same states, their ratio; share of steps projected"]
     for r in rows:
-        lines.append(f"{r['run']:13s} {r['arm']:9s} {r['mean_us']:7.2f} {r['p99_us']:7.2f} "
+        lines.append(f"{r['run']:14s} {r['arm']:9s} {r['mean_us']:7.2f} {r['p99_us']:7.2f} "
                      f"{r['computed_torque_us']:7.2f} {r['ratio']:5.2f}× ({r['backend']}); "
                      f"projected {100 * r['projected_share']:.0f} %, at most "
                      f"{r['rounds_max']} rounds, {r['capped_steps']} capped")

@@ -44,13 +44,13 @@ def test_the_preset_shows_it():
 
     ad, _ = run(preset("adaptive-e6"))
     ct, _ = run(preset("adaptive-e6").replace(controller="computed-torque", kp=4.0, kd=4.0))
-    assert ad.metrics()["joint"]["steady_state"] < 5e-4  # measured 0.38 mrad
+    assert ad.metrics()["joint"]["steady_state"] < 5e-4  # measured 0.474 mrad
     assert ct.metrics()["joint"]["steady_state"] > 1.0  # measured 1.08 rad
 
 
 def test_under_a_model_mismatch_it_leaves_a_far_smaller_error_than_computed_torque():
     """The report's E6 sine on a plant 30 % heavier with a 0.5 kg payload: computed torque
-    (Kp = Kd = 4) sags 1.08 rad; the adaptive law (Λ = 4 1/s, K_D = 10 N·m·s/rad) 0.45 mrad."""
+    (Kp = Kd = 4) sags 1.08 rad; the adaptive law (Λ = 4 1/s, K_D = 10 N·m·s/rad) 0.54 mrad."""
     base = Scenario(space="joint", duration=30.0, **MISMATCH)
     ct, _ = run(base.replace(controller="computed-torque", kp=4.0, kd=4.0))
     ad, setup = run(base.replace(controller="adaptive-computed-torque", kp=4.0, kd=10.0))
@@ -100,8 +100,9 @@ def test_on_ur5_with_its_default_gains_too():
 def test_the_lyapunov_function_rises_only_by_the_discretisation_error(gamma):
     """V̇ = −sᵀ K_D s ≤ 0 in continuous time, for any constant SPD Γ, and the projection onto
     consistent parameters never raises V (tested apart); sampled and held, V may rise within
-    a step by an amount that vanishes with dt (measured, projected, 6.0e-4, 2.1e-5, 3.3e-7 at
-    dt = 10, 5, 2.5 ms with Γ = 1 on the E6 sine; unprojected 2e-4, 5e-6, 4e-8). The
+    a step by an amount that vanishes with dt (measured, with the default projection,
+    5.9e-4, 2.0e-5, 3.3e-7 at dt = 10, 5, 2.5 ms with Γ = 1 on the E6 sine; projected on
+    every step 6.0e-4, 2.1e-5, 3.3e-7; unprojected 2e-4, 5e-6, 4e-8). The
     excitation-shaped Γ (on adaptive-pe's sine, started off it) adapts far faster and needs
     finer steps (3.4e-5, 9.0e-6, 2.1e-6 at dt = 2, 1, 0.5 ms; unprojected 3.4e-5, 7.2e-6,
     6.3e-7)."""

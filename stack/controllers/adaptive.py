@@ -25,11 +25,12 @@ numbers to 1e-10 (tested). With the Lyapunov function
 V = ½ sᵀ M s + ½ θ̃ᵀ Γ⁻¹ θ̃, V̇ = −sᵀ K_D s ≤ 0 in continuous time; the update here is explicit
 Euler over the control period, with θ̂ used, then updated.
 
-Projection (``projection="consistent"``, the default): after each update the estimate is
-mapped back onto the physically consistent parameters (every body's pseudo-inertia positive
-semidefinite: a mass ≥ 0 and an inertia some mass distribution has), by a projection in the
-metric of the Lyapunov function below, so that it keeps V from rising
-(:mod:`stack.controllers.consistency`). Unprojected (``projection="none"``) the estimate
+Projection (``projection="consistent"``, the default): when an update takes the estimate
+beyond a boundary layer δ of the physically consistent parameters (every body's
+pseudo-inertia positive semidefinite: a mass ≥ 0 and an inertia some mass distribution has;
+δ = 1e-3 of its norm, ``"consistent:DELTA"`` sets it, ``"consistent:0"`` projects after every
+update), it is mapped back onto them by a projection in the metric of the Lyapunov function
+below, so that it keeps V from rising (:mod:`stack.controllers.consistency`). Unprojected (``projection="none"``) the estimate
 leaves that set on every run measured (E6, adaptive-pe, UR5; on E6 within the first second:
 a negative mass or an inertia that breaks the triangle inequality).
 

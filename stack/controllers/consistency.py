@@ -35,11 +35,11 @@ projection onto a superset of C, so the Lyapunov argument is the same for every 
 the projection operators of adaptive control, whose estimates live in a layer around the
 set the true parameters are in). What δ changes is how often it acts and how long: where
 the estimate rides the boundary of C (UR5 under the E6 mismatch), it is otherwise
-projected back onto it on nearly every step (96 % of the steps at δ = TOL, 1.5 % at
+projected back onto it on nearly every step (96 % of the steps at δ = TOL, 1.4 % at
 δ = 1e-3), and the rounds from δ down to TOL are the most (the cuts converge linearly).
 Between projections the estimate is consistent to δ: its smallest pseudo-inertia eigenvalue
-is at least −δ ‖P‖_F (for a 1 kg body near its joint, a second moment of −1e-3 kg·m² along
-one direction, against the 0.6 kg·m² of the report's link 1).
+is at least −δ ‖P‖_F (for the report's link 1, 2 kg with ‖P‖_F = 2.5, a second moment of
+−2.5e-3 kg·m² along one direction, against its 0.5 kg·m² along the link).
 
 Cost: a Cholesky factor per body on every step; when the projection acts, a few eigensolves
 and small NNLS per round, 2–10 rounds (``python scripts/bench.py --only adaptive_along``).
