@@ -30,9 +30,10 @@ beyond a boundary layer δ of the physically consistent parameters (every body's
 pseudo-inertia positive semidefinite: a mass ≥ 0 and an inertia some mass distribution has;
 δ = 1e-3 of its norm, ``"consistent:DELTA"`` sets it, ``"consistent:0"`` projects after every
 update), it is mapped back onto them by a projection in the metric of the Lyapunov function
-below, so that it keeps V from rising (:mod:`stack.controllers.consistency`). Unprojected (``projection="none"``) the estimate
-leaves that set on every run measured (E6, adaptive-pe, UR5; on E6 within the first second:
-a negative mass or an inertia that breaks the triangle inequality).
+below, so that it keeps V from rising (:mod:`stack.controllers.consistency`). Unprojected
+(``projection="none"``) the estimate leaves that set on every run measured (E6, adaptive-pe,
+UR5; on E6 within the first second: a negative mass or an inertia that breaks the triangle
+inequality).
 
 Λ [1/s] is ``--kp`` (default 10), K_D [N·m·s/rad] is ``--kd`` (default 20 1/s × each joint's
 diagonal of M(q_home)). Γ (``--gamma``) is a scalar times the identity (default 1), or shaped
