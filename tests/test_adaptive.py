@@ -281,6 +281,10 @@ def test_the_kernel_follows_the_python_body(gamma, projection):
     assert abs(record_fast["active_steps"] - record_slow["active_steps"]) <= 0.01 * len(fast.t)
     assert record_fast["active_steps"] > (1000 if exact else 200)
     assert record_fast["capped_steps"] == record_slow["capped_steps"] == 0
+    # every step's estimate within the layer on both (the kernel skips a body's factor while a
+    # bound on its smallest eigenvalue settles it)
+    for theta_hat in (th_fast, th_slow):
+        assert max(inconsistency(row).max() for row in theta_hat) <= (TOL if exact else LAYER)
 
 
 @pytest.mark.skipif(not kernels.NAMES, reason=f"no compiled kernels: {kernels.UNAVAILABLE}")
