@@ -156,7 +156,7 @@ def test_the_kernel_projects_as_the_python_body(arm):
         projection = ConsistentProjection(robot.model, layer=layer)
         for gamma in _gammas(len(theta), rng):
             projection.set_gamma(gamma)
-            params = {"G": projection.gamma_metric, "basis": BASIS, "tol": projection.stop,
+            params = {"G": projection.gamma_metric, "basis": BASIS, "stop": projection.stop,
                       "rounds": ROUNDS, "layer": projection.layer}
             for spread in (0.05, 0.002):
                 for _ in range(15):

@@ -145,7 +145,7 @@ class AdaptiveComputedTorque(Controller):
         if self._projection is None:
             return None
         return {"G": self._projection.gamma_metric, "basis": BASIS,
-                "tol": self._projection.stop, "rounds": ROUNDS,
+                "stop": self._projection.stop, "rounds": ROUNDS,
                 "layer": self._projection.layer}
 
     @property

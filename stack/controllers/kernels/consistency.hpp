@@ -32,7 +32,7 @@ struct ConsistentProjection {
   std::array<Eigen::Matrix4d, 10> E;  // P(θ_i) = Σ_k θ_ik E_k
   // the projection's stop (where its rounds end: TOL or δ/10), ROUNDS and the layer δ of
   // stack.controllers.consistency.ConsistentProjection
-  double tol = 0.0;
+  double stop = 0.0;
   int rounds = 0;
   double layer = 0.0;
   long active_steps = 0, capped_steps = 0;
@@ -113,8 +113,8 @@ struct ConsistentProjection {
 
   // x in place: unchanged when in C_δ, else its projection onto C
   void operator()(Eigen::Ref<Vec> x) {
-    if (layer > tol && in_layer(x)) return;
-    if (!violations(x, tol)) return;
+    if (layer > stop && in_layer(x)) return;
+    if (!violations(x, stop)) return;
     size_for(x.size());
     // min ½ ‖θ − x‖²_{Γ'⁻¹} s.t. a_jᵀ θ ≥ 0: θ = x + Γ' Aᵀ μ, μ ≥ 0 minimising
     // ½ μᵀ (A Γ' Aᵀ) μ + (A x)ᵀ μ
@@ -141,7 +141,7 @@ struct ConsistentProjection {
       theta_ = x;
       theta_.noalias() += GAt_.leftCols(k) * mu_.head(k);
       ++round;
-      violations(theta_, tol);
+      violations(theta_, stop);
     }
     x = theta_;
     ++active_steps;

@@ -547,7 +547,7 @@ class Law {
   }
 
   // the projection onto consistent parameters: None (none), or a dict of Γ' (its metric's
-  // inverse, G), the pseudo-inertia basis (10, 4, 4), tol, rounds and the layer δ
+  // inverse, G), the pseudo-inertia basis (10, 4, 4), stop, rounds and the layer δ
   void set_projection(const bp::object & value) {
     projection_.reset();
     if (value.is_none()) return;
@@ -556,7 +556,7 @@ class Law {
     const Mat basis = to_matrix(bp::object(value["basis"]).attr("reshape")(40, 4), 40, 4,
                                 "projection basis");
     for (int k = 0; k < 10; ++k) proj->E[k] = basis.middleRows(4 * k, 4);
-    proj->tol = bp::extract<double>(value["tol"]);
+    proj->stop = bp::extract<double>(value["stop"]);
     proj->rounds = bp::extract<int>(value["rounds"]);
     proj->layer = bp::extract<double>(value["layer"]);
     projection_ = std::move(proj);
@@ -867,7 +867,7 @@ bp::tuple consistent_projection_py(const bp::object & x, const bp::dict & params
   proj.G = to_matrix(params["G"], p, p, "G");
   const Mat basis = to_matrix(bp::object(params["basis"]).attr("reshape")(40, 4), 40, 4, "basis");
   for (int k = 0; k < 10; ++k) proj.E[k] = basis.middleRows(4 * k, 4);
-  proj.tol = bp::extract<double>(params["tol"]);
+  proj.stop = bp::extract<double>(params["stop"]);
   proj.rounds = bp::extract<int>(params["rounds"]);
   proj.layer = params.has_key("layer") ? bp::extract<double>(params["layer"])() : 0.0;
   proj(theta);
