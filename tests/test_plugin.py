@@ -1,6 +1,6 @@
-"""A law a user brings (--controller FILE.py:Class or module:Class): the README's example run
-through track.py and sweep.py, equal to the same law run from Python, and every mistake in
-naming one answered by one line and exit status 2."""
+"""A law a user brings (--controller FILE.py:Class or module:Class): the manual's example run
+(docs/controllers.md) through track.py and sweep.py, equal to the same law run from Python, and
+every mistake in naming one answered by one line and exit status 2."""
 
 import csv
 import importlib.util
@@ -24,10 +24,10 @@ RUN = ("--space", "joint", "--duration", "3", "--no-plot", "--quiet")
 
 
 def readme_law() -> str:
-    """The example law file of the README's "Bring your own law"."""
-    text = (ROOT / "README.md").read_text()
+    """The example law file of docs/controllers.md's "Bring your own law"."""
+    text = (ROOT / "docs" / "controllers.md").read_text()
     blocks = re.findall(r"```python\n(# my_law\.py.*?)```", text, flags=re.S)
-    assert len(blocks) == 1, "the README shows one my_law.py"
+    assert len(blocks) == 1, "docs/controllers.md shows one my_law.py"
     code = blocks[0]
     assert len(code.strip().splitlines()) <= 15
     return code
