@@ -7,6 +7,18 @@ project(stack_laws LANGUAGES NONE)
 
 install(DIRECTORY urdf/ DESTINATION stack/urdf)
 
+# STACK_KERNELS=0 in the environment installs without building them, for a first try in
+# seconds (read at every configure, never cached, so the next plain install builds them again)
+if(DEFINED ENV{STACK_KERNELS} AND "$ENV{STACK_KERNELS}" MATCHES "^(0|OFF|off|NO|no|FALSE|false)$")
+  message(STATUS "pin-urdf-stack: STACK_KERNELS=$ENV{STACK_KERNELS}: the compiled kernels are "
+          "not built; every law runs its Python body")
+  # why, for the run header (stack/controllers/kernels/__init__.py reads it)
+  file(WRITE "${CMAKE_BINARY_DIR}/_no_kernels.py"
+       "REASON = \"the compiled kernels were not built (installed with STACK_KERNELS=$ENV{STACK_KERNELS}); reinstall without it to build them: pip install -e .\"\n")
+  install(FILES "${CMAKE_BINARY_DIR}/_no_kernels.py" DESTINATION stack/controllers/kernels)
+  return()
+endif()
+
 include(CheckLanguage)
 check_language(CXX)  # compiles a test program: a compiler that cannot run counts as none
 if(NOT CMAKE_CXX_COMPILER)

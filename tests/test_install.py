@@ -19,8 +19,9 @@ import pytest
 ROOT = Path(__file__).resolve().parents[1]
 
 
-def _build_wheel(tmp: Path, cxx: str) -> tuple[Path, str]:
-    env = dict(os.environ, CXX=cxx)
+def _build_wheel(tmp: Path, cxx: str, **env_extra: str) -> tuple[Path, str]:
+    env = {k: v for k, v in os.environ.items() if k != "STACK_KERNELS"}
+    env.update(CXX=cxx, **env_extra)
     result = subprocess.run(
         [sys.executable, "-m", "pip", "wheel", str(ROOT), "--no-deps", "--no-build-isolation",
          "-v", "-w", str(tmp / "wheel"), "-C", f"build-dir={tmp / 'build'}"],
@@ -81,6 +82,26 @@ def test_a_missing_compiler_is_the_same(tmp_path):
     wheel, output = _build_wheel(tmp_path, "/nonexistent/g++")
     assert "no working C++ compiler" in output
     assert not [n for n in zipfile.ZipFile(wheel).namelist() if n.endswith(".so")]
+
+
+def test_stack_kernels_0_installs_without_building_them_and_says_why(tmp_path):
+    # the documented switch for a first try: a working compiler is there and is not used
+    wheel, output = _build_wheel(tmp_path, os.environ.get("CXX", "c++"), STACK_KERNELS="0")
+    assert "STACK_KERNELS=0: the compiled kernels are not built" in output
+    names = zipfile.ZipFile(wheel).namelist()
+    assert not [n for n in names if n.endswith(".so")]
+    assert "stack/controllers/kernels/_no_kernels.py" in names
+    site = tmp_path / "site"
+    subprocess.run([sys.executable, "-m", "pip", "install", "--no-deps", "--target", str(site),
+                    str(wheel)], check=True, capture_output=True, timeout=300)
+    probe = _run_from(site, "-c", (
+        "import stack.controllers.kernels as k; from stack.controllers import make_controller; "
+        "import stack; print(k.UNAVAILABLE); "
+        "print(make_controller('computed-torque', stack.load_robot('two_link')).backend)"))
+    assert probe.returncode == 0, probe.stderr
+    assert probe.stdout.splitlines() == [
+        "the compiled kernels were not built (installed with STACK_KERNELS=0); reinstall "
+        "without it to build them: pip install -e .", "python"]
 
 
 def test_without_the_kernels_every_law_runs_python_with_the_same_results(no_compiler_site,

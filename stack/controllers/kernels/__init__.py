@@ -43,6 +43,10 @@ def _load():
     if os.environ.get("STACK_PURE_PYTHON"):
         return None, "STACK_PURE_PYTHON is set"
     if importlib.util.find_spec(f"{__name__}._laws") is None:
+        if importlib.util.find_spec(f"{__name__}._no_kernels") is not None:
+            from stack.controllers.kernels._no_kernels import REASON
+
+            return None, REASON
         return None, (
             "the compiled kernels are not built (the install found no working C++ compiler); "
             "with g++, reinstall to build them: pip install -e ."
