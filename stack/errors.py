@@ -63,18 +63,20 @@ class MeshNotFound(RobotLoadError):
 
 
 class MeshOutsideRoots(RobotLoadError):
-    """Mesh URIs whose files lie outside the folders a run may read (see
-    :mod:`stack.urdf_meshes`): refused, never read."""
+    """Mesh URIs whose files lie outside their roots (a ``package://`` URI: the folder of the
+    package it names; a path: the URDF's folder; see :mod:`stack.urdf_meshes`): refused,
+    never read. ``outside``: the :class:`stack.urdf_meshes.MeshFile` of each."""
 
-    def __init__(self, outside: dict, roots: list):
+    def __init__(self, outside: list):
         self.outside = outside
-        uri, path = next(iter(outside.items()))
+        first = outside[0]
         more = f" (and {len(outside) - 1} more)" if len(outside) > 1 else ""
         super().__init__(
-            f"mesh URI {uri!r} names {str(path)!r}{more}, outside the folders a run may read "
-            f"meshes from: {', '.join(str(r) for r in roots)} (the --package-dir folders, the "
-            "URDF's folder and the catalogued package roots); if you trust that file, pass "
-            "--package-dir with a folder that holds it"
+            f"mesh URI {first.uri!r} names {str(first.path.resolve())!r}{more}, outside its "
+            f"root {str(first.root)!r} ({first.where}): a package:// URI is read only inside "
+            "the package it names, a relative, absolute or file:// path only inside the URDF's "
+            "folder; to use a file elsewhere, name it package://NAME/... and pass --package-dir "
+            "with the folder that holds NAME"
         )
 
 

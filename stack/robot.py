@@ -30,7 +30,7 @@ from stack.errors import (
 from stack.findings import Finding
 from stack.joint_axes import planar_axis
 from stack.model_check import check_model, require_finite
-from stack.urdf_meshes import allowed_roots, confined_xml, outside_meshes, unresolved_meshes
+from stack.urdf_meshes import confined_xml, mesh_roots, outside_meshes, unresolved_meshes
 from stack.urdf_validate import validate_urdf
 
 GRAVITY = np.array([0.0, 0.0, -9.81])  # [m/s^2], world frame
@@ -220,15 +220,15 @@ class Robot:
 
     # ----------------------------------------------------------------- geometry
     @property
-    def mesh_roots(self) -> list[Path]:
-        """The folders mesh and texture files may be read from (resolved; see
-        :mod:`stack.urdf_meshes`): the package directories and the URDF's folder."""
-        return allowed_roots(self.urdf_path.parent, self.package_dirs)
+    def mesh_roots(self) -> dict[str, Path]:
+        """Each mesh file (resolved) → its root, the folder its textures may be read from:
+        its package's folder, or the URDF's (see :mod:`stack.urdf_meshes`)."""
+        return mesh_roots(self.urdf_xml, self.urdf_path.parent, self.package_dirs)
 
     @property
     def visual_model(self) -> pin.GeometryModel:
         """The visual geometry (meshes or URDF primitives), built on first use from the mesh
-        files inside :attr:`mesh_roots` only; a file that is not a mesh is RobotLoadError."""
+        files inside their roots only; a file that is not a mesh is RobotLoadError."""
         if self._visual_model is None:
             xml = confined_xml(self.urdf_xml, self.urdf_path.parent, self.package_dirs)
             try:
@@ -382,7 +382,7 @@ def load_robot(
         raise MeshNotFound(missing, [str(d) for d in dirs])
     outside = outside_meshes(xml, path.parent, dirs)
     if outside:
-        raise MeshOutsideRoots(outside, allowed_roots(path.parent, dirs))
+        raise MeshOutsideRoots(outside)
     try:
         with _captured_stderr() as urdfdom:  # its own "Error:" lines, said here in ours
             full_model = pin.buildModelFromXML(xml)

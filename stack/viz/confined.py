@@ -1,8 +1,9 @@
-"""Pinocchio's MeshcatVisualizer, reading Collada textures only from inside the robot's
-mesh roots (the confinement rule of :mod:`stack.urdf_meshes`).
+"""Pinocchio's MeshcatVisualizer, reading a Collada texture only from inside the root of the
+mesh that names it (the confinement rule of :mod:`stack.urdf_meshes`): the package's folder
+for a ``package://`` mesh, the URDF's folder for a path.
 
 A Collada file's ``<library_images><init_from>`` names image files, which the viewer inlines
-as data URIs (into the page, for ``--html``). One that lies outside the roots after ``..``
+as data URIs (into the page, for ``--html``). One that lies outside that root after ``..``
 and symbolic links are resolved, or names no file, is dropped with one warning line
 (:class:`TextureDropped`): the mesh is shown untextured, nothing outside is read.
 """
@@ -12,7 +13,6 @@ from __future__ import annotations
 import warnings
 import xml.etree.ElementTree as ET
 from pathlib import Path
-from urllib.parse import unquote, urlparse
 
 with warnings.catch_warnings():  # meshcat 0.3.2 imports zmq.eventloop.ioloop (deprecated)
     warnings.simplefilter("ignore", DeprecationWarning)
@@ -36,43 +36,48 @@ def texture_paths(dae_path: Path) -> list[str]:
     return [e.text or "" for e in images.iter() if e.tag.endswith("init_from")]
 
 
-def _texture_file(text: str, dae_dir: Path) -> Path:
-    """The file an ``init_from`` names: a path, or a ``file://`` URI, relative to the mesh."""
-    if text.startswith("file:"):
-        text = unquote(urlparse(text).path)
+def texture_file(text: str, dae_path: Path) -> Path:
+    """The file Pinocchio's loader reads for an ``init_from`` text: the path as written,
+    relative to the mesh's folder."""
     path = Path(text)
-    return path if path.is_absolute() else dae_dir / path
+    return path if path.is_absolute() else dae_path.parent / path
 
 
-def refused_textures(dae_path: Path, roots: list[Path]) -> dict[str, str]:
+def refused_textures(dae_path: Path, root: Path | None) -> dict[str, str]:
     """``init_from`` text → why it is not read, for the textures of ``dae_path`` that lie
-    outside ``roots`` or name no file."""
+    outside ``root`` (the mesh's root, resolved; None: every texture is outside), name no
+    file, or are ``file:`` URIs (which Pinocchio's loader reads as relative paths)."""
     refused = {}
     for text in texture_paths(dae_path):
-        path = _texture_file(text, dae_path.parent)
-        if not inside(path, roots):
-            refused[text] = "outside the mesh folders"
+        path = texture_file(text, dae_path)
+        if root is None or not inside(path, root):
+            refused[text] = "outside the mesh's root"
+        elif text.startswith("file:"):
+            refused[text] = "a file: URI, which the viewer cannot read; write it as a path"
         elif not path.is_file():
             refused[text] = "no such file"
     return refused
 
 
 class ConfinedVisualizer(MeshcatVisualizer):
-    """MeshcatVisualizer whose Collada meshes inline only the textures inside ``roots``."""
+    """MeshcatVisualizer whose Collada meshes inline only the textures inside their roots.
 
-    def __init__(self, *args, roots: list[Path], **kwargs):
+    roots : each mesh file's resolved path → its root (:attr:`stack.robot.Robot.mesh_roots`).
+    """
+
+    def __init__(self, *args, roots: dict[str, Path], **kwargs):
         super().__init__(*args, **kwargs)
-        self.roots = list(roots)
+        self.roots = dict(roots)
 
     def loadMeshFromFile(self, geometry_object):
         path = Path(geometry_object.meshPath)
         if path.suffix.lower() != ".dae":
             return super().loadMeshFromFile(geometry_object)
-        refused = refused_textures(path, self.roots)
+        root = self.roots.get(str(path.resolve()))
+        refused = refused_textures(path, root)
         for text, why in refused.items():
             warnings.warn(
-                f"texture {text!r} of {path.name} not inlined ({why}; allowed: "
-                f"{', '.join(str(r) for r in self.roots)})",
+                f"texture {text!r} of {path.name} not inlined ({why}; allowed: {root})",
                 TextureDropped,
                 stacklevel=2,
             )
