@@ -6,6 +6,16 @@ A joint trajectory gives q, v, a; where a task space is used, x = x(q_d), ẋ = 
 inverse kinematics at every sample (analytic 2R IK with a fixed elbow for the planar 2-link
 arms, damped least squares continued from the previous sample otherwise), with
 v_d = J⁺ẋ_d and a_d = J⁺(ẍ_d − J̇ v_d). An unreachable sample raises Unreachable naming its time.
+
+The joint path is kept inside the joint position limits by :func:`stack.kinematics.into_limits`
+(the rule of every IK result): continuous along the run (no 2π jumps) and, among the 2πk
+shifts of each revolute joint that keep every sample inside its limits, the one nearest the
+seed (home) at the start. The damped IK starts from one of the first sample's solutions inside
+the limits, the one continued from the seed first, then the others nearest the seed: the
+first whose continued path stays inside them (a redundant arm's self-motion depends on where
+it starts). A path that leaves a joint's limits
+anywhere in the run, not only at its start, raises Unreachable naming the joint, the time, the
+angle and the limits, before the run.
 """
 
 from __future__ import annotations
@@ -16,11 +26,13 @@ import numpy as np
 import pinocchio as pin
 
 from stack.errors import InvalidArgument, NotConverged, Unreachable
-from stack.kinematics import TwoLinkGeometry, ik_dls, reach
+from stack.kinematics import TwoLinkGeometry, ik_dls, ik_solutions, into_limits, reach
 from stack.task_space import TaskSpace, damped_pinv
 from stack.trajectories import Trajectory
 
 SPACES = ("joint", "task")  # the two parts of a reference, and the spaces laws work in
+START_TRIES = 4  # random starts for the first sample's IK solutions (besides the seed)
+PATH_TRIES = 3  # of those solutions, nearest the seed first, how many are continued
 
 
 class Reference(NamedTuple):
@@ -70,6 +82,7 @@ def joint_from_task(
         geometry = TwoLinkGeometry.from_task(task)
     except InvalidArgument:
         geometry = None
+    q_start = robot.home if q_seed is None else robot.check_q(q_seed, "q_seed")
     if geometry is not None:
         try:
             q = geometry.ik_many(x, elbow)
@@ -77,28 +90,49 @@ def joint_from_task(
             raise Unreachable(
                 f"task reference unreachable at t = {t[exc.index]:.6g} s: {exc}"
             ) from None
-    else:
-        q = np.empty((n, robot.nq))
-        q_prev = robot.home if q_seed is None else robot.check_q(q_seed, "q_seed")
-        tol = 1e-11 * reach(task)[1]  # [m]: relative to the arm's size
-        for k in range(n):
-            try:
-                q_prev = q[k] = ik_dls(
-                    task, x[k], q_prev, tol=tol, restarts=2 if k == 0 else 0, seed=seed
-                )
-            except (Unreachable, NotConverged) as exc:
-                raise Unreachable(
-                    f"task reference unreachable at t = {t[k]:.6g} s: {exc}"
-                ) from None
+    elif n:
+        q = _dls_path(task, t, x, q_start, seed)
+    if geometry is not None and n:  # continuous, inside the limits at every sample
+        q = into_limits(model, q, q_start, t)
     zero = np.zeros(robot.nv)
     J = np.stack([task.evaluate(model, data, q[k], zero).J for k in range(n)])
     J_pinv = damped_pinv(J)
     v = np.einsum("kij,kj->ki", J_pinv, dx)
     drift = np.stack([task.evaluate(model, data, q[k], v[k]).dJ_v for k in range(n)])
     a = np.einsum("kij,kj->ki", J_pinv, ddx - drift)
-    if geometry is not None:  # keep the angles continuous along the run (no 2π jumps)
-        q = np.unwrap(q, axis=0)
     return q, v, a
+
+
+def _dls_path(task: TaskSpace, t: np.ndarray, x: np.ndarray, q_start: np.ndarray, seed: int
+              ) -> np.ndarray:
+    """The damped IK of every sample, each continued from the previous one, from a start
+    inside the limits: the IK solutions of the first sample (:func:`ik_solutions`: the one
+    continued from ``q_start`` first, then the others nearest it) are tried in turn, up to
+    PATH_TRIES, and the first whose continued path stays inside the limits
+    (:func:`into_limits`) is kept; else the first one's failure is raised."""
+    robot = task.robot
+    tol = 1e-11 * reach(task)[1]  # [m]: relative to the arm's size
+    try:
+        starts = ik_solutions(task, x[0], q_start, starts=START_TRIES, tol=tol, seed=seed)
+    except (Unreachable, NotConverged) as exc:
+        raise Unreachable(f"task reference unreachable at t = {t[0]:.6g} s: {exc}") from None
+    first = None
+    for q_prev in starts[:PATH_TRIES]:
+        q = np.empty((len(t), robot.nq))
+        q[0] = q_prev
+        try:
+            for k in range(1, len(t)):
+                try:
+                    q_prev = q[k] = ik_dls(task, x[k], q_prev, tol=tol, restarts=0,
+                                           within_limits=False)
+                except (Unreachable, NotConverged) as exc:
+                    raise Unreachable(
+                        f"task reference unreachable at t = {t[k]:.6g} s: {exc}"
+                    ) from None
+            return into_limits(robot.model, q, q_start, t)
+        except Unreachable as exc:
+            first = first or exc
+    raise first
 
 
 def task_from_joint(task: TaskSpace, q, v, a) -> tuple[np.ndarray, np.ndarray, np.ndarray]:

@@ -34,7 +34,7 @@ from dataclasses import asdict, dataclass
 import numpy as np
 import pinocchio as pin
 
-from stack.errors import ControlFailed, InvalidArgument, NotConverged
+from stack.errors import ControlFailed, InvalidArgument, NotConverged, Unreachable
 from stack.kinematics import ik_dls, reach
 from stack.log import RunLog
 from stack.reference import Reference
@@ -200,8 +200,9 @@ class LiveSession:
             q_target = self._ik(values)
             if q_target is None:
                 return self._event("target", "target", values.tolist(), False,
-                                   "unreachable: no joint configuration puts the end effector "
-                                   "there; the target is unchanged")
+                                   "unreachable: no joint configuration inside the joint "
+                                   "limits puts the end effector there; the target is "
+                                   "unchanged")
         else:
             q_target = values
         outside = self.limits.outside(q_target) if self.robot.nq == self.robot.nv else []
@@ -230,7 +231,7 @@ class LiveSession:
         for restarts in (0, 8):
             try:
                 return ik_dls(self.task, x, seed, tol=IK_TOL, restarts=restarts)
-            except NotConverged:
+            except (NotConverged, Unreachable):  # (Unreachable: only outside the limits)
                 continue
         return None
 

@@ -97,10 +97,12 @@ def _conditioning(task, data, q) -> float:
 def joint_waypoints(task, points) -> np.ndarray:
     """Task-space waypoints [m] (the task's coordinates, one waypoint a row) as joint ones:
     IK of each seeded with the previous one's solution (the first with home) and no random
-    restart, so that the joint path follows one branch. Refuses, naming the waypoint, one IK
-    cannot reach from there, or where the path (each waypoint and CROSSING_CHECKS joint
-    configurations between two) comes within SINGULAR of a singularity."""
-    from stack.errors import NotConverged
+    restart, so that the joint path follows one branch, each inside the joint limits
+    (:func:`stack.kinematics.into_limits`). Refuses, naming the waypoint, one IK cannot reach
+    from there (or only outside the limits), or where the path (each waypoint and
+    CROSSING_CHECKS joint configurations between two) comes within SINGULAR of a
+    singularity."""
+    from stack.errors import NotConverged, Unreachable
     from stack.kinematics import ik_dls
 
     robot = task.robot
@@ -110,7 +112,7 @@ def joint_waypoints(task, points) -> np.ndarray:
     for i, target in enumerate(x):
         try:
             q = ik_dls(task, target, q, restarts=0)
-        except NotConverged as exc:
+        except (NotConverged, Unreachable) as exc:
             raise InvalidArgument(
                 f"task waypoint {i + 1} {np.round(target, 6).tolist()} m: IK from "
                 f"{'home' if i == 0 else f'waypoint {i}'} does not reach it: {exc}"
