@@ -39,6 +39,10 @@ class ArmDefaults:
     joint_gains, task_gains, posture_gains : (kp [1/s²], kd [1/s]) of joint-space computed
         torque, of operational-space control and of the null-space posture of the task laws;
         None: the laws' own defaults.
+    posture_target : what that posture pulls towards (a redundant arm's self-motion):
+        ``"home"`` (the catalogued home, chosen away from singularities and limits) or
+        ``"reference"`` (the reference's joints q_ref(t), v_ref(t): the IK solution inside the
+        joint limits; :class:`~stack.controllers.posture.NullSpacePosture`).
     """
 
     task_trajectory: str = "circle"
@@ -51,6 +55,7 @@ class ArmDefaults:
     joint_gains: tuple[float, float] | None = None
     task_gains: tuple[float, float] | None = None
     posture_gains: tuple[float, float] | None = None
+    posture_target: str = "home"
 
     def start(self, trajectory: str) -> np.ndarray | str | None:
         """q0 [rad] of a run of ``trajectory``, ``"ref"`` (on the reference) or None (home)."""
@@ -72,7 +77,9 @@ def _gains(kp: float) -> tuple[float, float]:
 # An arm the catalogue does not know (a user's URDF, or any given by its path): the catalogued
 # arms' acceleration-level gains (unit-free: ω = 10 rad/s, √10 rad/s for the posture), and a
 # circle sized by its reach, well inside its workspace, started on the reference (its home may
-# be the stretched, singular configuration q = 0).
+# be the stretched, singular configuration q = 0), and a null-space posture that keeps the
+# reference's joints (inside the limits), not that home: a fixed posture holds a light distal
+# joint only by its small inertia, and it can wind past its limit (NullSpacePosture).
 GENERIC = ArmDefaults(
     starts=(("circle", "ref"),),
     circle_centre="inside",
@@ -80,6 +87,7 @@ GENERIC = ArmDefaults(
     joint_gains=_gains(100.0),
     task_gains=_gains(100.0),
     posture_gains=_gains(10.0),
+    posture_target="reference",
 )
 
 

@@ -15,6 +15,7 @@ pose's end-effector position and a sine about home, with the arm's tuned gains (
 from __future__ import annotations
 
 import dataclasses
+import inspect
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -25,6 +26,7 @@ from stack.catalogue import ArmDefaults
 from stack.controllers.integral import WithIntegral
 from stack.controllers.plugin import run_users_law
 from stack.controllers.registry import GAIN_FLAGS, LawSpec, law, make_controller, why_no_kernel
+from stack.controllers.task import TaskController
 from stack.errors import InvalidArgument
 from stack.limits import JointLimits
 from stack.log import RunLog
@@ -190,6 +192,8 @@ def build(scenario: Scenario) -> Setup:
         options["limits"] = plant.limits
     if cls.takes_posture and defaults.posture_gains is not None:
         options.update(zip(("kp_posture", "kd_posture"), defaults.posture_gains))
+    if defaults.posture_target != "home" and _takes_posture_target(cls):
+        options["posture_target"] = defaults.posture_target
     controller = make_controller(
         spec, robot, task, **_default_gains(s, defaults, spec), backend=s.backend,
         **options,
@@ -252,6 +256,7 @@ def build(scenario: Scenario) -> Setup:
         "backend_note": (why_no_kernel(spec, controller)
                          if spec.kernel and controller.kernel is None else None),
         "gains": controller.gains,
+        "posture_target": _posture_target(controller, cls, robot, task),
         "anti_windup": s.anti_windup,
         "gamma": s.gamma,
         "projection": getattr(controller, "projection", None),
@@ -364,6 +369,25 @@ def _trajectory_info(trajectory, robot: Robot, limits: JointLimits, reference, t
     return {**info, "peak_ratios": peak_ratios(robot.model, reference.q[moving],
                                                reference.v[moving], reference.a[moving],
                                                limits.v_max, limits.tau_max)}
+
+
+def _posture_target(controller, cls, robot: Robot, task) -> str | None:
+    """What a redundant arm's null-space posture pulls towards: "home" or "reference" (None:
+    the law has no posture, or the arm no null space)."""
+    posture = getattr(controller, "posture", None)
+    if posture is not None:
+        return posture.target
+    redundant = task is not None and task.m < robot.nv
+    return "home" if cls.takes_posture and redundant and cls.space == "task" else None
+
+
+def _takes_posture_target(cls) -> bool:
+    """Whether law ``cls`` takes ``posture_target``: the task laws (TaskController) and a
+    user's subclass of one whose constructor still takes it (the QP laws' posture: home)."""
+    if not (cls.takes_posture and issubclass(cls, TaskController)):
+        return False
+    params = inspect.signature(cls.__init__).parameters.values()
+    return any(p.name == "posture_target" or p.kind is p.VAR_KEYWORD for p in params)
 
 
 def _require_inside(robot: Robot, limits, q0: np.ndarray) -> None:

@@ -296,8 +296,15 @@ def test_the_hand_written_arm_runs_and_tracks_with_no_flags(limited_arm, space, 
     log = np.load(out / "log.npz")
     robot = stack.load_robot(limited_arm)
     assert all(inside(robot, q) for q in log["q_ref"])  # the reference the law was given
-    if space == "joint":
-        assert metrics["limits"]["position"]["time_beyond"] == 0
+    # … and the plant, over the whole run: with the null-space posture towards the fixed,
+    # singular home q = 0, the task run tracked (0.18 mm) but j3 wound to 4.35 rad, 10.4 s
+    # beyond its limit (by up to 1.25 rad); an unknown arm's posture now follows the
+    # reference's joints, so the plant keeps them (measured |q − q_ref| ≤ 7.6 mrad)
+    assert metrics["limits"]["position"]["time_beyond"] == 0, metrics["limits"]
+    assert all(inside(robot, q) for q in log["q"])
+    if space == "task":
+        assert metrics["task"]["rms"] < 3.6e-4  # [m]: 2× the 0.18 mm; measured 0.138, 0.127
+        assert np.abs(log["q"] - log["q_ref"]).max() < 0.03  # [rad]
 
 
 def test_task_waypoints_and_live_targets_are_solved_inside_the_limits(tmp_path):

@@ -14,10 +14,13 @@ With e = x_d − x, ė = ẋ_d − J v, Λ = (J M⁻¹ Jᵀ)⁻¹ (damped near s
 - ``task-pid-gravity``   τ = Jᵀ (Kp e + Ki ∫e dt + Kd ė) + g(q)                         (E12)
 
 Redundant arms (m < nv) add a posture torque projected by Nᵀ = I − Jᵀ J̄ᵀ (dynamically
-consistent: no task-space acceleration), pulling towards ``q_home`` with gains
-``kp_posture``, ``kd_posture`` [1/s², 1/s] (an acceleration, scaled by M). Near a singular
-configuration Λ and J⁺ are damped, so torques stay bounded; the task error then grows along
-the lost direction instead of the torque.
+consistent: no task-space acceleration), pulling towards ``q_home`` or, with
+``posture_target="reference"``, the reference's joints (q_ref, v_ref) (see
+:class:`~stack.controllers.posture.NullSpacePosture` for why a user's arm needs the latter),
+with gains ``kp_posture``, ``kd_posture`` [1/s², 1/s] (an acceleration, scaled by M); E9,
+evaluated on the reference, has none. Near a singular configuration Λ and J⁺ are damped, so
+torques stay bounded; the task error then grows along the lost direction instead of the
+torque.
 """
 
 from __future__ import annotations
@@ -42,7 +45,8 @@ class TaskController(Controller):
     needs = ("x", "dx", "ddx")
     takes_posture = True
 
-    def __init__(self, robot: Robot, task: TaskSpace, kp_posture=10.0, kd_posture=None):
+    def __init__(self, robot: Robot, task: TaskSpace, kp_posture=10.0, kd_posture=None,
+                 posture_target: str = "home"):
         super().__init__(robot)
         self.task = task
         self.posture = None
@@ -53,21 +57,22 @@ class TaskController(Controller):
                 2 * np.sqrt(np.diag(kp_n)) if kd_posture is None else kd_posture,
                 robot.nv,
             )
-            self.posture = NullSpacePosture(robot.home.copy(), kp_n, kd_n, robot.model)
+            self.posture = NullSpacePosture(robot.home.copy(), kp_n, kd_n, robot.model,
+                                            posture_target)
 
     def _inertia(self, q, J):
         """Λ and M⁻¹Jᵀ at q (M⁻¹ from Pinocchio's ABA-based computeMinverse)."""
         Minv_Jt = pin.computeMinverse(self.model, self.data, q) @ J.T
         return damped_inverse_spd(J @ Minv_Jt), Minv_Jt
 
-    def _posture(self, q, v, J, Lambda=None, Minv_Jt=None):
+    def _posture(self, q, v, J, ref, Lambda=None, Minv_Jt=None):
         """The projected posture torque (0 on a non-redundant arm)."""
         if self.posture is None:
             return 0.0
         if Lambda is None:
             Lambda, Minv_Jt = self._inertia(q, J)
         M = mass_matrix(self.model, self.data, q)
-        return self.posture.torque(q, v, J, (Minv_Jt @ Lambda).T, M)
+        return self.posture.torque(q, v, J, (Minv_Jt @ Lambda).T, M, ref)
 
 
 class TaskFeedForward(TaskController):
@@ -75,6 +80,11 @@ class TaskFeedForward(TaskController):
 
     name = "task-feed-forward"
     needs = ("q", "v", "x", "dx", "ddx")
+    takes_posture = False  # evaluated on the reference: no self-motion of its own to shape
+
+    def __init__(self, robot: Robot, task: TaskSpace, **posture):
+        super().__init__(robot, task, **posture)
+        self.posture = None
 
     def compute(self, t, q, v, ref: Reference) -> np.ndarray:
         st = self.task.evaluate(self.model, self.data, ref.q, ref.v)
@@ -105,7 +115,7 @@ class OperationalSpace(TaskController):
         tau = st.J.T @ (Lambda @ a_x) + n
         if self.posture is None:
             return tau
-        return tau + self._posture(q, v, st.J, Lambda, Minv_Jt)
+        return tau + self._posture(q, v, st.J, ref, Lambda, Minv_Jt)
 
 
 class TaskPDGravity(TaskController):
@@ -124,7 +134,7 @@ class TaskPDGravity(TaskController):
         st = self.task.evaluate(self.model, self.data, q, v)
         F = self._kp(self.task.error(ref.x, st.x)) + self._kd(ref.dx - st.dx)
         g = pin.computeGeneralizedGravity(self.model, self.data, q)
-        return st.J.T @ F + g + self._posture(q, v, st.J)
+        return st.J.T @ F + g + self._posture(q, v, st.J, ref)
 
 
 class TaskPIDGravity(WithIntegral, TaskController):
@@ -162,4 +172,4 @@ class TaskPIDGravity(WithIntegral, TaskController):
         tau = J.T @ F + g
         if integral.wound_up(tau):
             tau = integral.unwind(tau, e, self.ki, self.dt, J)
-        return tau + self._posture(q, v, J)
+        return tau + self._posture(q, v, J, ref)

@@ -89,6 +89,11 @@ def why_not(controller, law_class: type) -> str | None:
         return UNAVAILABLE
     if name not in NAMES:
         return f"the built kernels have none for {name!r} (built from an older laws.cpp?)"
+    posture = getattr(controller, "posture", None)
+    if posture is not None and posture.target not in getattr(EXTENSION, "POSTURE_TARGETS",
+                                                             ("home",)):
+        return (f"the null-space posture follows the {posture.target}'s joints, which the "
+                "built kernels do not (their posture pulls towards a fixed q_home)")
     if name in QP_LAWS:
         return proxsuite_mismatch()
     return None
@@ -128,7 +133,8 @@ def params(controller) -> dict:
         out.update(frame_id=task.frame_id, pose=task.kind == "pose", S=task.S)
     posture = getattr(controller, "posture", None)
     if posture is not None:
-        out["posture"] = {"q_home": posture.q_home, "kp": posture.kp, "kd": posture.kd}
+        out["posture"] = {"q_home": posture.q_home, "kp": posture.kp, "kd": posture.kd,
+                          "target": posture.target}
     integral = getattr(controller, "integral", None)
     if integral is not None:
         out["integral"] = integral.value
