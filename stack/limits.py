@@ -176,31 +176,47 @@ def exact_acceleration_bounds(q: np.ndarray, v: np.ndarray, dt: float, limits: J
 
 
 def limit_excess(limits: JointLimits | None, dt: float, q: np.ndarray, v: np.ndarray,
-                 tau_cmd: np.ndarray | None) -> dict:
+                 tau_cmd: np.ndarray | None, names=None) -> dict:
     """summary.json's ``limits``: for position [rad], velocity [rad/s] and torque [N·m], the
     time [s] of the steps beyond a limit and the largest excess over it, on the rows given
-    (the plant's state, the commanded torque). Accumulate blocks with :class:`ExcessMeter`."""
-    meter = ExcessMeter(limits, dt)
+    (the plant's state, the commanded torque; row k at t = k dt), and where a limit was left,
+    which joint went farthest beyond it, when and by how much (:meth:`ExcessMeter.result`;
+    ``names`` the joints', one per velocity). Accumulate blocks with :class:`ExcessMeter`."""
+    meter = ExcessMeter(limits, dt, names)
     meter.add(q, v, tau_cmd)
     return meter.result()
 
 
 class ExcessMeter:
-    """Time beyond and largest excess over each kind of limit, summed over blocks of rows."""
+    """Time beyond and largest excess over each kind of limit, summed over blocks of rows
+    (row k of the run at t = k dt), and per joint where one left a limit."""
 
     KINDS = ("position", "velocity", "torque")
 
-    def __init__(self, limits: JointLimits | None, dt: float):
-        self.limits, self.dt = limits, dt
+    def __init__(self, limits: JointLimits | None, dt: float, names=None):
+        self.limits, self.dt, self.names = limits, dt, names
         self.steps = dict.fromkeys(self.KINDS, 0)
         self.peak = dict.fromkeys(self.KINDS, 0.0)
+        self.joints: dict = {}  # kind → per joint: steps beyond, largest excess, first row
+        self.rows = 0
 
     def _add(self, kind: str, excess: np.ndarray) -> None:
         if excess.size == 0:
             return
-        worst = np.max(np.where(np.isfinite(excess), excess, 0.0), axis=1)
+        excess = np.where(np.isfinite(excess), excess, 0.0)
+        worst = np.max(excess, axis=1)
         self.steps[kind] += int(np.count_nonzero(worst > 0))
         self.peak[kind] = max(self.peak[kind], float(worst.max(initial=0.0)))
+        over = excess > 0
+        if not over.any():
+            return
+        n = excess.shape[1]
+        steps, peak, first = self.joints.setdefault(
+            kind, (np.zeros(n, dtype=int), np.zeros(n), np.full(n, -1)))
+        steps += np.count_nonzero(over, axis=0)
+        np.maximum(peak, excess.max(axis=0), out=peak)
+        new = over.any(axis=0) & (first < 0)
+        first[new] = self.rows + np.argmax(over, axis=0)[new]
 
     def add(self, q: np.ndarray, v: np.ndarray, tau_cmd: np.ndarray | None) -> None:
         lim = self.limits
@@ -212,9 +228,27 @@ class ExcessMeter:
             self._add("velocity", np.abs(v) - lim.v_max)
             if tau_cmd is not None:
                 self._add("torque", np.abs(tau_cmd) - lim.tau_max)
+        self.rows += len(v)
+
+    def _name(self, j: int) -> str:
+        return str(self.names[j]) if self.names is not None and j < len(self.names) \
+            else f"joint {j + 1}"
 
     def result(self) -> dict:
+        """Per kind ``time_beyond`` [s] and ``max_excess``; where a limit was left, also
+        ``worst``: the joint that went farthest beyond it, the ``time`` [s] it first left it,
+        its own largest excess and time beyond, and ``joints``: every joint that left it, in
+        the order they first did."""
         if self.limits is None:
             return {}
-        return {kind: {"time_beyond": self.steps[kind] * self.dt, "max_excess": self.peak[kind]}
-                for kind in self.KINDS}
+        out = {kind: {"time_beyond": self.steps[kind] * self.dt, "max_excess": self.peak[kind]}
+               for kind in self.KINDS}
+        for kind, (steps, peak, first) in self.joints.items():
+            left = np.flatnonzero(first >= 0)
+            order = left[np.lexsort((-peak[left], first[left]))]
+            j = int(left[np.argmax(peak[left])])
+            out[kind]["worst"] = {"joint": self._name(j), "time": float(first[j] * self.dt),
+                                  "max_excess": float(peak[j]),
+                                  "time_beyond": float(steps[j] * self.dt)}
+            out[kind]["joints"] = [self._name(int(i)) for i in order]
+        return out

@@ -15,7 +15,10 @@ page's target: task [m] or joint [rad]), each gain's diagonal (``kp1..``, ``kd1.
 ``metrics.settling_time`` [s], ``metrics.effort`` [N²·m²·s], ``metrics.saturated_time`` [s],
 ``metrics.diverged``, ``metrics.limits`` (``position``, ``velocity``, ``torque`` → ``time_beyond``
 [s] and ``max_excess`` [rad, rad/s, N·m]: the plant's state and the commanded torque against
-the run's :class:`~stack.limits.JointLimits`); ``solver`` (a QP law's record, or null);
+the run's :class:`~stack.limits.JointLimits`; where a limit was left, ``worst``: the ``joint``
+that went farthest beyond it, the ``time`` [s] it first left it, its ``max_excess`` and
+``time_beyond``, and ``joints``: every joint that left it); ``solver`` (a QP law's record, or
+null);
 ``adaptation`` (the adaptive law's final estimate, with its error where the plant is known);
 ``settings``; ``divergence`` (time and cause, or null); ``interrupted``
 (true for a run stopped by SIGINT or SIGTERM, whose log holds the steps done) and
@@ -75,6 +78,7 @@ class RunLog:
     wall_time: float = float("nan")
     full_metrics: dict | None = None  # a thinned log's: the metrics of every step
     limits: object = None  # the JointLimits the run is measured against (metrics["limits"])
+    joint_names: list | None = None  # one per velocity: metrics["limits"] names the joints
     diagnostics: dict | None = None  # a law's per-step record (a QP's), one entry per step
     diagnostics_summary: dict | None = None
     diagnostics_name: str = "solver"  # summary.json's key for it: "solver", "adaptation"
@@ -145,7 +149,8 @@ class RunLog:
                 saturated = float(np.count_nonzero(over) * self.dt)
         return run_metrics(self.t, joint, tracked, effort, saturated, self.diverged,
                            kinematic=self.tau is None,
-                           limits=limit_excess(self.limits, self.dt, self.q, self.v, tau_held))
+                           limits=limit_excess(self.limits, self.dt, self.q, self.v, tau_held,
+                                               self.joint_names))
 
     # ------------------------------------------------------------------ files
     def columns(self) -> tuple[list[str], np.ndarray]:

@@ -285,6 +285,31 @@ def test_the_kernel_solves_the_same_qps_as_the_python_body(name):
         np.testing.assert_array_equal(d_fast[key], d_slow[key], err_msg=key)
 
 
+@pytest.mark.skipif(not QP_KERNELS, reason=WHY_NO_QP_KERNELS)
+def test_the_kernel_takes_the_same_fallbacks_as_the_python_body(monkeypatch):
+    """ProxQP allowed one iteration (every QP with acceleration bounds fails): on every state
+    of the joint preset's run (4 s) the kernel falls back where the body does, to the same
+    problem, and gives its torque to 1e-9 relative (measured 2e-16)."""
+    monkeypatch.setattr(qp, "MAX_ITER", 1)
+    monkeypatch.setattr(qp, "MAX_ITER_IN", 1)
+    scenario = preset("limits-panda-joint").replace(duration=4.0, backend="python")
+    states = law_inputs(scenario)
+    slow = build(scenario).controller
+    fast = build(scenario.replace(backend="compiled")).controller
+    for c in (slow, fast):
+        c.reset(scenario.dt)
+    worst = 0.0
+    for t, q, v, ref in states:
+        tau_slow, tau_fast = slow.step(t, q, v, ref), fast.step(t, q, v, ref)
+        worst = max(worst, np.abs(tau_fast - tau_slow).max() / np.abs(tau_slow).max())
+    assert worst <= 1e-9
+    d_slow, d_fast = slow.diagnostics(), fast.diagnostics()
+    assert np.count_nonzero(d_slow["qp_status"] == 3) > 100
+    assert np.count_nonzero(d_slow["qp_status"] == 4) > 0
+    for key in ("qp_status", "qp_iterations", "qp_active"):
+        np.testing.assert_array_equal(d_fast[key], d_slow[key], err_msg=key)
+
+
 @pytest.mark.parametrize("integrator", ["rk4", "semi-implicit", "report"])
 def test_the_qp_stops_a_joint_at_its_position_limit_where_computed_torque_crosses(integrator):
     base = preset("limits-panda-joint").replace(integrator=integrator)
@@ -301,18 +326,47 @@ def test_the_qp_stops_a_joint_at_its_position_limit_where_computed_torque_crosse
 
 # ------------------------------------------------------------------ faults and input
 @pytest.mark.parametrize("backend", BACKENDS)
-def test_a_failed_solve_stops_the_run_naming_the_step_and_the_reason(monkeypatch, backend):
-    """ProxQP allowed one iteration: the first constrained step fails on either backend (the
-    kernel copies the settings when it is built)."""
+def test_a_solver_that_fails_every_solve_ends_no_run(monkeypatch, backend):
+    """ProxQP allowed one iteration (the kernel copies the settings when it is built): the
+    QP, its relaxed form and the torque-box problem fail or stop short on many steps; the run
+    goes on to its end on the fallbacks, each counted in the record, with every command
+    finite and within the torque limits."""
     monkeypatch.setattr(qp, "MAX_ITER", 1)
     monkeypatch.setattr(qp, "MAX_ITER_IN", 1)
     log, setup = run(preset("limits-panda-joint").replace(duration=4.0, backend=backend))
     assert setup.controller.backend == backend
-    assert log.diverged
-    cause = log.divergence["cause"]
-    assert "the QP of qp-computed-torque has no solution (ProxQP: PROXQP_" in cause, cause
-    assert 0 < log.divergence["time"] < 4.0
-    assert np.all(np.isfinite(log.tau_cmd))  # every logged command a real one, never NaN
+    assert not log.diverged and len(log.t) == 2001
+    counts = log.diagnostics_summary["status_counts"]
+    assert counts["solved"] == counts["solved, bounds relaxed"] == 0  # not in one iteration
+    assert counts["fallback: torque bounds alone"] > 100
+    assert counts["fallback: minimiser clipped"] > 0
+    assert sum(counts.values()) == len(log.t)
+    limit = setup.plant.torque_limit
+    assert np.all(np.isfinite(log.tau_cmd)) and np.all(np.abs(log.tau_cmd) <= limit)
+
+
+def test_the_fallback_solves_the_torque_box_problem(arms):
+    """Where ProxQP fails on the QP and on its relaxed form (made to, here), the fallback's
+    solution is that of the torque rows alone: it meets their KKT conditions
+    (solver-independent), its torque is within the limits and the record says so."""
+    robot, rng = arms["panda"], np.random.default_rng(7)
+    task = TaskSpace(robot)
+    tight = JointLimits.of(robot, scale=0.05)
+    c = make_controller("qp-inverse-dynamics", robot, task, kp=400, kd=40, limits=tight,
+                        backend="python")
+    c.reset(1e-2)
+    failed = lambda *args: (None, "PROXQP_MAX_ITER_REACHED", qp.MAX_ITER)  # noqa: E731
+    c._qp.solve = c._relaxed.solve = failed
+    for q, v in interior_states(robot, rng, n=6):
+        ref = task_reference(task, q, rng)
+        ref = Reference(q, v, np.zeros(robot.nv), ref.x + 0.3, ref.dx, ref.ddx)
+        tau = c.step(0, q, v * 20, ref)
+        assert np.all(np.abs(tau) <= tight.tau_max)
+        assert c.diagnostics()["qp_status"][-1] == 3
+        assert np.all(np.isinf(c.last.lb)) and np.all(np.isinf(c.last.ub))
+        assert check_kkt(c.last) > 0  # torque rows active: the box bound the solution
+    summary = c.diagnostics_summary()["status_counts"]
+    assert summary["fallback: torque bounds alone"] == 6
 
 
 def test_friction_compensation_is_refused_with_a_qp_law(tmp_path, capsys):
@@ -371,3 +425,116 @@ def test_the_qp_kernels_need_the_proxsuite_they_were_built_with(arms, monkeypatc
     with pytest.raises(stack.errors.InvalidArgument, match="compiled with ProxQP 0.0.1"):
         make_controller("qp-computed-torque", robot, backend="compiled")
     assert make_controller("computed-torque", robot).backend == "compiled"  # the others stay
+
+
+# ------------------------------------------------------------------ fast circles (issue 26)
+PANDA_EFFORT = np.array([87.0] * 4 + [12.0] * 3)  # the URDF's effort limits [N·m]
+
+
+def fast_circle(radius, omega, torque, **changes) -> Scenario:
+    """The Panda limits circle at the URDF's velocity limits, the torques at ``torque`` × the
+    URDF's efforts (rounded as ``--torque-limit`` gives them: 26.1, …, 3.6), dt 2 ms."""
+    return preset("limits-panda-circle").replace(
+        limit_scale=1.0, torque_limit=[round(torque * e, 6) for e in PANDA_EFFORT],
+        params={"omega": float(omega), "radius": float(radius)}, **changes)
+
+
+def velocity_report(log, names):
+    """metrics.limits.velocity's per-joint report recomputed from the log's velocities."""
+    excess = np.abs(log.v) - log.limits.v_max
+    j = int(np.argmax(excess.max(axis=0)))
+    beyond = np.flatnonzero(excess[:, j] > 0)
+    return {"joint": names[j], "time": float(log.t[beyond[0]]),
+            "max_excess": float(excess[:, j].max()), "time_beyond": len(beyond) * log.dt}
+
+
+@pytest.mark.parametrize("backend, duration", [("python", 2.0), pytest.param(
+    "compiled", 10.0, marks=pytest.mark.skipif(not QP_KERNELS, reason=WHY_NO_QP_KERNELS))])
+def test_the_issue_circle_runs_to_its_end_and_reports_the_velocity_it_could_not_hold(
+        backend, duration):
+    """Issue 26: r = 7 cm at ω = 11 rad/s, torques 0.3× (dt 2 ms). The relaxed QP there was
+    feasible, yet ProxQP's cold retry, starting from the failed warm solve's multipliers and
+    proximal parameters, failed at t = 1.44 s (PRIMAL_INFEASIBLE) or 1.706 s
+    (MAX_ITER_REACHED) and ended the run. Now every QP is solved by ProxQP (no fallback is
+    taken) to the run's end (the Python body over 2 s, past both instants; the kernel over the
+    whole 10 s); the torque never exceeds its limit; the velocity the torques could not hold
+    is reported once, as the log shows it."""
+    log, setup = run(fast_circle(0.07, 11, 0.3, duration=duration, backend=backend))
+    assert setup.controller.backend == backend
+    assert not log.diverged and log.t[-1] == duration
+    counts = log.diagnostics_summary["status_counts"]
+    assert counts["fallback: torque bounds alone"] == counts["fallback: minimiser clipped"] == 0
+    assert counts["solved, bounds relaxed"] > 50  # the torques cannot keep every bound
+    assert np.all(np.abs(log.tau_cmd) <= setup.plant.torque_limit)
+    velocity = log.metrics()["limits"]["velocity"]
+    assert velocity["max_excess"] > 0.1  # [rad/s]: left, by more than the plant's error
+    names = setup.robot.joint_names
+    expected = velocity_report(log, names)
+    worst = velocity["worst"]
+    assert worst["joint"] == expected["joint"] and worst["time"] == expected["time"]
+    assert worst["max_excess"] == pytest.approx(expected["max_excess"], rel=1e-12)
+    assert worst["time_beyond"] == pytest.approx(expected["time_beyond"], rel=1e-12)
+    assert worst["max_excess"] == velocity["max_excess"]
+    assert worst["joint"] in velocity["joints"] and set(velocity["joints"]) <= set(names)
+
+
+SWEEP = [(0.03, 16, 0.3), (0.05, 12, 0.4), (0.07, 11, 0.3), (0.08, 14, 0.35), (0.10, 8, 0.5),
+         (0.10, 16, 0.3)]
+
+
+@pytest.mark.parametrize("radius, omega, torque", SWEEP)
+def test_fast_circles_run_to_their_end_with_no_solver_failure(radius, omega, torque):
+    """A sweep of fast circles (r 3–10 cm, ω 8–16 rad/s, torques 0.3–0.5×), 3 s each (the
+    fastest's reference leaves the joint limits later), on the default backend: no run ends
+    early and ProxQP solves every QP it is given (no fallback)."""
+    log, setup = run(fast_circle(radius, omega, torque, duration=3.0))
+    assert not log.diverged and log.t[-1] == 3.0
+    counts = log.diagnostics_summary["status_counts"]
+    assert counts["fallback: torque bounds alone"] == counts["fallback: minimiser clipped"] == 0
+    assert np.all(np.abs(log.tau_cmd) <= setup.plant.torque_limit)
+
+
+def test_the_limit_report_names_the_joint_that_went_farthest_and_when():
+    """ExcessMeter on a made-up run (dt 0.01 s, three joints, v_max 1): joint 1 beyond by 0.1
+    at row 5, joint 2 by up to 0.5 over rows 10–19; whole or in blocks, the same report."""
+    from stack.limits import ExcessMeter, limit_excess
+
+    lim = JointLimits(np.full(3, -np.inf), np.full(3, np.inf), np.ones(3), np.full(3, np.inf),
+                      np.full(3, 10.0))
+    v = np.zeros((40, 3))
+    v[5, 0] = -1.1
+    v[10:20, 1] = 1.0 + np.linspace(0.05, 0.5, 10)
+    names = ["a", "b", "c"]
+    whole = limit_excess(lim, 0.01, np.zeros((40, 3)), v, None, names)["velocity"]
+    assert whole["worst"] == {"joint": "b", "time": pytest.approx(0.10),
+                              "max_excess": pytest.approx(0.5), "time_beyond": pytest.approx(0.10)}
+    assert whole["joints"] == ["a", "b"]
+    assert whole["time_beyond"] == pytest.approx(0.11)
+    meter = ExcessMeter(lim, 0.01, names)
+    for rows in (slice(0, 7), slice(7, 15), slice(15, 40)):
+        meter.add(np.zeros((rows.stop - rows.start, 3)), v[rows], None)
+    assert meter.result()["velocity"] == whole
+    quiet = limit_excess(lim, 0.01, np.zeros((40, 3)), 0.5 * v / 2, None, names)["velocity"]
+    assert quiet == {"time_beyond": 0.0, "max_excess": 0.0}  # nothing left: nothing named
+
+
+@pytest.mark.skipif(not QP_KERNELS, reason=WHY_NO_QP_KERNELS)
+def test_the_summary_says_once_which_joint_left_its_velocity_limit(tmp_path, capsys):
+    """The command line: summary.json's metrics.limits.velocity.worst and one printed line
+    with the same joint, time, excess and duration; a thinned log (--log-every) reports the
+    same."""
+    run_ = ["--preset", "limits-panda-circle", "--limit-scale", "1", "--param", "radius=0.07",
+            "--param", "omega=11", "--torque-limit", "26.1,26.1,26.1,26.1,3.6,3.6,3.6",
+            "--duration", "2", "--no-plot"]
+    assert main([*run_, "--out", str(tmp_path / "a")]) == 0
+    out = capsys.readouterr().out
+    worst = json.loads((tmp_path / "a" / "summary.json").read_text())["metrics"]["limits"][
+        "velocity"]["worst"]
+    lines = [line for line in out.splitlines() if "velocity limit left" in line]
+    assert len(lines) == 1
+    assert lines[0].startswith(
+        f"velocity limit left: {worst['joint']} from t = {worst['time']:.6g} s, by up to "
+        f"{worst['max_excess']:.3g} rad/s over {worst['time_beyond']:.3g} s")
+    assert main([*run_, "--quiet", "--log-every", "7", "--out", str(tmp_path / "b")]) == 0
+    thinned = json.loads((tmp_path / "b" / "summary.json").read_text())["metrics"]["limits"]
+    assert thinned["velocity"]["worst"] == worst

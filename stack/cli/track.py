@@ -225,8 +225,27 @@ def format_summary(log, setup, out_dir: Path) -> str:
         f"whole run {whole_run_time():.2f} s · "
         f"saturated {m['saturated_time']:g} s"
     )
+    lines += limit_lines(m.get("limits") or {})
     lines.append(f"outputs: {out_dir}")
     return "\n".join(lines)
+
+
+def limit_lines(limits: dict) -> list[str]:
+    """One line per kind of state limit the plant left (summary.json metrics.limits): the
+    joint that went farthest beyond it, when it first left it, by how much and for how
+    long."""
+    lines = []
+    for kind, unit in (("position", "rad"), ("velocity", "rad/s")):
+        worst = limits.get(kind, {}).get("worst")
+        if worst is None:
+            continue
+        others = len(limits[kind]["joints"]) - 1
+        lines.append(
+            f"{kind} limit left: {worst['joint']} from t = {worst['time']:.6g} s, by up to "
+            f"{worst['max_excess']:.3g} {unit} over {worst['time_beyond']:.3g} s"
+            + (f" ({others} other joint{'s' if others > 1 else ''} beyond it too)"
+               if others else ""))
+    return lines
 
 
 def _browser(args, log, setup, out_dir: Path) -> None:

@@ -28,19 +28,33 @@ the operational-space and computed-torque torques. Otherwise ProxQP solves the Q
 from its previous solution. When the torque bounds and the acceleration bounds cannot all hold
 (a state the torque limits cannot keep viable), the acceleration bounds are relaxed by a slack
 s ≥ 0 with an exact (linear) penalty, a_lo − s ≤ a ≤ a_hi + s, cost + w_slack·Σs: the torque
-bounds never are, so the command never exceeds its limit. A solve that fails even so is a
+bounds never are, so the command never exceeds its limit.
+
+With the torque box non-empty the relaxed QP always has a solution, so a failed solve is
+ProxQP's failure, not the problem's: each solve that fails warm is retried cold on a new
+ProxQP problem (:class:`DenseQP`), and where the relaxed QP fails even so the law falls back
+to the torque rows alone (min cost s.t. τ_min ≤ M a + n ≤ τ_max, the acceleration bounds
+dropped), and where that fails too to the cost's minimiser with its torque clipped to the box.
+A run is never ended by the solver; only a problem that is not finite (no minimiser) is a
 :class:`~stack.errors.ControlFailed` naming the time and ProxQP's status, never a NaN torque.
+(``qp-resolved-rate``'s QP is a box alone: its fallback is the minimiser clipped to it.)
 
 Each step's outcome is recorded (:meth:`QPLaw.diagnostics`): ``status`` (0 the cost's
-minimiser was feasible, 1 solved by ProxQP, 2 solved with the acceleration bounds relaxed),
-ProxQP's ``iterations``, the number of ``active`` inequality constraints and the ``solve_us``
-[µs] of the solve.
+minimiser was feasible, 1 solved by ProxQP, 2 solved with the acceleration bounds relaxed,
+3 the fallback to the torque bounds alone, 4 the fallback to the clipped minimiser), ProxQP's
+``iterations``, the number of ``active`` inequality constraints and the ``solve_us`` [µs] of
+the solve; summary.json's ``solver.status_counts`` counts the steps of each.
+
+The law is greedy: it keeps the bounds of the next period only. Where the torque available
+cannot hold a velocity bound (the arm too fast for its torques to stop in one period), the
+relaxed QP leaves it, by the least it can; a one-step law cannot see that coming. The run's
+summary then says which joint went farthest beyond its limit, from when and by how much
+(``metrics.limits``, :class:`~stack.limits.ExcessMeter`).
 """
 
 from __future__ import annotations
 
 import time
-from typing import NamedTuple
 
 import numpy as np
 import pinocchio as pin
@@ -48,6 +62,7 @@ import pinocchio as pin
 from stack._checks import as_gain
 from stack._pin import mass_matrix
 from stack.controllers.base import Controller
+from stack.controllers.qp_problem import ACTIVE_TOL, Problem, polish_box
 from stack.errors import ControlFailed
 from stack.limits import JointLimits, acceleration_bounds
 from stack.reference import Reference
@@ -73,48 +88,41 @@ MAX_ITER_IN = 200  # and inner iterations per outer one
 # acceleration varies within it)
 MARGIN = 1e-3
 DAMPING = 1e-6  # λ of qp-resolved-rate [-]
-ACTIVE_TOL = 1e-9  # a multiplier above this marks an active constraint
-STATUS = {0: "unconstrained minimiser feasible", 1: "solved", 2: "solved, bounds relaxed"}
-
-
-class Problem(NamedTuple):
-    """One QP as solved: min ½ xᵀHx + gᵀx s.t. A x = b, l ≤ C x ≤ u, lb ≤ x ≤ ub (None: no
-    such rows), its solution x and multipliers y (equalities) and z (rows of C, then the box;
-    None where the cost's minimiser was feasible: all zero). Tests check it against the KKT
-    conditions, independently of the solver."""
-
-    H: np.ndarray
-    g: np.ndarray
-    A: np.ndarray | None
-    b: np.ndarray | None
-    C: np.ndarray | None
-    l: np.ndarray | None
-    u: np.ndarray | None
-    lb: np.ndarray
-    ub: np.ndarray
-    x: np.ndarray
-    y: np.ndarray | None
-    z: np.ndarray | None
+STATUS = {0: "unconstrained minimiser feasible", 1: "solved", 2: "solved, bounds relaxed",
+          3: "fallback: torque bounds alone", 4: "fallback: minimiser clipped"}
 
 
 class DenseQP:
     """One ProxQP dense QP of fixed size (n variables, n_eq equality rows, n_in inequality
-    rows and a box on x), set up at its first solve and warm-started from the last after."""
+    rows and a box on x), set up at its first solve and warm-started from the last after.
+    A solve that fails is retried once cold, on a new ProxQP problem (:meth:`solve`)."""
 
     def __init__(self, n: int, n_eq: int, n_in: int):
+        self.shape = (n, n_eq, n_in)
+        self.qp = self._new()
+        self.ready = False
+
+    def _new(self):
         import proxsuite
 
-        self.qp = proxsuite.proxqp.dense.QP(n, n_eq, n_in, True)
-        settings = self.qp.settings
+        qp = proxsuite.proxqp.dense.QP(*self.shape, True)
+        settings = qp.settings
         settings.eps_abs, settings.eps_rel = EPS_ABS, 0.0
         settings.eps_primal_inf = EPS_PRIMAL_INF
         settings.default_rho = RHO
         settings.max_iter, settings.max_iter_in = MAX_ITER, MAX_ITER_IN
         settings.initial_guess = proxsuite.proxqp.InitialGuess.WARM_START_WITH_PREVIOUS_RESULT
-        self.ready = False
+        return qp
 
     def solve(self, H, g, A, b, C, l, u, lb, ub) -> tuple[Problem, str, int]:
-        """Solve; returns (the problem with its solution, ProxQP's status name, iterations)."""
+        """Solve; returns (the problem with its solution, ProxQP's status name, iterations).
+
+        A warm start from a distant solution, or the first problem's preconditioner, can fail
+        where a cold start succeeds: then once more, on a new ProxQP problem. Not on this one
+        re-initialised: ProxQP's ``init`` keeps the failed solve's box multipliers (2e10 on
+        the Panda circle of issue 26) and its proximal parameters μ (lowered to 1e-8 as
+        solves converge), and a retry from them ran 6356 iterations to fail on a QP that a
+        new problem solves in 18."""
         if self.ready:
             self.qp.update(H, g, A, b, C, l, u, lb, ub, update_preconditioner=False)
         else:
@@ -123,10 +131,9 @@ class DenseQP:
         self.qp.solve()
         r = self.qp.results
         if r.info.status.name != "PROXQP_SOLVED":
-            # a warm start from a distant solution, or the first problem's preconditioner,
-            # can fail where a cold start succeeds: once more from scratch
+            self.qp = self._new()
             self.qp.init(H, g, A, b, C, l, u, lb, ub)
-            self.qp.solve(np.zeros(len(g)), None, None)
+            self.qp.solve()
             r = self.qp.results
         problem = Problem(H, g, A, b, C, l, u, lb, ub, r.x.copy(), r.y.copy(), r.z.copy())
         return problem, r.info.status.name, int(r.info.iter)
@@ -141,33 +148,6 @@ def _damping(JJt: np.ndarray) -> float:
     return 0.0 if w[0] >= threshold else (1.0 - (max(w[0], 0.0) / threshold) ** 2) * threshold
 
 
-def polish_box(H: np.ndarray, g: np.ndarray, lo: np.ndarray, hi: np.ndarray, x: np.ndarray,
-               z: np.ndarray) -> tuple[np.ndarray, np.ndarray] | None:
-    """The exact minimiser of ½ xᵀHx + gᵀx on lo ≤ x ≤ hi, given ProxQP's solution ``x`` and
-    box multipliers ``z``: its active set (entries on or beyond a bound, or with a multiplier)
-    fixed, the rest from H_ff x_f = −g_f − H_fa x_a.
-    Returns (x, box multipliers z) when that point is feasible and its multipliers have the
-    right signs (z > 0 at an upper, < 0 at a lower bound), else None (keep ProxQP's).
-
-    ProxQP stops on KKT residuals of EPS_ABS; where the cost's curvature is only the damping
-    (self-motion, λ = 1e-6) that leaves x up to EPS_ABS/λ ≈ 1e-4 from the minimiser, which
-    a warm start then carries along a run."""
-    tol = 1e-9 * max(1.0, float(np.max(np.abs(x))))
-    upper = (x >= hi - tol) | (z > ACTIVE_TOL)
-    lower = ((x <= lo + tol) | (z < -ACTIVE_TOL)) & ~upper
-    fixed = upper | lower
-    out = np.where(upper, hi, np.where(lower, lo, x))
-    free = ~fixed
-    if free.any():
-        rhs = -g[free] - H[np.ix_(free, fixed)] @ out[fixed]
-        out[free] = np.linalg.solve(H[np.ix_(free, free)], rhs)
-    z = -(H @ out + g)  # stationarity: H x + g + z = 0
-    z[free] = 0.0
-    ok = (np.all(out[free] >= lo[free] - tol) and np.all(out[free] <= hi[free] + tol)
-          and np.all(z[upper & ~lower] >= -tol) and np.all(z[lower & ~upper] <= tol))
-    return (out, z) if ok else None
-
-
 def _solved(status: str) -> bool:
     return status == "PROXQP_SOLVED"
 
@@ -178,7 +158,8 @@ def _active(problem: Problem) -> int:
 
 class QPLaw(Controller):
     """What the QP laws share: the limits, the per-step record and the last problem solved
-    (``last``, a :class:`Problem`; None after a relaxed solve). On the compiled backend
+    (``last``, a :class:`Problem`; None after a relaxed solve or a clipped minimiser; after
+    the fallback to the torque bounds, that problem). On the compiled backend
     (``qp-computed-torque``, ``qp-inverse-dynamics``: ``kernels/laws.cpp``) the kernel keeps
     the record, read by :meth:`diagnostics`, but not the problems: ``last`` and ``solved``
     are the Python body's."""
@@ -262,6 +243,7 @@ class _AccelerationQP(QPLaw):
         nv = self.robot.nv
         self._qp = DenseQP(nv, 0, nv)
         self._relaxed = DenseQP(2 * nv, 0, 3 * nv)
+        self._box = DenseQP(nv, 0, nv)  # the fallback: the torque rows alone
 
     def _torque(self, t, q, v, H, g, M, n, a) -> np.ndarray:
         """τ = M a + n for the QP's solution a; ``a`` is the cost's minimiser (−H⁻¹g)."""
@@ -279,14 +261,22 @@ class _AccelerationQP(QPLaw):
         code = 1
         if not _solved(status):  # torque and acceleration bounds in conflict
             problem, status, iterations = self._solve_relaxed(H, g, M, l, u, a_lo, a_hi)
-            if not _solved(status):
-                raise self._fail(t, status, iterations)
             code = 2
+        if not _solved(status):  # ProxQP failed on a QP that has a solution: the torque box
+            inf = np.full(len(g), np.inf)
+            problem, status, iterations = self._box.solve(H, g, None, None, M, l, u, -inf, inf)
+            code = 3
         self.solved = [problem]
+        if not _solved(status):  # and where even that fails, the minimiser's torque clipped
+            if not np.all(np.isfinite(tau)):
+                raise self._fail(t, status, iterations)
+            self._record.append((4, iterations, 0, (time.perf_counter() - start) * 1e6))
+            self.last = None
+            return np.clip(tau, -tau_max, tau_max)
         self._record.append((code, iterations, _active(problem),
                              (time.perf_counter() - start) * 1e6))
         a = problem.x[: self.robot.nv]
-        self.last = problem if code == 1 else None
+        self.last = problem if code != 2 else None
         # feasible to ProxQP's tolerance: the torque within it of its bound, then clipped
         return np.clip(M @ a + n, -tau_max, tau_max)
 
@@ -424,8 +414,12 @@ class QPResolvedRate(QPLaw):
             return qdot
         problem, status, iterations = self._qp.solve(H, g, None, None, None, None, None, lo, hi)
         self.solved = [problem]
-        if not _solved(status):
-            raise self._fail(t, status, iterations)
+        if not _solved(status):  # ProxQP failed on a box (never empty): the minimiser clipped
+            if not np.all(np.isfinite(qdot)):
+                raise self._fail(t, status, iterations)
+            self._record.append((4, iterations, 0, (time.perf_counter() - start) * 1e6))
+            self.last = None
+            return np.clip(qdot, lo, hi)
         polished = polish_box(H, g, lo, hi, problem.x, problem.z)
         if polished is not None:
             problem = problem._replace(x=polished[0], z=polished[1])

@@ -99,7 +99,8 @@ def simulate(
         log = RunLog.allocate(t, robot.nq, robot.nv, reference.q, torque=not loop.kinematic,
                               x_ref=reference.x if task is not None else None, dt=dt,
                               torque_limit=loop.limit, settings=settings,
-                              task_error=task_error, limits=plant.limits)
+                              task_error=task_error, limits=plant.limits,
+                              joint_names=velocity_names(robot.model))
         if not loop.kinematic and loop.saturate is None:
             log.tau = log.tau_cmd  # applied = commanded: one array serves both columns
         start = time.perf_counter()
@@ -212,13 +213,21 @@ class _Loop:
         except ControlFailed as exc:  # no command at step k: the run ends before it
             rows, divergence = k - k0, {"time": float(t[k]), "cause": exc.cause}
         except (ValueError, TypeError):
-            if u is not _NONE_YET and np.shape(u) != (self.robot.nv,):
+            if u is _NONE_YET:
+                raise
+            expected = (f"expected {self.robot.nv} joint "
+                        f"{'velocities' if self.kinematic else 'torques'}, a numpy array of "
+                        f"shape ({self.robot.nv},)")
+            if u is None or np.shape(u) != (self.robot.nv,):
                 raise InvalidArgument(
                     f"the controller's command at t = {t[k]:.6g} s is "
-                    f"{'None' if u is None else f'of shape {np.shape(u)}'}; expected "
-                    f"{self.robot.nv} joint {'velocities' if self.kinematic else 'torques'}, "
-                    f"shape ({self.robot.nv},)"
+                    f"{'None' if u is None else f'of shape {np.shape(u)}'}; {expected}"
                 ) from None
+            if not isinstance(u, np.ndarray) or u.dtype.kind not in "biufc":
+                what = (f"a {type(u).__name__}" if not isinstance(u, np.ndarray) else
+                        f"an array of {u.dtype} values")
+                raise InvalidArgument(f"the controller's command at t = {t[k]:.6g} s is "
+                                      f"{what}; {expected}") from None
             raise
         return rows, divergence, stop, q, v
 
@@ -252,6 +261,15 @@ class _Loop:
         return {"time": float(time_s), "cause": cause}
 
 
+def velocity_names(model) -> list[str]:
+    """The joint of each velocity: its name, or ``name[k]`` for a joint of several."""
+    out = []
+    for j in range(1, model.njoints):
+        nv = model.nvs[j]
+        out += [model.names[j]] if nv == 1 else [f"{model.names[j]}[{k}]" for k in range(nv)]
+    return out
+
+
 def _task_positions(task, robot, log: RunLog) -> None:
     """The end effector's task position of every logged row, by forward kinematics."""
     if task is None or not len(log.t):
@@ -273,7 +291,8 @@ def _simulate_thinned(loop: _Loop, task, robot, q, v, every: int, settings, task
     kept = {name: [] for name in ("q", "v", "tau", "tau_cmd", "x")}
     joint_norm, task_norm = np.empty(n), np.empty(n) if m else None
     effort, saturated, done = 0.0, 0, 0
-    excess = ExcessMeter(loop.plant.limits, loop.dt)
+    names = velocity_names(robot.model)
+    excess = ExcessMeter(loop.plant.limits, loop.dt, names)
     divergence = stop = None
     wall = 0.0
     for k0 in range(0, n, BLOCK):
@@ -325,7 +344,8 @@ def _simulate_thinned(loop: _Loop, task, robot, q, v, every: int, settings, task
                  tau_cmd=arrays["tau_cmd"] if not kinematic else None,
                  x=arrays["x"] if m else None, x_ref=reference.x[rows_all] if m else None,
                  dt=loop.dt, torque_limit=loop.limit, task_error=task_error,
-                 divergence=divergence, wall_time=wall, limits=loop.plant.limits)
+                 divergence=divergence, wall_time=wall, limits=loop.plant.limits,
+                 joint_names=names)
     log.full_metrics = run_metrics(t[:done], joint_norm[:done],
                                    None if not m else task_norm[:done], effort,
                                    saturated * loop.dt, divergence is not None,

@@ -683,6 +683,7 @@ class Law {
       raise(g_invalid_argument, "law qp-inverse-dynamics needs params['posture']");
     qp_ = std::make_unique<stack_qp::DenseQP>(nv_, nv_, qp_settings_);
     relaxed_ = std::make_unique<stack_qp::DenseQP>(2 * nv_, 3 * nv_, qp_settings_);
+    box_ = std::make_unique<stack_qp::DenseQP>(nv_, nv_, qp_settings_);
   }
 
  public:
@@ -700,6 +701,7 @@ class Law {
     record_.clear();
     qp_ = std::make_unique<stack_qp::DenseQP>(nv_, nv_, qp_settings_);
     relaxed_ = std::make_unique<stack_qp::DenseQP>(2 * nv_, 3 * nv_, qp_settings_);
+    box_ = std::make_unique<stack_qp::DenseQP>(nv_, nv_, qp_settings_);
   }
 
  private:
@@ -762,11 +764,21 @@ class Law {
     if (!qp_->solve(H, g, M, l, u, a_lo, a_hi)) {  // torque and acceleration bounds in conflict
       solve_relaxed(H, g, M, l, u, a_lo, a_hi);
       solver = relaxed_.get();
-      if (!relaxed_->solved())
-        raise_control_failed(t, std::string("the QP of ") + spec_.name + " has no solution "
-                                "(ProxQP: " + relaxed_->status() + " after " +
-                                std::to_string(relaxed_->iterations()) + " iterations)");
       code = 2;
+    }
+    if (!solver->solved()) {  // ProxQP failed on a QP that has a solution: the torque box
+      const Vec inf = Vec::Constant(nv_, stack_qp::kInf);
+      box_->solve(H, g, M, l, u, -inf, inf);
+      solver = box_.get();
+      code = 3;
+    }
+    if (!solver->solved()) {  // and where even that fails, the minimiser's torque clipped
+      if (!tau.allFinite())
+        raise_control_failed(t, std::string("the QP of ") + spec_.name + " has no solution "
+                                "(ProxQP: " + solver->status() + " after " +
+                                std::to_string(solver->iterations()) + " iterations)");
+      record_.push_back({4.0, static_cast<double>(solver->iterations()), 0.0, elapsed_us()});
+      return tau.cwiseMax(-tau_max_).cwiseMin(tau_max_);
     }
     const long active = (solver->z().array().abs() > active_tol_).count();
     record_.push_back({static_cast<double>(code), static_cast<double>(solver->iterations()),
@@ -823,7 +835,7 @@ class Law {
   Vec tau_max_;
   double w_slack_ = 0.0, w_slack_quadratic_ = 0.0, regularisation_ = 0.0, posture_weight_ = 0.0,
          active_tol_ = 0.0;
-  std::unique_ptr<stack_qp::DenseQP> qp_, relaxed_;
+  std::unique_ptr<stack_qp::DenseQP> qp_, relaxed_, box_;
   std::vector<std::array<double, 4>> record_;  // status, iterations, active, solve_us
   // the adaptive law: θ̂ (the Python controller's array, updated in place), Γ (a scalar, or a
   // matrix when gamma_matrix_ has rows), θ̂ after every step

@@ -14,6 +14,7 @@
 #include <algorithm>
 #include <cmath>
 #include <limits>
+#include <memory>
 #include <string>
 
 namespace stack_qp {
@@ -122,48 +123,58 @@ inline const char * status_name(proxsuite::proxqp::QPSolverOutput status) {
 
 // stack.controllers.qp.DenseQP: min ½ xᵀHx + gᵀx s.t. l ≤ C x ≤ u, lb ≤ x ≤ ub (no equality
 // rows), set up at its first solve and warm-started from the last after; a failed warm solve
-// is retried cold, from x = 0
+// is retried cold, on a new ProxQP problem (init keeps the failed solve's multipliers and
+// proximal parameters, from which a retry failed on QPs a new problem solves)
 class DenseQP {
  public:
-  DenseQP(Eigen::Index n, Eigen::Index n_in, const QPSettings & s) : qp_(n, 0, n_in, true) {
-    auto & st = qp_.settings;
-    st.eps_abs = s.eps_abs, st.eps_rel = 0.0;
-    st.eps_primal_inf = s.eps_primal_inf;
-    st.default_rho = s.rho;
-    st.max_iter = s.max_iter, st.max_iter_in = s.max_iter_in;
-    st.initial_guess = proxsuite::proxqp::InitialGuessStatus::WARM_START_WITH_PREVIOUS_RESULT;
-  }
+  using QP = proxsuite::proxqp::dense::QP<double>;
+
+  DenseQP(Eigen::Index n, Eigen::Index n_in, const QPSettings & s)
+      : n_(n), n_in_(n_in), settings_(s), qp_(make()) {}
 
   // true when ProxQP solved it
   bool solve(const Mat & H, const Vec & g, const Mat & C, const Vec & l, const Vec & u,
              const Vec & lb, const Vec & ub) {
     using proxsuite::nullopt;
     if (ready_) {
-      qp_.update(H, g, nullopt, nullopt, C, l, u, lb, ub, false);
+      qp_->update(H, g, nullopt, nullopt, C, l, u, lb, ub, false);
     } else {
-      qp_.init(H, g, nullopt, nullopt, C, l, u, lb, ub);
+      qp_->init(H, g, nullopt, nullopt, C, l, u, lb, ub);
       ready_ = true;
     }
-    qp_.solve();
+    qp_->solve();
     if (!solved()) {
-      qp_.init(H, g, nullopt, nullopt, C, l, u, lb, ub);
-      const Vec x0 = Vec::Zero(g.size());
-      qp_.solve(x0, nullopt, nullopt);
+      qp_ = make();
+      qp_->init(H, g, nullopt, nullopt, C, l, u, lb, ub);
+      qp_->solve();
     }
     return solved();
   }
 
   bool solved() const {
-    return qp_.results.info.status == proxsuite::proxqp::QPSolverOutput::PROXQP_SOLVED;
+    return qp_->results.info.status == proxsuite::proxqp::QPSolverOutput::PROXQP_SOLVED;
   }
-  const char * status() const { return status_name(qp_.results.info.status); }
-  long iterations() const { return static_cast<long>(qp_.results.info.iter); }
-  const Vec & x() const { return qp_.results.x; }
+  const char * status() const { return status_name(qp_->results.info.status); }
+  long iterations() const { return static_cast<long>(qp_->results.info.iter); }
+  const Vec & x() const { return qp_->results.x; }
   // multipliers of the rows of C, then of the box
-  const Vec & z() const { return qp_.results.z; }
+  const Vec & z() const { return qp_->results.z; }
 
  private:
-  proxsuite::proxqp::dense::QP<double> qp_;
+  std::unique_ptr<QP> make() const {
+    auto qp = std::make_unique<QP>(n_, 0, n_in_, true);
+    auto & st = qp->settings;
+    st.eps_abs = settings_.eps_abs, st.eps_rel = 0.0;
+    st.eps_primal_inf = settings_.eps_primal_inf;
+    st.default_rho = settings_.rho;
+    st.max_iter = settings_.max_iter, st.max_iter_in = settings_.max_iter_in;
+    st.initial_guess = proxsuite::proxqp::InitialGuessStatus::WARM_START_WITH_PREVIOUS_RESULT;
+    return qp;
+  }
+
+  Eigen::Index n_, n_in_;
+  QPSettings settings_;
+  std::unique_ptr<QP> qp_;
   bool ready_ = false;
 };
 
