@@ -24,6 +24,13 @@ the queue as JSON and empties it. The command ``batch`` (frames: ``batch``, then
 path and data for each command) runs many commands for one answer: a live view sends each
 frame as one request.
 
+Only this server's own pages reach it (against DNS rebinding: a page served under another name
+that resolves to this address would otherwise be same-origin to it). Every request, the page's
+files and the websocket handshake alike, passes :func:`refusal` before its handler reads
+anything: its ``Host`` header must name the address and port the server listens on
+(``127.0.0.1:PORT``, ``localhost:PORT`` or ``--host``'s address), and a websocket's ``Origin``
+must be such an ``http://`` origin; anything else is answered 403 (Forbidden).
+
 On start the child prints two lines, ``zmq_url=...`` and ``web_url=...`` (the URLs actually
 bound), then sends anything further it prints to stderr. It exits when its parent dies: by
 ``PR_SET_PDEATHSIG`` (Linux, when asked with ``--pdeathsig``) and by a watchdog thread that polls
@@ -34,7 +41,9 @@ from __future__ import annotations
 
 import argparse
 import ctypes
+import ipaddress
 import os
+import re
 import signal
 import sys
 import threading
@@ -68,6 +77,59 @@ def _watch_parent(parent_pid: int, period: float = 0.2) -> None:
         time.sleep(period)
 
 
+LOOPBACK_NAMES = ("127.0.0.1", "localhost")
+
+
+def allowed_authority(authority: str | None, host: str, port: int) -> bool:
+    """True when ``authority`` (a ``Host`` header, or an ``Origin`` after its ``http://``) names
+    the server listening on ``host`` and ``port``.
+
+    The name must be 127.0.0.1, localhost or ``host`` itself; with ``host`` 0.0.0.0 (every
+    interface) any IPv4 address too (an address, unlike a name, cannot be rebound by DNS). The
+    port must be ``port``, written as a browser writes it (no port at all for port 80).
+    """
+    if authority is None:
+        return False
+    authority = authority.strip().lower()
+    name, sep, port_text = authority.rpartition(":")
+    if not sep:
+        name, port_text = authority, "80"
+    if port_text != str(port):
+        return False
+    if name in LOOPBACK_NAMES or name == host:
+        return True
+    if host == "0.0.0.0" and re.fullmatch(r"[0-9.]+", name):
+        try:
+            ipaddress.IPv4Address(name)
+        except ValueError:
+            return False
+        return True
+    return False
+
+
+def refusal(host_header: str | None, origin: str | None, host: str, port: int,
+            websocket: bool) -> str | None:
+    """Why a request must be refused (403), or None to serve it: the one rule of this server
+    for its pages and its websocket (see :func:`allowed_authority`).
+
+    Parameters
+    ----------
+    host_header : the request's ``Host`` header (None when absent: refused).
+    origin : its ``Origin`` header; checked for a websocket handshake only, where it is
+        required (every browser sends it) and must be ``http://`` + an allowed authority.
+    host, port : the address and port the server listens on.
+    websocket : True for the websocket handshake.
+    """
+    where = f"{host}:{port}"
+    if not allowed_authority(host_header, host, port):
+        return f"Host {host_header!r} does not name this server ({where})"
+    if websocket:
+        scheme, sep, authority = (origin or "").partition("://")
+        if not (sep and scheme.lower() == "http" and allowed_authority(authority, host, port)):
+            return f"websocket Origin {origin!r} is not this server's page (http://{where})"
+    return None
+
+
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--host", default="127.0.0.1")
@@ -87,7 +149,42 @@ def main(argv: list[str] | None = None) -> int:
     import json
 
     import meshcat.servers.zmqserver as zs
+    import tornado.web
+    import tornado.websocket
     import umsgpack
+
+    class Guard:
+        """A handler that refuses (403) a request :func:`refusal` refuses, in ``prepare``:
+        before its method runs, so before a websocket handshake and any message."""
+
+        def refused(self) -> str | None:
+            headers = self.request.headers
+            return refusal(headers.get("Host"), headers.get("Origin"), self.bridge.host,
+                           self.bridge.fileserver_port,
+                           isinstance(self, tornado.websocket.WebSocketHandler))
+
+        def prepare(self):
+            why = self.refused()
+            if why is not None:
+                raise tornado.web.HTTPError(403, "%s", why)
+            return super().prepare()
+
+    class GuardedFiles(Guard, zs.StaticFileHandlerNoCache):
+        """meshcat's page and its files."""
+
+        def initialize(self, bridge, **kwargs):
+            self.bridge = bridge
+            super().initialize(**kwargs)
+
+    class NotFound(Guard, tornado.web.RequestHandler):
+        """Any other path: 404, after the same check (a foreign Host gets 403 everywhere)."""
+
+        def initialize(self, bridge):
+            self.bridge = bridge
+
+        def prepare(self):
+            super().prepare()
+            raise tornado.web.HTTPError(404)
 
     class _Muted:
         """A reply socket that drops the replies of the commands of a batch."""
@@ -95,9 +192,12 @@ def main(argv: list[str] | None = None) -> int:
         def send(self, *args, **kwargs):
             pass
 
-    class ControlHandler(zs.WebSocketHandler):
+    class ControlHandler(Guard, zs.WebSocketHandler):
         """meshcat's websocket handler, which also takes a page's control messages and sends
-        the kept controls to a page that opens."""
+        the kept controls to a page that opens; only from this server's own pages (Guard)."""
+
+        def check_origin(self, origin):
+            return self.refused() is None  # (prepare has refused any other already)
 
         def open(self):
             # small messages at once: with Nagle's algorithm and the page's delayed ACKs a
@@ -119,16 +219,17 @@ def main(argv: list[str] | None = None) -> int:
             super().on_message(message)
 
     class LoopbackBridge(zs.ZMQWebSocketBridge):
-        """meshcat's bridge with the web server bound to ``self.host`` only."""
+        """meshcat's bridge with the web server bound to ``self.host`` only, answering only
+        requests that name it (:class:`Guard`)."""
 
         def make_app(self):
             self.controls = {}  # control name → its latest command, for pages that open later
             self.events = []  # the pages' control messages not yet fetched
-            app = zs.tornado.web.Application([
-                (r"/static/(.*)", zs.StaticFileHandlerNoCache,
-                 {"path": zs.VIEWER_ROOT, "default_filename": zs.VIEWER_HTML}),
+            app = tornado.web.Application([
+                (r"/static/(.*)", GuardedFiles,
+                 {"bridge": self, "path": zs.VIEWER_ROOT, "default_filename": zs.VIEWER_HTML}),
                 (r"/", ControlHandler, {"bridge": self}),
-            ])
+            ], default_handler_class=NotFound, default_handler_args={"bridge": self})
             listen = app.listen
 
             def listen_on_host(port, **kwargs):

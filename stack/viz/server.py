@@ -7,7 +7,9 @@ HTTP/WebSocket ports listen on ``host`` only (default 127.0.0.1; meshcat's own
 one, as in meshcat. The child is stopped by :meth:`MeshcatServer.stop`, at interpreter exit,
 and when the parent dies (Linux ``PR_SET_PDEATHSIG`` plus a parent-pid watchdog). Unlike
 meshcat's, it answers an image request at once with an error while no browser is connected
-(meshcat's would block the server for every client) and counts the connected pages.
+(meshcat's would block the server for every client) and counts the connected pages. It
+answers only its own pages: a request whose ``Host`` (or a websocket's ``Origin``) does not
+name the address and port it listens on gets 403 (see ``meshcat_server.refusal``).
 
 :func:`listening_sockets` reads the listening TCP sockets from ``/proc/net/tcp{,6}`` (Linux),
 optionally those of one process, so tests and callers can check what a server binds.
