@@ -1,3 +1,4 @@
+import signal
 import subprocess
 import sys
 import time
@@ -63,11 +64,23 @@ def three_link(tmp_path_factory):
     return stack.load_robot(path, home=[0.3, 0.8, 0.6])
 
 
+def default_sigint() -> None:
+    """``preexec_fn`` of every child a test sends SIGINT: the child starts with SIGINT at its
+    default (Python's KeyboardInterrupt), however this process was launched. A background
+    job of a non-interactive shell, ``nohup`` and some CI runners start the test command
+    with SIGINT ignored, and a child inherits that; the program rightly keeps an inherited
+    "ignore SIGINT", so the signal the test sends would do nothing
+    (tests/test_interrupts.py runs one of them so)."""
+    signal.signal(signal.SIGINT, signal.SIG_DFL)
+
+
 def signal_when_ready(cmd: list[str], ready, signum: int, wait: float = 60.0):
-    """Start ``cmd``, send it ``signum`` once ``ready()`` holds (or it has exited, or after
-    ``wait`` seconds), and return (exit status, stdout, stderr, whether it was ready); the
-    process is killed and reaped whatever happens."""
-    proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    """Start ``cmd`` (SIGINT at its default: :func:`default_sigint`), send it ``signum`` once
+    ``ready()`` holds (or it has exited, or after ``wait`` seconds), and return (exit status,
+    stdout, stderr, whether it was ready); the process is killed and reaped whatever
+    happens."""
+    proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+                            preexec_fn=default_sigint)
     try:
         deadline = time.monotonic() + wait
         while proc.poll() is None and time.monotonic() < deadline and not ready():

@@ -25,6 +25,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from conftest import default_sigint
 
 from stack.viz.server import _pid_alive, listening_sockets
 from tests.test_browser import browser  # noqa: F401 (the fixture: a headless Chromium)
@@ -68,7 +69,8 @@ class Session:
         cmd = [sys.executable, str(TRACK), "--interactive", "--duration", "300", "--out",
                str(out), "--no-plot", *extra]
         self.proc = subprocess.Popen(cmd, stdin=subprocess.DEVNULL, stdout=subprocess.PIPE,
-                                     stderr=subprocess.PIPE, text=True, cwd=ROOT)
+                                     stderr=subprocess.PIPE, text=True, cwd=ROOT,
+                                     preexec_fn=default_sigint)  # (stop() sends SIGINT)
         line = self.proc.stdout.readline()
         found = re.search(r"(http://\S+)", line)
         if not found:

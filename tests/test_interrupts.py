@@ -76,6 +76,28 @@ def test_a_signal_mid_run_saves_the_steps_done(tmp_path, signum, status, name):
     assert not list(out.glob(".*.part"))
 
 
+def _ignoring_sigint() -> None:
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
+
+
+def test_the_sigint_test_passes_when_launched_with_sigint_ignored():
+    """The test command launched as a background job of a non-interactive shell, ``nohup`` or
+    some CI runners launch it: SIGINT ignored, which every child inherits. The SIGINT case
+    above still interrupts its child, as the test starts it with SIGINT at its default
+    (conftest.default_sigint; test_sweep's and test_interactive_browser's SIGINT tests start
+    theirs the same way), while the program itself keeps an inherited "ignore"."""
+    probe = subprocess.run(  # the launch does ignore SIGINT, down to a child of a child
+        [sys.executable, "-c", "import signal, subprocess, sys; sys.exit(subprocess.call("
+         "[sys.executable, '-c', 'import signal; print(signal.getsignal(signal.SIGINT) is "
+         "signal.SIG_IGN)']))"], preexec_fn=_ignoring_sigint, capture_output=True, text=True)
+    assert probe.stdout.strip() == "True", probe
+    inner = subprocess.run(
+        [sys.executable, "-m", "pytest", "-q", "-p", "no:cacheprovider", str(Path(__file__)),
+         "-k", "test_a_signal_mid_run_saves_the_steps_done and SIGINT"],
+        preexec_fn=_ignoring_sigint, capture_output=True, text=True, timeout=300, cwd=ROOT)
+    assert inner.returncode == 0 and "1 passed" in inner.stdout, inner.stdout[-3000:]
+
+
 def test_an_interrupt_in_process_saves_the_partial_log(tmp_path, capsys, monkeypatch):
     import stack.sim.integrators as integrators
 

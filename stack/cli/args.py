@@ -49,6 +49,10 @@ class OneLineParser(argparse.ArgumentParser):
     """argparse that reports a usage mistake as one line and exits 2."""
 
     def error(self, message: str):
+        found = re.fullmatch(r"argument (--[\w-]+)(?:/[\w-]+)?: expected one argument",
+                             message)
+        if found:  # ('--waypoints -0.3,0' reads -0.3,0 as a flag: say how to give it)
+            message += f" (a value starting with '-' is written {found.group(1)}=VALUE)"
         self.exit(EXIT_USAGE, f"{self.prog}: error: {message} (see --help)\n")
 
 

@@ -25,6 +25,7 @@ from stack.cli.args import (
     parse_mismatch,
     resolve_path,
 )
+from stack.cli.console import one_line_warnings
 from stack.errors import InvalidArgument, StackError
 
 # identification runs to reproduce, by name (--preset): flags given beside one override it
@@ -99,7 +100,7 @@ OUTPUTS = ("identified.urdf", "parameters.csv", "report.json", "torques_heldout.
 
 
 def main(argv: list[str] | None = None, prog: str = "identify.py") -> int:
-    with interrupts.handled():
+    with interrupts.handled(), one_line_warnings(prog):
         try:
             return _main(argv, prog)
         except KeyboardInterrupt as exc:
@@ -193,23 +194,84 @@ def _check(o) -> None:
         raise InvalidArgument(f"--noise takes non-negative σ [rad, N·m], got {o.noise}")
 
 
+MIN_LOG_SAMPLES = 100  # a log of fewer samples is refused (the filter and the held-out part)
+
+
 def _read_log(folder: Path, robot) -> dict:
+    """The ``t``, ``q``, ``tau`` and ``dt`` of the torque run's ``log.npz`` in ``folder``,
+    checked: ``t`` n ≥ MIN_LOG_SAMPLES times dt [s] apart (every control step), ``q`` [rad]
+    and ``tau`` [N·m] n rows of the arm's nv joints, every value finite, a run of this arm.
+    Anything else (a file that is not such a log, cut short, of another shape) raises
+    InvalidArgument naming the folder and what is wrong."""
     path = folder / "log.npz"
+    where = f"--log {str(folder)!r}"
     if not path.is_file():
-        raise InvalidArgument(f"--log {str(folder)!r}: no log.npz there (give a run's folder)")
-    with np.load(path, allow_pickle=False) as data:
-        if "tau" not in data.files:
-            raise InvalidArgument(f"--log {str(folder)!r} is a kinematic run: it has no "
-                                  "torques to identify from")
-        log = {k: data[k] for k in ("t", "q", "tau", "dt")}
-        settings = json.loads(str(data["settings"])) if "settings" in data.files else {}
-    if log["q"].shape[1] != robot.nv:
-        raise InvalidArgument(f"--log {str(folder)!r} has {log['q'].shape[1]} joints; the arm "
-                              f"{robot.name!r} has {robot.nv}")
+        raise InvalidArgument(f"{where}: no log.npz there (give a run's folder)")
+    try:
+        with np.load(path, allow_pickle=False) as data:
+            files = set(data.files)
+            if "tau" not in files:
+                raise InvalidArgument(f"{where} is a kinematic run: it has no torques to "
+                                      "identify from")
+            missing = [k for k in ("t", "q", "dt") if k not in files]
+            if missing:
+                raise InvalidArgument(f"{where}: its log.npz has no {', '.join(missing)}: it "
+                                      "is not a run's log")
+            log = {k: data[k] for k in ("t", "q", "tau", "dt")}
+            text = str(data["settings"]) if "settings" in files else "{}"
+    except InvalidArgument:
+        raise
+    except Exception as exc:  # (a file cut short, not a zip, pickled or foreign data)
+        detail = " ".join(str(exc).split())[:200]
+        raise InvalidArgument(f"{where}: cannot read its log.npz ({type(exc).__name__}: "
+                              f"{detail}); give the folder of a run track.py wrote") from None
+    try:
+        settings = json.loads(text)
+    except ValueError:
+        settings = None
+    if not isinstance(settings, dict):
+        raise InvalidArgument(f"{where}: its settings are not a run's (a JSON object)")
+    _check_log_arrays(where, log, robot)
     if settings.get("robot") not in (None, robot.name):
-        raise InvalidArgument(f"--log {str(folder)!r} is a run of {settings['robot']!r}, not "
+        raise InvalidArgument(f"{where} is a run of {settings['robot']!r}, not "
                               f"of {robot.name!r}: give the same --robot or --urdf")
     return log
+
+
+def _check_log_arrays(where: str, log: dict, robot) -> None:
+    """The checks of :func:`_read_log` on the arrays (InvalidArgument for the first failed)."""
+    for key in ("t", "q", "tau", "dt"):
+        if log[key].dtype.kind not in "iuf":
+            raise InvalidArgument(f"{where}: its {key} holds {log[key].dtype} values, not "
+                                  "real numbers")
+    t, q, tau, dt = log["t"], log["q"], log["tau"], log["dt"]
+    if dt.shape != () or not (np.isfinite(dt) and dt > 0):
+        raise InvalidArgument(f"{where}: its dt is {dt.tolist()!r}, not a positive time step "
+                              "[s]")
+    if t.ndim != 1:
+        raise InvalidArgument(f"{where}: its t has shape {t.shape}; a log's t is one row of "
+                              "times [s]")
+    n, nv = len(t), robot.nv
+    if q.ndim == 2 and q.shape[0] == n and q.shape[1] != nv:
+        raise InvalidArgument(f"{where} has {q.shape[1]} joints; the arm {robot.name!r} has "
+                              f"{nv}")
+    for key, values in (("q", q), ("tau", tau)):
+        if values.shape != (n, nv):
+            raise InvalidArgument(f"{where}: its {key} has shape {values.shape}; a log of "
+                                  f"{robot.name!r} with {n} samples has ({n}, {nv})")
+    for key, values in (("t", t), ("q", q), ("tau", tau)):
+        bad = np.flatnonzero(~np.all(np.isfinite(values), axis=tuple(range(1, values.ndim))))
+        if len(bad):
+            raise InvalidArgument(f"{where}: its {key} is not finite at sample {bad[0] + 1} "
+                                  "(a run that diverged?); identify from a run that did not")
+    steps = np.diff(t)
+    if n > 1 and not np.allclose(steps, float(dt), rtol=1e-6, atol=0.0):
+        raise InvalidArgument(f"{where}: its samples are {np.median(steps):.6g} s apart but its "
+                              f"dt is {float(dt):.6g} s: identification needs every control "
+                              "step (a run without --log-every)")
+    if n < MIN_LOG_SAMPLES:
+        raise InvalidArgument(f"{where} has {n} samples; identification needs at least "
+                              f"{MIN_LOG_SAMPLES}: record longer")
 
 
 def summary(result, out: Path) -> str:

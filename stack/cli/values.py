@@ -23,26 +23,41 @@ def parse_numbers(text: str) -> float | list[float]:
     return values[0] if len(values) == 1 else values
 
 
+MAX_WAYPOINTS = 10_000  # a path of more is refused (a task path's IK costs ~2 ms a waypoint)
+
+
 def parse_waypoints(text: str) -> list[list[float]]:
-    """'0,1;2,3' → [[0, 1], [2, 3]]; a CSV file's rows likewise (one waypoint a row)."""
+    """'0,1;2,3' → [[0, 1], [2, 3]]; a CSV file's rows likewise (one waypoint a row, blank
+    lines skipped). A malformed row is named by its number; more than :data:`MAX_WAYPOINTS`
+    rows are refused before they are parsed (a file is read only that far)."""
     path = Path(text)
     try:
         is_file = ";" not in text and path.is_file()
     except OSError:  # (a name too long for a file: a list of numbers)
         is_file = False
     if is_file:
+        rows = []
         try:
-            rows = [line for line in path.read_text().splitlines() if line.strip()]
+            with path.open(encoding="utf-8") as f:
+                for line in f:
+                    if line.strip():
+                        rows.append(line)
+                        if len(rows) > MAX_WAYPOINTS:
+                            break
         except (OSError, UnicodeDecodeError) as exc:
             raise InvalidArgument(f"--waypoints: cannot read {text!r}: {exc}") from None
     else:
         rows = [row for row in text.split(";") if row.strip()]
+    if len(rows) > MAX_WAYPOINTS:
+        raise InvalidArgument(f"--waypoints: more than {MAX_WAYPOINTS} waypoints; give at most "
+                              f"{MAX_WAYPOINTS} (thin a recorded path first)")
     out = []
     for i, row in enumerate(rows, start=1):
-        values = parse_numbers(row)
+        try:
+            values = parse_numbers(row)
+        except InvalidArgument as exc:
+            raise InvalidArgument(f"--waypoints: waypoint {i}: {exc}") from None
         out.append([values] if isinstance(values, float) else values)
-        if not out[-1]:
-            raise InvalidArgument(f"--waypoints: waypoint {i} is empty")
     return out
 
 

@@ -107,6 +107,10 @@ def identify(robot, plant=None, options: Options | None = None, log=None) -> Ide
     # held-out torques: measured, identified, nominal
     ht, hq, htau = held
     hkeep, q2, v2, a2, tau2 = derivatives(ht, hq, htau, dt, cutoff)
+    if not hkeep.any():  # (its RMS would be NaN: no figure to report)
+        raise InvalidArgument(f"the held-out part ({len(ht)} samples, {ht[-1] - ht[0]:.3g} s) "
+                              "has no sample to check the fit on (each is within the edges "
+                              "or at rest): record longer")
     nominal = model_parameters(robot.model, robot.model.damping, robot.model.friction)
     args = (q2[hkeep], v2[hkeep], a2[hkeep])
     predicted = _torques(robot.model, fit["theta"], *args)

@@ -59,6 +59,17 @@ def show(name: str, value: float) -> dict:
             "invoke_callback": False}
 
 
+def _number(value) -> float | None:
+    """A slider's value as a float (±inf for an integer beyond floats), or None when it is not
+    a number (a string, a list, a boolean, null)."""
+    if isinstance(value, bool) or not isinstance(value, (int, float)):
+        return None
+    try:
+        return float(value)
+    except OverflowError:  # (JSON carries integers of any size)
+        return float("inf") if value > 0 else float("-inf")
+
+
 def _step(lo: float, hi: float) -> float:
     """A slider step: about a thousandth of the range, rounded to 1, 2 or 5 × 10^k."""
     raw = (hi - lo) / 1000.0
@@ -120,28 +131,69 @@ class Panel:
 
     def poll(self) -> list:
         """Apply the page's commands since the last poll; returns (event, received) pairs
-        (``received``: when the page's message reached the server, ``time.time()`` [s])."""
+        (``received``: when the page's message reached the server, ``time.time()`` [s]).
+
+        The target slider messages of one poll are merged: each coordinate takes its latest
+        value and the target is set once (one inverse kinematics however many messages came:
+        10⁴ unreachable targets in one frame took 41 ms each, 7 minutes of a frozen run);
+        the messages merged away, and those a later ``reset`` supersedes, are refused events
+        saying so. A slider value that is not a number, and a name the panel has no control
+        of, are refused events too (the page's own controls send neither)."""
         done = []
-        pending_target = None
+        pending: dict[int, float] = {}  # target coordinate → its latest value this poll
+        merged: list = []  # the target messages of ``pending``: (slider name, value, received)
         for message in self.window.events():
+            if not isinstance(message, dict):
+                continue  # (the server queues only objects)
             name, value = message.get("name"), message.get("value")
             received = message.get("received")
-            if name in self.targets and value is not None:
-                if pending_target is None:
-                    pending_target = self.session.target.copy()
-                pending_target[self.targets[name]] = float(value)
-                done.append((self.session.set_target(pending_target), received))
-            elif name in self.gains and value is not None:
-                done.append((self.session.set_gain(self.gains[name], float(value)), received))
+            if not isinstance(name, str) or name not in self._names():
+                done.append((self._refused("control", name, value, "no control of this name"),
+                             received))
+                continue
+            if name in self.targets or name in self.gains:
+                number = _number(value)
+                if number is None:
+                    done.append((self._refused("target" if name in self.targets else "gain",
+                                               name, value, "a slider takes a number"),
+                                 received))
+                elif name in self.targets:
+                    pending[self.targets[name]] = number
+                    merged.append((name, number, received))
+                else:
+                    done.append((self.session.set_gain(self.gains[name], number), received))
             elif name == PUSH:
                 done.append((self.session.push(), received))
             elif name == PAUSE:
                 s = self.session
                 done.append((s.resume() if s.paused else s.pause(), received))
             elif name == RESET:
+                done.extend(self._superseded(merged, "by a reset"))
+                pending.clear()
                 done.append((self.session.reset(), received))
                 self._show_targets()
+        if merged:
+            done.extend(self._superseded(merged[:-1], "by a later one in the same frame"))
+            target = self.session.target.copy()
+            for i, number in pending.items():
+                target[i] = number
+            done.append((self.session.set_target(target), merged[-1][2]))
         return done
+
+    def _names(self) -> set:
+        return {*self.targets, *self.gains, PUSH, PAUSE, RESET}
+
+    def _refused(self, kind: str, name, value, note: str):
+        """A refused event for a message the panel cannot apply (what it held, shortened)."""
+        shown = value if value is None or isinstance(value, (int, float)) else repr(value)[:80]
+        return self.session._event(kind, repr(name)[:80] if not isinstance(name, str)
+                                   else name[:80], shown, False, note)
+
+    def _superseded(self, messages: list, why: str) -> list:
+        out = [(self._refused("target", name, number, f"superseded {why}"), received)
+               for name, number, received in messages]
+        messages.clear()
+        return out
 
     def _show_targets(self) -> None:
         for name, i in self.targets.items():

@@ -223,7 +223,7 @@ class _Loop:
                     f"the controller's command at t = {t[k]:.6g} s is "
                     f"{'None' if u is None else f'of shape {np.shape(u)}'}; {expected}"
                 ) from None
-            if not isinstance(u, np.ndarray) or u.dtype.kind not in "biufc":
+            if not isinstance(u, np.ndarray) or u.dtype.kind != "f":
                 what = (f"a {type(u).__name__}" if not isinstance(u, np.ndarray) else
                         f"an array of {u.dtype} values")
                 raise InvalidArgument(f"the controller's command at t = {t[k]:.6g} s is "
