@@ -5,7 +5,7 @@ import argparse
 import json
 import sys
 
-from stack.bench import blocks, format_tables, run_all
+from stack.bench.rows import blocks, format_tables, run_all
 
 if __name__ == "__main__":
     parser = argparse.ArgumentParser(description=__doc__)

@@ -1,9 +1,9 @@
 """A Pinocchio-based control stack for URDF arms: models, task spaces, trajectories,
 controllers, simulation, logs and plots.
 
-``Robot`` and ``load_robot`` are imported from :mod:`stack.robot` on first use, so importing a
-light submodule (``stack.plots``, ``stack.cli.plot_child``) does not import Pinocchio: the
-main job's plotting process forks before it and imports only matplotlib.
+``Robot`` and ``load_robot`` are imported from :mod:`stack.model.robot` on first use, so
+importing a light submodule (``stack.plots``, ``stack.cli.plot_child``) does not import
+Pinocchio: the main job's plotting process forks before it and imports only matplotlib.
 """
 
 from stack.errors import (
@@ -42,7 +42,7 @@ __all__ = [
 
 def __getattr__(name: str):
     if name in ("Robot", "load_robot"):
-        from stack import robot
+        from stack.model import robot
 
         return getattr(robot, name)
     raise AttributeError(f"module 'stack' has no attribute {name!r}")

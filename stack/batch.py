@@ -24,8 +24,8 @@ import pinocchio as pin
 
 from stack.controllers.registry import LAWS, law
 from stack.errors import InvalidArgument
+from stack.model.robot import Robot
 from stack.reference import ReferenceArrays
-from stack.robot import Robot
 from stack.sim.integrators import INTEGRATORS
 from stack.sim.runner import STATE_BOUND
 

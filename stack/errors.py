@@ -64,8 +64,8 @@ class MeshNotFound(RobotLoadError):
 
 class MeshOutsideRoots(RobotLoadError):
     """Mesh URIs whose files lie outside their roots (a ``package://`` URI: the folder of the
-    package it names; a path: the URDF's folder; see :mod:`stack.urdf_meshes`): refused,
-    never read. ``outside``: the :class:`stack.urdf_meshes.MeshFile` of each."""
+    package it names; a path: the URDF's folder; see :mod:`stack.model.urdf_meshes`): refused,
+    never read. ``outside``: the :class:`stack.model.urdf_meshes.MeshFile` of each."""
 
     def __init__(self, outside: list):
         self.outside = outside

@@ -50,7 +50,8 @@ def _limited(model: pin.Model) -> _Limited:
 
 
 def _finite(lo, hi):
-    """Whether [lo, hi] is a position range (as :meth:`stack.limits.JointLimits.of` reads it)."""
+    """Whether [lo, hi] is a position range (as
+    :meth:`stack.model.limits.JointLimits.of` reads it)."""
     with np.errstate(invalid="ignore"):
         return np.isfinite(lo) & np.isfinite(hi) & (np.asarray(hi) - lo < 1e10)
 

@@ -18,9 +18,9 @@ from matplotlib.backends.backend_agg import FigureCanvasAgg
 from matplotlib.figure import Figure
 from PIL import Image
 
-from stack._files import atomic_path
-from stack.log import RunLog
-from stack.run_files import PLOT_FILES
+from stack.output.atomic import atomic_path
+from stack.output.log import RunLog
+from stack.output.run_files import PLOT_FILES
 
 JOINTS, JOINT_ERRORS, TORQUES, TASK_PATH, TASK_ERRORS = PLOT_FILES
 

@@ -9,7 +9,8 @@ Kp = Kd = 4, from q0 = [−π/4, π/3] rad (E10's start, 0.49 m off the circle),
 dt = 0.01 s, 30 s, RK4. ``--space joint``: the report's joint sine with computed torque,
 Kp = Kd = 4, from q0 = [0, π/12] rad (E6's start). Other arms: a circle through the home
 pose's end-effector position and a sine about home, with the arm's tuned gains (each arm's
-:class:`~stack.catalogue.ArmDefaults`; the references are :mod:`stack.trajectories.registry`'s).
+:class:`~stack.model.catalogue.ArmDefaults`; the references are
+:mod:`stack.trajectories.registry`'s).
 """
 
 from __future__ import annotations
@@ -20,19 +21,19 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from stack import catalogue
 from stack._checks import as_vector
-from stack.catalogue import ArmDefaults
 from stack.controllers.integral import WithIntegral
 from stack.controllers.plugin import run_users_law
 from stack.controllers.registry import GAIN_FLAGS, LawSpec, law, make_controller, why_no_kernel
 from stack.controllers.task import TaskController
 from stack.errors import InvalidArgument
-from stack.limits import JointLimits
-from stack.log import RunLog
-from stack.model_check import require_dynamics
+from stack.model import catalogue
+from stack.model.catalogue import ArmDefaults
+from stack.model.check import require_dynamics
+from stack.model.limits import JointLimits
+from stack.model.robot import Robot, load_robot
+from stack.output.log import RunLog
 from stack.reference import sample_reference
-from stack.robot import Robot, load_robot
 from stack.sim import Friction, Mismatch, Plant, simulate, time_grid
 from stack.sim.footprint import check_run_fits
 from stack.sim.runner import step_count

@@ -33,8 +33,8 @@ import pinocchio as pin
 
 from stack._checks import as_vector
 from stack.errors import InvalidArgument
-from stack.joint_axes import planar_axis
-from stack.robot import Robot
+from stack.model.joint_axes import planar_axis
+from stack.model.robot import Robot
 
 KINDS = ("planar", "position", "pose")
 LWA = pin.ReferenceFrame.LOCAL_WORLD_ALIGNED

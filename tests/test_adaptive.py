@@ -8,13 +8,13 @@ import pinocchio as pin
 import pytest
 
 import stack
-from stack._pin import mass_matrix
 from stack.cli.track import main
 from stack.controllers import kernels
 from stack.controllers.adaptive import parameters_of
 from stack.controllers.consistency import LAYER, TOL, inconsistency
 from stack.controllers.registry import make_controller
 from stack.identification.regressor import base_parameters
+from stack.model._pin import mass_matrix
 from stack.reference import Reference
 from stack.scenario import Scenario, build, run, simulate_setup
 

@@ -6,7 +6,7 @@ only that every row is there, measured and labelled with the backend that ran.
 
 import numpy as np
 
-from stack.bench import control_latency, format_tables
+from stack.bench.rows import control_latency, format_tables
 from stack.controllers import LAWS, kernels
 
 

@@ -10,12 +10,12 @@ import pinocchio as pin
 import pytest
 
 import stack
-from stack import catalogue
-from stack.catalogue import ARMS, ERD, arm_spec, list_arms, package_dirs, urdf_path
 from stack.errors import MeshNotFound, RobotLoadError, UnknownRobot
 from stack.kinematics import ik_dls
+from stack.model import catalogue
+from stack.model.catalogue import ARMS, ERD, arm_spec, list_arms, package_dirs, urdf_path
+from stack.model.urdf_meshes import mesh_uris, resolve_mesh_uri
 from stack.task_space import TaskSpace
-from stack.urdf_meshes import mesh_uris, resolve_mesh_uri
 
 DOF = {"ur3": 6, "ur5": 6, "ur10": 6, "panda": 7, "xarm7": 7, "z1": 6, "so101": 5}
 EE = {

@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 
 from stack.cli.track import main
-from stack.log import load_csv
+from stack.output.log import load_csv
 from stack.presets import PRESETS
 
 ROOT = Path(__file__).resolve().parents[1]

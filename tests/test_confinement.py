@@ -1,5 +1,5 @@
-"""The confinement rule (stack.urdf_meshes, issues 14 and 26), run through track.py's main as a
-user runs it: a package:// mesh is read only inside the folder of the package it names, a path
+"""The confinement rule (stack.model.urdf_meshes, issues 14 and 26), run through track.py's main
+as a user runs it: a package:// mesh is read only inside the folder of the package it names, a path
 only inside the URDF's folder, a Collada texture only inside the root of its mesh; after ``..``
 and symbolic links are resolved. The URDF lies beside a secret file (and another one lies
 beside the URDF's folder): its bytes are in no output, neither the --html page, nor the run's
@@ -10,9 +10,9 @@ from pathlib import Path
 
 import pytest
 
-from stack.catalogue import shipped_urdf_dir
 from stack.cli.track import main
-from stack.urdf_meshes import resolve
+from stack.model.catalogue import shipped_urdf_dir
+from stack.model.urdf_meshes import resolve
 from tests.test_viz_meshcat import html_commands
 
 SHIPPED = (shipped_urdf_dir() / "two_link.urdf").read_text()

@@ -11,11 +11,11 @@ import pytest
 from conftest import planar_chain_urdf
 
 import stack
-from stack.catalogue import GENERIC, INSIDE, RADIUS_OF_REACH
 from stack.controllers import make_controller
 from stack.controllers.posture import NullSpacePosture
 from stack.errors import InvalidArgument
 from stack.kinematics import reach
+from stack.model.catalogue import GENERIC, INSIDE, RADIUS_OF_REACH
 from stack.reference import Reference
 from stack.scenario import Scenario, run
 from stack.sim import simulate
@@ -69,7 +69,7 @@ def test_default_joint_run_tracks_a_sine_about_home(chain_urdf):
 
 
 def test_the_generic_defaults_are_the_catalogued_arms_gains():
-    from stack.catalogue import ARMS
+    from stack.model.catalogue import ARMS
 
     ur5 = ARMS["ur5"].defaults
     assert GENERIC.joint_gains == ur5.joint_gains and GENERIC.task_gains == ur5.task_gains

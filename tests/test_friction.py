@@ -7,9 +7,9 @@ import re
 import numpy as np
 import pytest
 
-from stack.catalogue import shipped_urdf_dir
 from stack.cli.track import main
 from stack.controllers import kernels
+from stack.model.catalogue import shipped_urdf_dir
 from stack.scenario import Scenario, run
 from stack.sim.plant import SMOOTHING, Friction
 
@@ -151,7 +151,7 @@ def test_the_implicit_friction_step_is_backward_euler():
 def test_a_joint_below_its_breakaway_torque_sticks():
     """At rest under a torque within its Coulomb friction a joint stays exactly at rest with
     implicit friction; explicit friction (sign(0) = 0) lets it creep. Above it, it moves."""
-    from stack.robot import load_robot
+    from stack.model.robot import load_robot
     from stack.sim.integrators import step_of
     from stack.sim.plant import Plant
 

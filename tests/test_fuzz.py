@@ -19,8 +19,8 @@ import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
-from stack import catalogue
 from stack.cli.track import main
+from stack.model import catalogue
 
 CASES = 300
 ARMS = {

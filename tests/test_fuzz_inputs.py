@@ -34,7 +34,7 @@ from hypothesis import strategies as st
 
 from stack.cli.identify import main as identify_main
 from stack.cli.track import main as track_main
-from stack.run_files import LOG_FILES
+from stack.output.run_files import LOG_FILES
 
 ROOT = Path(__file__).resolve().parents[1]
 CASES = 300  # new cases in all, at least

@@ -8,9 +8,9 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from stack.catalogue import shipped_urdf_dir
 from stack.cli.track import main
 from stack.controllers import kernels
+from stack.model.catalogue import shipped_urdf_dir
 
 SHIPPED = (shipped_urdf_dir() / "two_link.urdf").read_text()
 ZERO_INERTIA = '<inertia ixx="0" ixy="0" ixz="0" iyy="0" iyz="0" izz="0"/>'

@@ -77,7 +77,7 @@ def test_the_walker_sees_a_cycle():
     assert cycles({"a": {"b"}, "b": {"c"}, "c": {"a"}, "d": {"a"}}) == [["a", "b", "c"]]
     graph = import_graph()
     assert "stack.controllers.registry" in graph["stack.controllers"]
-    assert "stack.robot" in graph["stack.controllers.base"]
+    assert "stack.model.robot" in graph["stack.controllers.base"]
     # a function-level import is an edge too (the CLI imports the plots lazily)
     assert any("stack.plots" in targets for targets in graph.values())
 
@@ -86,10 +86,15 @@ def test_no_import_cycles_in_stack():
     assert cycles(import_graph()) == []
 
 
-LOWER = ("stack.robot", "stack.catalogue", "stack.task_space", "stack.kinematics",
-         "stack.trajectories", "stack.reference")
-UPPER = ("stack.controllers", "stack.sim", "stack.viz", "stack.cli", "stack.sweep",
-         "stack.scenario", "stack.presets", "stack.bench", "stack.batch")
+LOWER = ("stack.model", "stack.task_space", "stack.kinematics", "stack.trajectories",
+         "stack.reference")
+UPPER = ("stack.controllers", "stack.sim", "stack.output", "stack.viz", "stack.live",
+         "stack.cli", "stack.sweep", "stack.identification", "stack.scenario", "stack.presets",
+         "stack.bench", "stack.batch")
+# a run's output (its log, files and signals) sits above the model, below everything that runs
+OUTPUT_UPPER = tuple(u for u in UPPER if u != "stack.output")
+MAX_TOP_LEVEL_MODULES = 12
+MAX_CPP_LINES = 400
 
 
 @pytest.mark.parametrize("lower", LOWER)
@@ -99,3 +104,33 @@ def test_lower_floors_do_not_import_upper_ones(lower):
         if module == lower or module.startswith(lower + "."):
             upward = sorted(t for t in targets if t.startswith(UPPER))
             assert not upward, f"{module} imports {upward}"
+
+
+def test_a_runs_output_imports_nothing_that_runs():
+    for module, targets in import_graph().items():
+        if module.startswith("stack.output"):
+            upward = sorted(t for t in targets if t.startswith(OUTPUT_UPPER))
+            assert not upward, f"{module} imports {upward}"
+
+
+def test_the_library_never_imports_the_benchmarks():
+    for module, targets in import_graph().items():
+        if not module.startswith("stack.bench"):
+            bench = sorted(t for t in targets if t == "stack.bench" or
+                           t.startswith("stack.bench."))
+            assert not bench, f"{module} imports {bench}"
+
+
+def test_the_top_level_shows_the_floors():
+    modules = sorted(p.name for p in PACKAGE.glob("*.py"))
+    assert len(modules) <= MAX_TOP_LEVEL_MODULES, modules
+    for init in PACKAGE.glob("*/__init__.py"):
+        doc = ast.get_docstring(ast.parse(init.read_text()))
+        assert doc, f"{init.parent.name}/__init__.py says nothing of what it holds"
+
+
+def test_no_cpp_source_is_over_400_lines():
+    sources = list(PACKAGE.rglob("*.cpp")) + list(PACKAGE.rglob("*.hpp"))
+    assert sources
+    long = {p.name: n for p in sources if (n := len(p.read_text().splitlines())) > MAX_CPP_LINES}
+    assert not long, long

@@ -14,9 +14,9 @@ import numpy as np
 import pytest
 from conftest import signal_when_ready
 
-from stack import _files, interrupts
 from stack.cli.track import main
-from stack.log import RunLog
+from stack.output import atomic, interrupts
+from stack.output.log import RunLog
 
 ROOT = Path(__file__).resolve().parents[1]
 TRACK = ROOT / "scripts" / "track.py"
@@ -140,7 +140,7 @@ def test_a_signal_while_saving_waits_for_the_save(tmp_path):
     with pytest.raises(interrupts.Terminated):
         with interrupts.deferred():
             os.kill(os.getpid(), signal.SIGTERM)
-            _files.write_text(path, "whole")
+            atomic.write_text(path, "whole")
     assert path.read_text() == "whole"
     assert signal.getsignal(signal.SIGTERM) is not None  # restored
 
@@ -148,15 +148,15 @@ def test_a_signal_while_saving_waits_for_the_save(tmp_path):
 def test_a_write_cut_short_leaves_no_file_under_the_real_name(tmp_path):
     path = tmp_path / "log.csv"
     with pytest.raises(KeyboardInterrupt):
-        with _files.atomic_path(path) as tmp:
+        with atomic.atomic_path(path) as tmp:
             tmp.write_text("half a ro")
             raise KeyboardInterrupt
     assert list(tmp_path.iterdir()) == []
 
 
 def test_files_keep_the_umask_mode(tmp_path):
-    path = _files.write_text(tmp_path / "summary.json", "{}")
-    assert path.stat().st_mode & 0o777 == 0o666 & ~_files._UMASK
+    path = atomic.write_text(tmp_path / "summary.json", "{}")
+    assert path.stat().st_mode & 0o777 == 0o666 & ~atomic._UMASK
 
 
 def test_an_earlier_run_is_not_replaced_without_overwrite(tmp_path, capsys):
@@ -206,7 +206,7 @@ def test_an_html_path_that_cannot_be_a_file_is_refused_first(tmp_path, capsys, h
 
 
 def test_an_unwritable_folder_is_refused_before_the_run(tmp_path, capsys, monkeypatch):
-    real = _files.tempfile.mkstemp
+    real = atomic.tempfile.mkstemp
 
     def read_only(*args, dir=None, **kwargs):
         if Path(dir) == tmp_path / "ro":
@@ -214,7 +214,7 @@ def test_an_unwritable_folder_is_refused_before_the_run(tmp_path, capsys, monkey
         return real(*args, dir=dir, **kwargs)
 
     (tmp_path / "ro").mkdir()
-    monkeypatch.setattr(_files.tempfile, "mkstemp", read_only)
+    monkeypatch.setattr(atomic.tempfile, "mkstemp", read_only)
     assert main([*RUN, "--out", str(tmp_path / "ro" / "run")]) == 2
     assert capsys.readouterr().err == (
         f"track.py: error: --out: cannot write in {str(tmp_path / 'ro')!r}: Read-only file "
@@ -229,7 +229,7 @@ def test_a_full_disk_while_writing_the_html_leaves_no_file(tmp_path, capsys, mon
     import stack.viz.html_page as html_page
 
     def full(path, text):
-        with _files.atomic_path(path) as tmp:
+        with atomic.atomic_path(path) as tmp:
             tmp.write_text(text[:100])
             raise OSError(28, "No space left on device")
 

@@ -56,7 +56,7 @@ def test_shared_helper_has_one_formulation(rng):
 @pytest.fixture(scope="module")
 def arms(three_link, tmp_path_factory):
     continuous = tmp_path_factory.mktemp("urdf") / "two_link_continuous.urdf"
-    shipped = stack.catalogue.shipped_urdf_dir() / "two_link.urdf"
+    shipped = stack.model.catalogue.shipped_urdf_dir() / "two_link.urdf"
     continuous.write_text(shipped.read_text().replace('type="revolute"', 'type="continuous"'))
     return {
         "two_link": stack.load_robot("two_link"),

@@ -8,10 +8,10 @@ import report_model as ref
 from conftest import planar_chain_urdf
 
 import stack
-from stack.catalogue import GENERIC
 from stack.cli.track import main
 from stack.errors import InvalidArgument, NotConverged, Unreachable
 from stack.kinematics import TwoLinkGeometry, ik_2r, ik_dls, into_limits
+from stack.model.catalogue import GENERIC
 from stack.reference import sample_reference
 from stack.sim.runner import time_grid
 from stack.task_space import TaskSpace

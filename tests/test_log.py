@@ -7,7 +7,7 @@ import numpy as np
 import pytest
 
 import stack
-from stack.log import RunLog, error_metrics, load_csv, settling_time
+from stack.output.log import RunLog, error_metrics, load_csv, settling_time
 from stack.presets import preset
 from stack.scenario import run
 

@@ -4,7 +4,7 @@ retargets at random times."""
 import numpy as np
 
 import stack
-from stack.limits import JointLimits
+from stack.model.limits import JointLimits
 from stack.trajectories.online import RuckigTrajectory
 
 

@@ -155,7 +155,7 @@ BAD_LAWS = {
         ("{dir}/badspace.py:Odd", "Odd.space is 'cartesian'; valid: joint, task"),
         ("{dir}/plain.py:", "names no class"),
         ("no_such_module_xyz:Law", "no module named 'no_such_module_xyz'"),
-        ("stack.robot:Robot", "'Robot' is a class, not a subclass of"),
+        ("stack.model.robot:Robot", "'Robot' is a class, not a subclass of"),
     ],
 )
 def test_naming_a_law_wrongly_is_one_line_and_exit_2(spec, words, tmp_path, capsys):

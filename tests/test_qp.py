@@ -14,7 +14,7 @@ import stack.errors
 from stack.cli.track import main
 from stack.controllers import kernels
 from stack.controllers.registry import make_controller
-from stack.limits import JointLimits, acceleration_bounds, exact_acceleration_bounds
+from stack.model.limits import JointLimits, acceleration_bounds, exact_acceleration_bounds
 from stack.presets import preset
 from stack.reference import Reference
 from stack.scenario import Scenario, build, law_inputs, run, simulate_setup
@@ -497,7 +497,7 @@ def test_fast_circles_run_to_their_end_with_no_solver_failure(radius, omega, tor
 def test_the_limit_report_names_the_joint_that_went_farthest_and_when():
     """ExcessMeter on a made-up run (dt 0.01 s, three joints, v_max 1): joint 1 beyond by 0.1
     at row 5, joint 2 by up to 0.5 over rows 10–19; whole or in blocks, the same report."""
-    from stack.limits import ExcessMeter, limit_excess
+    from stack.model.limits import ExcessMeter, limit_excess
 
     lim = JointLimits(np.full(3, -np.inf), np.full(3, np.inf), np.ones(3), np.full(3, np.inf),
                       np.full(3, 10.0))

@@ -8,7 +8,7 @@ import pytest
 import report_model as rm
 
 from stack.controllers import Controller, make_controller
-from stack.log import load_csv
+from stack.output.log import load_csv
 from stack.presets import preset
 from stack.reference import ReferenceArrays
 from stack.scenario import run

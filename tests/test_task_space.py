@@ -8,7 +8,7 @@ import report_model as ref
 from conftest import planar_chain_urdf
 
 import stack
-from stack.joint_axes import planar_axis
+from stack.model.joint_axes import planar_axis
 from stack.task_space import TaskSpace, damped_inverse_spd
 
 

@@ -429,7 +429,7 @@ def test_bad_input_raises_invalid_argument(make, match):
 
 
 def test_every_arm_s_defaults_name_references_of_the_right_space():
-    from stack.catalogue import ARMS
+    from stack.model.catalogue import ARMS
     from stack.trajectories.registry import TRAJECTORIES
 
     for name, spec in ARMS.items():
@@ -443,8 +443,8 @@ def test_every_arm_s_defaults_name_references_of_the_right_space():
 
 
 def test_the_registry_builds_what_the_scenario_runs(two_link):
-    from stack.catalogue import defaults
     from stack.errors import InvalidArgument, UnknownName
+    from stack.model.catalogue import defaults
     from stack.task_space import TaskSpace
     from stack.trajectories.registry import build_trajectory
 

@@ -6,7 +6,7 @@ import pytest
 from conftest import planar_chain_urdf
 
 import stack
-from stack.urdf_inspect import inspect_urdf
+from stack.model.urdf_inspect import inspect_urdf
 
 INERTIAL = (
     '<inertial><mass value="1.0"/>'

@@ -9,7 +9,7 @@ import pytest
 
 import stack
 from stack.cli.track import main
-from stack.limits import JointLimits
+from stack.model.limits import JointLimits
 from stack.scenario import Scenario, run
 from stack.trajectories.waypoints import FixedTimeSpline, ToppraTrajectory
 

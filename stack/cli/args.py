@@ -17,7 +17,6 @@ from pathlib import Path
 
 import numpy as np
 
-from stack import catalogue
 from stack.cli.values import (  # (also imported from here by the other fronts)
     parse_friction,
     parse_mismatch,
@@ -30,6 +29,7 @@ from stack.controllers.integral import ANTI_WINDUP
 from stack.controllers.plugin import is_plugin, resolve_path
 from stack.controllers.registry import GAIN_FLAGS, LAWS, law
 from stack.errors import InvalidArgument
+from stack.model import catalogue
 from stack.presets import PRESET_HELP, PRESETS, preset
 from stack.scenario import DEFAULT_CONTROLLER, Scenario
 from stack.sim.integrators import INTEGRATORS

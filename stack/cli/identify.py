@@ -16,7 +16,6 @@ from pathlib import Path
 
 import numpy as np
 
-from stack import interrupts
 from stack.cli.args import (
     EXIT_OK,
     EXIT_USAGE,
@@ -27,6 +26,7 @@ from stack.cli.args import (
 )
 from stack.cli.console import one_line_warnings
 from stack.errors import InvalidArgument, StackError
+from stack.output import interrupts
 
 # identification runs to reproduce, by name (--preset): flags given beside one override it
 PRESETS = {
@@ -111,7 +111,7 @@ def main(argv: list[str] | None = None, prog: str = "identify.py") -> int:
 
 def _main(argv, prog: str) -> int:
     from stack.identification.pipeline import Options, identify, write_outputs
-    from stack.robot import load_robot
+    from stack.model.robot import load_robot
     from stack.sim import Friction, Mismatch, Plant
 
     args = build_parser(prog).parse_args(argv)

@@ -16,9 +16,9 @@ from __future__ import annotations
 import sys
 from pathlib import Path
 
-from stack import interrupts
 from stack.cli.args import EXIT_DIVERGED, EXIT_OK, EXIT_USAGE
 from stack.errors import StackError
+from stack.output import interrupts
 
 START_DURATION = 2.0  # [s]: build() samples the run's fixed reference over this, not used
 

@@ -15,7 +15,6 @@ import sys
 import time
 from pathlib import Path
 
-from stack import interrupts
 from stack.cli.args import (
     EXIT_OK,
     EXIT_USAGE,
@@ -27,6 +26,7 @@ from stack.cli.args import (
 )
 from stack.cli.console import one_line_warnings
 from stack.errors import InvalidArgument, StackError
+from stack.output import interrupts
 from stack.sweep.core import run_sweep
 from stack.sweep.execute import WorkersLost
 from stack.sweep.grid import (

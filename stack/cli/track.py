@@ -15,8 +15,6 @@ import sys
 import time
 from pathlib import Path
 
-from stack import interrupts
-from stack._files import probe_writable
 from stack.cli import plot_child
 from stack.cli.args import (
     EXIT_DIVERGED,
@@ -30,7 +28,9 @@ from stack.cli.args import (
 )
 from stack.cli.console import one_line_warnings
 from stack.errors import InvalidArgument, RunInterrupted, StackError
-from stack.run_files import clear_run, earlier_run
+from stack.output import interrupts
+from stack.output.atomic import probe_writable
+from stack.output.run_files import clear_run, earlier_run
 from stack.scenario import build, simulate_setup
 
 

@@ -59,13 +59,13 @@ from __future__ import annotations
 import numpy as np
 import pinocchio as pin
 
-from stack._pin import mass_matrix
 from stack.controllers.base import Controller
 from stack.controllers.consistency import BASIS, LAYER, ROUNDS, ConsistentProjection
 from stack.errors import InvalidArgument
 from stack.identification.regressor import model_parameters
+from stack.model._pin import mass_matrix
+from stack.model.robot import Robot
 from stack.reference import Reference
-from stack.robot import Robot
 
 GAMMA = 1.0  # adaptation gain Γ (× identity) [parameter units² per (N·m·rad/s·s)]
 EXCITATION_RATE = 0.2  # the rate [1/s] of every excited direction under an excitation-shaped Γ

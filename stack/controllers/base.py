@@ -28,8 +28,8 @@ import numpy as np
 
 from stack._checks import as_gain
 from stack.errors import InvalidArgument
+from stack.model.robot import Robot
 from stack.reference import Reference
-from stack.robot import Robot
 
 BACKENDS = ("auto", "compiled", "python")
 COMMANDS = ("torque", "velocity")
@@ -75,7 +75,7 @@ class Controller(ABC):
     gain_units : each gain's unit, e.g. ``{"kp": "1/s²"}``, for labels (may be left empty).
     takes_posture : its constructor takes ``kp_posture``, ``kd_posture`` (a redundant arm's
         posture gains, which the arm's defaults then give).
-    uses_limits : its constructor takes ``limits`` (:class:`~stack.limits.JointLimits`), which
+    uses_limits : its constructor takes ``limits`` (:class:`~stack.model.limits.JointLimits`), which
         a run gives as the plant's.
     """
 

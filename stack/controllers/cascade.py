@@ -34,10 +34,10 @@ from __future__ import annotations
 import numpy as np
 import pinocchio as pin
 
-from stack._pin import mass_matrix
 from stack.controllers.base import Controller
+from stack.model._pin import mass_matrix
+from stack.model.robot import Robot
 from stack.reference import Reference
-from stack.robot import Robot
 from stack.task_space import TaskSpace, damped_inverse_spd
 
 

@@ -18,8 +18,8 @@ import pinocchio as pin
 
 from stack.controllers.base import Controller
 from stack.controllers.integral import WithIntegral
+from stack.model.robot import Robot
 from stack.reference import Reference
-from stack.robot import Robot
 from stack.task_space import TaskSpace, damped_pinv
 
 

@@ -1,8 +1,8 @@
 """Limits as constraints: quadratic programs solved with ProxQP (``proxsuite``) at every step.
 
-With e = x_d − x (or q_d − q), ė its rate, the limits of :class:`~stack.limits.JointLimits`
+With e = x_d − x (or q_d − q), ė its rate, the limits of :class:`~stack.model.limits.JointLimits`
 and the acceleration bounds a_lo ≤ a ≤ a_hi that keep the position and velocity limits over
-the next period (:func:`~stack.limits.acceleration_bounds`, after Del Prete, RA-L 2018):
+the next period (:func:`~stack.model.limits.acceleration_bounds`, after Del Prete, RA-L 2018):
 
 - ``qp-inverse-dynamics`` (task space), decision variable a [rad/s²]:
       min ½‖J a − (ẍ_d + Kd ė + Kp e − J̇ v)‖² + ½ ε ‖a‖²
@@ -49,7 +49,7 @@ The law is greedy: it keeps the bounds of the next period only. Where the torque
 cannot hold a velocity bound (the arm too fast for its torques to stop in one period), the
 relaxed QP leaves it, by the least it can; a one-step law cannot see that coming. The run's
 summary then says which joint went farthest beyond its limit, from when and by how much
-(``metrics.limits``, :class:`~stack.limits.ExcessMeter`).
+(``metrics.limits``, :class:`~stack.model.limits.ExcessMeter`).
 """
 
 from __future__ import annotations
@@ -60,13 +60,13 @@ import numpy as np
 import pinocchio as pin
 
 from stack._checks import as_gain
-from stack._pin import mass_matrix
 from stack.controllers.base import Controller
 from stack.controllers.qp_problem import ACTIVE_TOL, Problem, polish_box
 from stack.errors import ControlFailed
-from stack.limits import JointLimits, acceleration_bounds
+from stack.model._pin import mass_matrix
+from stack.model.limits import JointLimits, acceleration_bounds
+from stack.model.robot import Robot
 from stack.reference import Reference
-from stack.robot import Robot
 from stack.task_space import RCOND, TaskSpace
 
 EPS_ABS = 1e-10  # ProxQP's absolute tolerance on the KKT residuals

@@ -46,7 +46,7 @@ class LawSpec:
     flags : (command-line gain flag, constructor gain) pairs where they differ (backstepping:
         kp → k1, kd → k2).
     tuned : ``"joint"`` or ``"task"``: where the user gives no kp or kd, it takes the arm's
-        tuned ``joint_gains`` or ``task_gains`` (:class:`~stack.catalogue.ArmDefaults`).
+        tuned ``joint_gains`` or ``task_gains`` (:class:`~stack.model.catalogue.ArmDefaults`).
     plugin : ``"path.py:Class"`` or ``"module:Class"`` for a law a user brought, else None.
     """
 

@@ -29,12 +29,12 @@ import numpy as np
 import pinocchio as pin
 
 from stack._checks import as_gain
-from stack._pin import mass_matrix
 from stack.controllers.base import Controller
 from stack.controllers.integral import WithIntegral
 from stack.controllers.posture import NullSpacePosture
+from stack.model._pin import mass_matrix
+from stack.model.robot import Robot
 from stack.reference import Reference
-from stack.robot import Robot
 from stack.task_space import TaskSpace, damped_inverse_spd
 
 

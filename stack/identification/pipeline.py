@@ -20,7 +20,6 @@ from pathlib import Path
 
 import numpy as np
 
-from stack._files import write_text
 from stack.errors import InvalidArgument
 from stack.identification.consistent import consistent_parameters
 from stack.identification.estimate import derivatives, estimate
@@ -28,6 +27,7 @@ from stack.identification.excitation import FourierExcitation, optimise_excitati
 from stack.identification.experiment import record
 from stack.identification.regressor import base_parameters, model_parameters, regressor_rows
 from stack.identification.urdf_out import identified_urdf
+from stack.output.atomic import write_text
 
 __all__ = ["Identification", "Options", "identify", "write_outputs"]
 
@@ -196,7 +196,7 @@ def _plot(result: Identification, path: Path) -> Path:
     fig.suptitle(f"{result.robot.name}: held-out torques, RMS identified "
                  f"{rms['identified']:.3g} N·m, nominal {rms['nominal']:.3g} N·m", fontsize=10)
     fig.tight_layout()
-    from stack._files import atomic_path
+    from stack.output.atomic import atomic_path
 
     with atomic_path(path) as tmp:
         fig.savefig(tmp, dpi=90, format="png")

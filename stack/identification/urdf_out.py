@@ -19,8 +19,8 @@ from pathlib import Path
 import numpy as np
 import pinocchio as pin
 
-from stack._files import write_text
 from stack.errors import InvalidArgument
+from stack.output.atomic import write_text
 
 __all__ = ["identified_urdf"]
 

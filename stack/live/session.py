@@ -36,7 +36,7 @@ import pinocchio as pin
 
 from stack.errors import ControlFailed, InvalidArgument, NotConverged, Unreachable
 from stack.kinematics import ik_dls, reach
-from stack.log import RunLog
+from stack.output.log import RunLog
 from stack.reference import Reference
 from stack.sim.integrators import step_kinematic, step_of
 from stack.sim.runner import STATE_BOUND

@@ -16,7 +16,7 @@ Torque saturation
     The applied torque is the command clipped to ±limit: the URDF's effort limits (``"urdf"``,
     times ``limit_scale``; joints with no limit stay unlimited), a user vector, or none. The
     velocity limits (``velocity_limit``, the same choices) are not enforced by the plant: a
-    run is measured against them (:class:`~stack.limits.JointLimits`, ``Plant.limits``).
+    run is measured against them (:class:`~stack.model.limits.JointLimits`, ``Plant.limits``).
 
 Joint position limits
     With ``position_limits=True`` a joint that crosses a finite limit is put back on it and its
@@ -37,10 +37,10 @@ import numpy as np
 import pinocchio as pin
 
 from stack._checks import as_vector
-from stack._pin import mass_matrix
 from stack.errors import InvalidArgument
-from stack.limits import JointLimits, resolve_limit
-from stack.robot import Robot
+from stack.model._pin import mass_matrix
+from stack.model.limits import JointLimits, resolve_limit
+from stack.model.robot import Robot
 
 SMOOTHING = 0.01  # [rad/s]: the compensated Coulomb term is c·tanh(v / SMOOTHING)
 

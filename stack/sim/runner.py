@@ -31,8 +31,8 @@ import numpy as np
 
 from stack.controllers.base import Controller
 from stack.errors import ControlFailed, InvalidArgument, RunInterrupted
-from stack.limits import ExcessMeter
-from stack.log import RunLog, run_metrics
+from stack.model.limits import ExcessMeter
+from stack.output.log import RunLog, run_metrics
 from stack.reference import Reference, ReferenceArrays
 from stack.sim.integrators import INTEGRATORS, step_kinematic, step_of
 from stack.sim.plant import Plant

@@ -11,7 +11,7 @@ from pathlib import Path
 
 from stack.controllers.registry import law
 from stack.errors import InvalidArgument
-from stack.interrupts import deferred
+from stack.output.interrupts import deferred
 from stack.scenario import DEFAULT_CONTROLLER, Scenario, build
 from stack.sweep import stability
 from stack.sweep.execute import Progress, Task, execute

@@ -27,7 +27,7 @@ import numpy as np  # noqa: E402
 from matplotlib.colors import LogNorm, Normalize  # noqa: E402
 from matplotlib.lines import Line2D  # noqa: E402
 
-from stack._files import atomic_path  # noqa: E402
+from stack.output.atomic import atomic_path  # noqa: E402
 from stack.sweep.grid import PARAMETERS  # noqa: E402
 
 

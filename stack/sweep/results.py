@@ -24,8 +24,8 @@ import math
 import os
 from pathlib import Path
 
-from stack._files import atomic_path, write_text
-from stack.interrupts import deferred
+from stack.output.atomic import atomic_path, write_text
+from stack.output.interrupts import deferred
 
 METRICS = (
     "joint_rms",
@@ -230,7 +230,7 @@ def read_results(path: str | Path) -> list[dict]:
 
 # ---------------------------------------------------------------- sweep.json
 def _normal(obj):
-    from stack.log import _jsonable
+    from stack.output.log import _jsonable
 
     return json.loads(json.dumps(_jsonable(obj)))
 

@@ -1,7 +1,7 @@
 """The registry of named references (``--trajectory NAME --param KEY=VALUE``): one row each.
 
 A row (:class:`TrajectorySpec`) says the space the reference lives in, its parameters with
-their defaults (None: taken from the arm, :class:`~stack.catalogue.ArmDefaults`, or from its
+their defaults (None: taken from the arm, :class:`~stack.model.catalogue.ArmDefaults`, or from its
 home pose), one line of help, and how it is built. :func:`build_trajectory` checks the
 parameters and builds it for an arm; a task reference on a pose task moves the position and
 keeps the home pose's orientation.
@@ -17,11 +17,11 @@ import numpy as np
 import pinocchio as pin
 
 from stack._checks import as_vector
-from stack.catalogue import GENERIC, INSIDE, RADIUS_OF_REACH, ArmDefaults
 from stack.errors import InvalidArgument, UnknownName
 from stack.kinematics import TwoLinkGeometry, reach
+from stack.model.catalogue import GENERIC, INSIDE, RADIUS_OF_REACH, ArmDefaults
+from stack.model.robot import Robot
 from stack.reference import SPACES
-from stack.robot import Robot
 from stack.task_space import TaskSpace
 from stack.trajectories.base import Trajectory
 from stack.trajectories.joint import Cubic, MinimumJerk, Sine, report_joint_sine
@@ -79,7 +79,7 @@ TIMINGS = ("toppra", "ruckig", "fixed")
 
 
 def _waypoints(arm: Arm, p: dict) -> Trajectory:
-    from stack.limits import JointLimits
+    from stack.model.limits import JointLimits
     from stack.trajectories.waypoints import (
         FixedTimeSpline,
         ToppraTrajectory,
@@ -110,7 +110,7 @@ def _waypoints(arm: Arm, p: dict) -> Trajectory:
         raise InvalidArgument("--timing toppra finds the duration itself: drop --param tf, "
                               "or give --timing fixed")
     if p["timing"] == "ruckig":
-        from stack.limits import MAX_ACCELERATION
+        from stack.model.limits import MAX_ACCELERATION
         from stack.trajectories.online import JERK, RuckigTrajectory
 
         if not np.all(np.isfinite(limits.v_max)):

@@ -11,7 +11,7 @@ One job per submodule:
 * :mod:`stack.viz.arm_view`: the arm in a scene (:class:`ArmView`, :func:`default_camera`).
 * :mod:`stack.viz.html_page`: the offline HTML replay (:func:`write_html`, :class:`OfflineWindow`,
   :func:`remote_urls`).
-* :mod:`stack.viz.replay`: a :class:`stack.log.RunLog` shown live or written as HTML.
+* :mod:`stack.viz.replay`: a :class:`stack.output.log.RunLog` shown live or written as HTML.
 
 The names below are imported from their submodule on first use, so ``import stack.viz`` stays
 cheap (no meshcat, no zmq). The submodules import one another directly, never this package.

@@ -1,5 +1,5 @@
 """Pinocchio's MeshcatVisualizer, reading a Collada texture only from inside the root of the
-mesh that names it (the confinement rule of :mod:`stack.urdf_meshes`): the package's folder
+mesh that names it (the confinement rule of :mod:`stack.model.urdf_meshes`): the package's folder
 for a ``package://`` mesh, the URDF's folder for a path.
 
 A Collada file's ``<library_images><init_from>`` names image files, which the viewer inlines
@@ -19,7 +19,7 @@ with warnings.catch_warnings():  # meshcat 0.3.2 imports zmq.eventloop.ioloop (d
     from pinocchio.visualize import MeshcatVisualizer
     from pinocchio.visualize import meshcat_visualizer as _pin_meshcat
 
-from stack.urdf_meshes import inside
+from stack.model.urdf_meshes import inside
 
 COLLADA_IMAGES = "{http://www.collada.org/2005/11/COLLADASchema}library_images"
 
@@ -62,7 +62,7 @@ def refused_textures(dae_path: Path, root: Path | None) -> dict[str, str]:
 class ConfinedVisualizer(MeshcatVisualizer):
     """MeshcatVisualizer whose Collada meshes inline only the textures inside their roots.
 
-    roots : each mesh file's resolved path → its root (:attr:`stack.robot.Robot.mesh_roots`).
+    roots : each mesh file's resolved path → its root (:attr:`stack.model.robot.Robot.mesh_roots`).
     """
 
     def __init__(self, *args, roots: dict[str, Path], **kwargs):

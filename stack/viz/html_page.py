@@ -25,8 +25,8 @@ with warnings.catch_warnings():  # meshcat 0.3.2 imports zmq.eventloop.ioloop (d
     import meshcat
     from meshcat.servers.tree import SceneTree, find_node, walk
 
-from stack._files import write_text
 from stack.errors import ViewerError
+from stack.output.atomic import write_text
 from stack.viz.arm_view import ArmView
 from stack.viz.frames import _check_run
 

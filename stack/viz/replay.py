@@ -12,7 +12,7 @@ from contextlib import nullcontext
 
 import numpy as np
 
-from stack.log import RunLog
+from stack.output.log import RunLog
 
 
 def world_points(task, x: np.ndarray | None) -> np.ndarray | None:

@@ -16,11 +16,10 @@ import tracemalloc
 import numpy as np
 import pinocchio as pin
 
-from stack import bench_ident as ident
-from stack._timing import best_time, best_times  # noqa: F401 (best_time: the bench API)
 from stack.batch import BatchPlant, make_batch_controller, simulate_batch
-from stack.bench_live import format_live, interactive_figures
-from stack.bench_qp import (
+from stack.bench import ident
+from stack.bench.live import format_live, interactive_figures
+from stack.bench.qp import (
     format_along,
     format_pink,
     format_qp,
@@ -29,11 +28,12 @@ from stack.bench_qp import (
     qp_latency,
     resolved_rate_vs_pink,
 )
-from stack.bench_traj import format_traj, retarget_time, toppra_time
+from stack.bench.timing import best_time, best_times  # noqa: F401 (best_time: the bench API)
+from stack.bench.traj import format_traj, retarget_time, toppra_time
 from stack.controllers.registry import LAWS, make_controller
+from stack.model.robot import load_robot
 from stack.presets import preset
 from stack.reference import Reference
-from stack.robot import load_robot
 from stack.scenario import Scenario, build
 from stack.sim import simulate
 from stack.task_space import LWA, TaskSpace
@@ -292,7 +292,7 @@ def whole_process(repeats: int = 5) -> list[dict]:
     import tempfile
     from pathlib import Path
 
-    script = Path(__file__).resolve().parents[1] / "scripts" / "track.py"
+    script = Path(__file__).resolve().parents[2] / "scripts" / "track.py"
     if not script.is_file():
         return []  # an installed package without its checkout's scripts
     folder = Path(tempfile.mkdtemp(prefix="stack-bench-"))

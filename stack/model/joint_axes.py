@@ -1,8 +1,8 @@
 """Joint axes in the world frame, and the common axis of a planar arm.
 
 An arm is planar when all its revolute axes are parallel: every link then moves in planes
-normal to that one axis. Used for the default task kind (:mod:`stack.robot`), the task plane
-(:func:`stack.task_space.plane_axes`) and the gravity check (:mod:`stack.model_check`).
+normal to that one axis. Used for the default task kind (:mod:`stack.model.robot`), the task plane
+(:func:`stack.task_space.plane_axes`) and the gravity check (:mod:`stack.model.check`).
 """
 
 from __future__ import annotations

@@ -15,7 +15,7 @@ page's target: task [m] or joint [rad]), each gain's diagonal (``kp1..``, ``kd1.
 ``metrics.settling_time`` [s], ``metrics.effort`` [N²·m²·s], ``metrics.saturated_time`` [s],
 ``metrics.diverged``, ``metrics.limits`` (``position``, ``velocity``, ``torque`` → ``time_beyond``
 [s] and ``max_excess`` [rad, rad/s, N·m]: the plant's state and the commanded torque against
-the run's :class:`~stack.limits.JointLimits`; where a limit was left, ``worst``: the ``joint``
+the run's :class:`~stack.model.limits.JointLimits`; where a limit was left, ``worst``: the ``joint``
 that went farthest beyond it, the ``time`` [s] it first left it, its ``max_excess`` and
 ``time_beyond``, and ``joints``: every joint that left it); ``solver`` (a QP law's record, or
 null);
@@ -49,10 +49,10 @@ from pathlib import Path
 
 import numpy as np
 
-from stack._files import atomic_path, write_text
 from stack.errors import SimulationDiverged
-from stack.limits import limit_excess
-from stack.run_files import LOG_FILES
+from stack.model.limits import limit_excess
+from stack.output.atomic import atomic_path, write_text
+from stack.output.run_files import LOG_FILES
 
 STEADY_FRACTION = 0.1
 SETTLING_BAND = 0.02

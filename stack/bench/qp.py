@@ -8,13 +8,13 @@ import time
 
 import numpy as np
 
-from stack._timing import best_times
+from stack.bench.timing import best_times
 from stack.controllers.qp import DenseQP
 from stack.controllers.registry import make_controller
-from stack.limits import JointLimits
+from stack.model.limits import JointLimits
+from stack.model.robot import load_robot
 from stack.presets import preset
 from stack.reference import Reference
-from stack.robot import load_robot
 from stack.scenario import build, law_inputs, simulate_setup
 from stack.task_space import TaskSpace
 

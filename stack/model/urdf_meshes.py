@@ -9,13 +9,14 @@ the one folder its file must lie in once ``..`` and symbolic links are resolved:
 - a relative path, an absolute one or a ``file://`` URI: the URDF's own folder;
 - a Collada texture: the root of the mesh that names it (:mod:`stack.viz.confined`).
 
-:func:`stack.robot.load_robot` refuses a mesh whose file lies outside its root
+:func:`stack.model.robot.load_robot` refuses a mesh whose file lies outside its root
 (:class:`stack.errors.MeshOutsideRoots`); the geometry is built from :func:`confined_xml`,
 whose mesh file names are the checked absolute paths (so that Pinocchio reads the files
 checked, not others found on its own search path); the viewer drops a texture outside its
 mesh's root (:func:`mesh_roots`, :mod:`stack.viz.confined`).
 
-Used by :func:`stack.robot.load_robot` (missing and outside meshes), :mod:`stack.urdf_inspect`
+Used by :func:`stack.model.robot.load_robot` (missing and outside meshes),
+:mod:`stack.model.urdf_inspect`
 (the mesh counts) and the tests.
 """
 

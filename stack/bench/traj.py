@@ -7,9 +7,9 @@ import time
 
 import numpy as np
 
-from stack._timing import best_times
-from stack.limits import JointLimits
-from stack.robot import load_robot
+from stack.bench.timing import best_times
+from stack.model.limits import JointLimits
+from stack.model.robot import load_robot
 
 TOPPRA_TARGET_S = 0.5  # the target for 10 UR5 waypoints with torque constraints
 RETARGET_TARGET_US = 20.0  # one retarget on a 7-DOF arm

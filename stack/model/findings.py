@@ -1,6 +1,6 @@
 """The :class:`Finding` type: one plain-words result of a model or URDF check.
 
-Produced by :mod:`stack.urdf_inspect` and :mod:`stack.model_check`; kept here, below both, so
+Produced by :mod:`stack.model.urdf_inspect` and :mod:`stack.model.check`; kept here, below both, so
 neither imports the other for it.
 """
 

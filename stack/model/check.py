@@ -5,7 +5,7 @@ message a user can act on. :func:`check_model` returns the warnings and errors o
 
 * the Pinocchio model: joints that move no mass (M singular), and a planar arm whose joint
   axes are parallel to gravity;
-* the URDF text (:mod:`stack.urdf_inspect`, one place for each rule): mimic joints, moved
+* the URDF text (:mod:`stack.model.urdf_inspect`, one place for each rule): mimic joints, moved
   links without mass, joints without effort limits, and mesh URIs that resolve to no file.
   URDF findings about joints that are not in the model (locked out) are left out, and a
   massless link is not reported again when its joint is already reported as moving no mass.
@@ -18,9 +18,9 @@ from pathlib import Path
 import numpy as np
 import pinocchio as pin
 
-from stack.findings import Finding
-from stack.joint_axes import PARALLEL_TOL, planar_axis
-from stack.urdf_inspect import inspect_items
+from stack.model.findings import Finding
+from stack.model.joint_axes import PARALLEL_TOL, planar_axis
+from stack.model.urdf_inspect import inspect_items
 
 
 def _subtree_mass(model: pin.Model) -> np.ndarray:

@@ -1,4 +1,4 @@
-"""Best-of-batches timing for the benchmarks (``stack.bench``, ``stack.bench_qp``)."""
+"""Best-of-batches timing for the benchmarks (``stack.bench.rows``, ``stack.bench.qp``)."""
 
 from __future__ import annotations
 

@@ -54,7 +54,7 @@ def interactive_figures(duration: float = 30.0, moves: int = 12) -> dict:
         from playwright.sync_api import sync_playwright
     except ImportError:
         return {"skipped": "needs the playwright package (bash .ci/install-browser)"}
-    root = Path(__file__).resolve().parents[1]
+    root = Path(__file__).resolve().parents[2]
     out = Path(tempfile.mkdtemp(prefix="bench-interactive-")) / "run"
     cmd = [sys.executable, str(root / "scripts" / "track.py"), "--interactive", "--duration",
            f"{duration:g}", "--out", str(out), "--no-plot"]

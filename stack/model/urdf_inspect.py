@@ -15,7 +15,7 @@
 The URDF is read with the standard library's XML parser (the few elements these rules need:
 joints with their type, parent, child, mimic and limit; links with their mass and mesh files),
 so a load pays no mesh library's import. Meshes are resolved with
-:func:`stack.urdf_meshes.resolve_mesh_uri`, never loaded.
+:func:`stack.model.urdf_meshes.resolve_mesh_uri`, never loaded.
 """
 
 from __future__ import annotations
@@ -28,8 +28,8 @@ from pathlib import Path
 from typing import NamedTuple
 
 from stack.errors import RobotLoadError
-from stack.findings import Finding
-from stack.urdf_meshes import resolve_mesh_uri
+from stack.model.findings import Finding
+from stack.model.urdf_meshes import resolve_mesh_uri
 
 FIXED_TYPES = ("fixed",)
 MULTI_DOF_TYPES = ("floating", "planar")  # URDF <limit> does not apply to these
@@ -37,7 +37,7 @@ MAX_LISTED = 5
 
 
 class Item(NamedTuple):
-    """One finding with what it is about, so :func:`stack.model_check.check_model` can filter.
+    """One finding with what it is about, so :func:`stack.model.check.check_model` can filter.
 
     rule : ``"joint_types"``, ``"mimic"``, ``"inertial"``, ``"frames"``, ``"effort"``,
         ``"meshes"`` or ``"parse"``.

@@ -16,10 +16,8 @@ from pathlib import Path
 import numpy as np
 import pinocchio as pin
 
-from stack import catalogue
 from stack._checks import as_vector
 from stack._memory import size, too_big
-from stack._pin import mass_matrix
 from stack.errors import (
     FrameNotFound,
     MeshNotFound,
@@ -27,11 +25,13 @@ from stack.errors import (
     RobotLoadError,
     UnknownName,
 )
-from stack.findings import Finding
-from stack.joint_axes import planar_axis
-from stack.model_check import check_model, require_finite
-from stack.urdf_meshes import confined_xml, mesh_roots, outside_meshes, unresolved_meshes
-from stack.urdf_validate import validate_urdf
+from stack.model import catalogue
+from stack.model._pin import mass_matrix
+from stack.model.check import check_model, require_finite
+from stack.model.findings import Finding
+from stack.model.joint_axes import planar_axis
+from stack.model.urdf_meshes import confined_xml, mesh_roots, outside_meshes, unresolved_meshes
+from stack.model.urdf_validate import validate_urdf
 
 GRAVITY = np.array([0.0, 0.0, -9.81])  # [m/s^2], world frame
 # Pinocchio's Data grows as nv³ (measured on chains: about 61·nv³ bytes, 0.5 GB at nv = 200,
@@ -54,7 +54,7 @@ class Robot:
     ee_frame : name of the end-effector frame; ``ee_frame_id`` its index.
     task_kind : ``"planar"`` or ``"position"``: the default task space for this arm.
     home : a default configuration [rad].
-    findings : the model check's findings (:mod:`stack.model_check`).
+    findings : the model check's findings (:mod:`stack.model.check`).
     """
 
     def __init__(
@@ -222,7 +222,7 @@ class Robot:
     @property
     def mesh_roots(self) -> dict[str, Path]:
         """Each mesh file (resolved) → its root, the folder its textures may be read from:
-        its package's folder, or the URDF's (see :mod:`stack.urdf_meshes`)."""
+        its package's folder, or the URDF's (see :mod:`stack.model.urdf_meshes`)."""
         return mesh_roots(self.urdf_xml, self.urdf_path.parent, self.package_dirs)
 
     @property

@@ -126,8 +126,8 @@ class ArmSpec:
 
 def shipped_urdf_dir() -> Path:
     """The folder of the shipped URDFs: ``stack/urdf`` in a wheel, ``urdf/`` in a checkout."""
-    here = Path(__file__).resolve().parent
-    for candidate in (here / "urdf", here.parent / "urdf"):
+    package = Path(__file__).resolve().parents[1]  # stack/
+    for candidate in (package / "urdf", package.parent / "urdf"):
         if (candidate / "two_link.urdf").is_file():
             return candidate
     raise FileNotFoundError("the shipped urdf/ folder is missing from this installation")

@@ -75,7 +75,7 @@ def matrix_gamma_row(name, robot, task, q, v, ref, number) -> dict:
     ``--gamma excitation`` gives: ``ours_matrix_gamma_us`` (no entry for other laws)."""
     import numpy as np
 
-    from stack._timing import best_times
+    from stack.bench.timing import best_times
     from stack.controllers.registry import make_controller
 
     if name != "adaptive-computed-torque":
@@ -88,7 +88,7 @@ def matrix_gamma_row(name, robot, task, q, v, ref, number) -> dict:
 
 def format_adaptive(latency: list[dict]) -> list[str]:
     """The adaptive law beside computed torque, per arm, on the same backend (rows of
-    ``stack.bench.control_latency``)."""
+    ``stack.bench.rows.control_latency``)."""
     by = {(r["arm"], r["controller"]): r for r in latency}
     lines = []
     for (arm, name), r in by.items():
@@ -113,7 +113,7 @@ def adaptive_along(duration=None) -> list[dict]:
     step (``consistent:0``, where the default's layer is 1e-3)."""
     import numpy as np
 
-    from stack.bench_qp import _time_each
+    from stack.bench.qp import _time_each
     from stack.presets import preset
     from stack.scenario import Scenario, build, law_inputs
 

@@ -1,0 +1,1 @@
+"""The benchmark rows that scripts/bench.py prints; the library never imports them."""

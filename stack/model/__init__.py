@@ -1,0 +1,2 @@
+"""The robot model floor: a URDF or a catalogued name to a Pinocchio model, its validation,
+meshes, catalogue, joint axes and limits."""
