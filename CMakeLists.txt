@@ -1,5 +1,5 @@
 # The package's data (the shipped URDFs) and its optional compiled control-law kernels
-# (stack/controllers/kernels/laws.cpp), built by scikit-build-core (see pyproject.toml) against
+# (stack/controllers/kernels/*.cpp, one translation unit per law family: law.hpp), built by scikit-build-core (see pyproject.toml) against
 # the Pinocchio, Boost.Python and NumPy of the build environment. Without a working C++
 # compiler the kernels are skipped, the install succeeds, and every law runs its Python body.
 cmake_minimum_required(VERSION 3.18)
@@ -52,14 +52,25 @@ find_package(Boost REQUIRED COMPONENTS python${PY_XY})
 
 # One build per source and toolchain: a reinstall (each in a fresh isolated environment, so
 # CMake's own build tree cannot be reused) takes the kernel built last time when nothing it
-# depends on has changed. The key covers the source, this file, the Python ABI, the compiler,
-# its flags and the versions of Pinocchio, Eigen and Boost.
-file(SHA256 "${CMAKE_SOURCE_DIR}/stack/controllers/kernels/laws.cpp" SOURCE_HASH)
-file(SHA256 "${CMAKE_SOURCE_DIR}/stack/controllers/kernels/qp.hpp" QP_HASH)
-file(SHA256 "${CMAKE_SOURCE_DIR}/stack/controllers/kernels/consistency.hpp" CONSISTENCY_HASH)
+# depends on has changed. The key covers every kernel source and header (each file's name and
+# hash, so an added or removed file counts too), this file, the Python ABI, the compiler, its
+# flags and the versions of Pinocchio, ProxQP, Eigen and Boost.
+set(KERNEL_DIR "${CMAKE_SOURCE_DIR}/stack/controllers/kernels")
+# (the longest to compile first: Ninja starts them in this order)
+set(KERNEL_SOURCES qp.cpp consistency.cpp task.cpp cascade.cpp law.cpp adaptive.cpp qp_laws.cpp
+    module.cpp joint.cpp)
+list(TRANSFORM KERNEL_SOURCES PREPEND "${KERNEL_DIR}/")
+file(GLOB KERNEL_FILES "${KERNEL_DIR}/*.cpp" "${KERNEL_DIR}/*.hpp")
+list(SORT KERNEL_FILES)
+set(SOURCE_HASHES "")
+foreach(f IN LISTS KERNEL_FILES)
+  file(SHA256 "${f}" h)
+  get_filename_component(n "${f}" NAME)
+  list(APPEND SOURCE_HASHES "${n}=${h}")
+endforeach()
 file(SHA256 "${CMAKE_SOURCE_DIR}/CMakeLists.txt" CMAKELISTS_HASH)
 string(TOUPPER "${CMAKE_BUILD_TYPE}" BUILD_TYPE_UPPER)
-string(SHA256 KERNEL_KEY "${SOURCE_HASH};${QP_HASH};${CONSISTENCY_HASH};${CMAKELISTS_HASH};${Python_SOABI};${CMAKE_CXX_COMPILER_ID};${CMAKE_CXX_COMPILER_VERSION};${pinocchio_VERSION};${PROXSUITE_VERSION_LINE};${Eigen3_VERSION};${Boost_VERSION};${CMAKE_BUILD_TYPE};${CMAKE_CXX_FLAGS};${CMAKE_CXX_FLAGS_${BUILD_TYPE_UPPER}}")
+string(SHA256 KERNEL_KEY "${SOURCE_HASHES};${CMAKELISTS_HASH};${Python_SOABI};${CMAKE_CXX_COMPILER_ID};${CMAKE_CXX_COMPILER_VERSION};${pinocchio_VERSION};${PROXSUITE_VERSION_LINE};${Eigen3_VERSION};${Boost_VERSION};${CMAKE_BUILD_TYPE};${CMAKE_CXX_FLAGS};${CMAKE_CXX_FLAGS_${BUILD_TYPE_UPPER}}")
 string(SUBSTRING "${KERNEL_KEY}" 0 16 KERNEL_KEY)
 set(KERNEL_CACHE "${CMAKE_SOURCE_DIR}/build/kernel-cache/${KERNEL_KEY}" CACHE INTERNAL "")
 set(KERNEL_FILE "_laws.${Python_SOABI}${CMAKE_SHARED_MODULE_SUFFIX}")
@@ -70,10 +81,28 @@ if(EXISTS "${KERNEL_CACHE}/${KERNEL_FILE}")
   return()
 endif()
 
-python_add_library(_laws MODULE WITH_SOABI stack/controllers/kernels/laws.cpp)
+# One translation unit per law family, compiled in parallel: ProxQP's solver (qp_laws.cpp)
+# and Pinocchio's visitors (task.cpp, adaptive.cpp) no longer build in one cc1plus. The jobs
+# run at once are the machine's cores, fewer when its free memory would not hold that many
+# (a unit peaks at about KERNEL_JOB_MB; Ninja's job pool, which scikit-build-core uses)
+python_add_library(_laws MODULE WITH_SOABI ${KERNEL_SOURCES})
 target_compile_features(_laws PRIVATE cxx_std_17)
 target_include_directories(_laws PRIVATE "${PROXSUITE_INCLUDE_DIR}")
 target_link_libraries(_laws PRIVATE pinocchio::pinocchio_default Boost::python${PY_XY} Python::NumPy)
+set(KERNEL_JOB_MB 1500)
+cmake_host_system_information(RESULT CORES QUERY NUMBER_OF_LOGICAL_CORES)
+cmake_host_system_information(RESULT FREE_MB QUERY AVAILABLE_PHYSICAL_MEMORY)
+math(EXPR KERNEL_JOBS "${FREE_MB} / ${KERNEL_JOB_MB}")
+if(KERNEL_JOBS GREATER CORES)
+  set(KERNEL_JOBS ${CORES})
+endif()
+if(KERNEL_JOBS LESS 1)
+  set(KERNEL_JOBS 1)
+endif()
+message(STATUS "pin-urdf-stack: compiling the kernels, ${KERNEL_JOBS} units at a time "
+        "(${CORES} cores, ${FREE_MB} MB free)")
+set_property(GLOBAL APPEND PROPERTY JOB_POOLS stack_kernels=${KERNEL_JOBS})
+set_target_properties(_laws PROPERTIES JOB_POOL_COMPILE stack_kernels)
 # At run time `import pinocchio` has loaded these libraries; the rpath finds them otherwise.
 set_target_properties(_laws PROPERTIES INSTALL_RPATH "$ORIGIN/../../../cmeel.prefix/lib")
 install(TARGETS _laws DESTINATION stack/controllers/kernels)

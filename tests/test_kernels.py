@@ -1,4 +1,4 @@
-"""The compiled kernels (kernels/laws.cpp) against the Python bodies, which are the reference,
+"""The compiled kernels (kernels/*.cpp) against the Python bodies, which are the reference,
 and how a backend is chosen (explicitly, by make_controller's ``backend``)."""
 
 import numpy as np
@@ -138,6 +138,29 @@ def test_compiled_equals_python_step_by_step(arms, arm, kind, name, rng):
             np.testing.assert_allclose(fast.state[key], value, rtol=1e-12, atol=1e-15)
     if name == "backstepping":
         assert fast.last_lyapunov == pytest.approx(slow.last_lyapunov, rel=1e-10)
+
+
+@pytest.mark.parametrize("arm, kind", [("three_link", "planar"), ("panda", "position")])
+@pytest.mark.parametrize("name", ["operational-space", "task-pd-gravity", "task-pid-gravity"])
+def test_the_reference_posture_is_the_python_body_s(arms, arm, kind, name, rng):
+    # a redundant arm's posture following the reference's joints (q_ref, v_ref), an unknown
+    # arm's default: the kernel runs it (POSTURE_TARGETS) and matches the Python body
+    robot = arms[arm]
+    task = TaskSpace(robot, kind)
+    assert task.m < robot.nv and "reference" in kernels.EXTENSION.POSTURE_TARGETS
+    fast = make_controller(name, robot, task, backend="compiled", posture_target="reference")
+    slow = make_controller(name, robot, task, backend="python", posture_target="reference")
+    home = make_controller(name, robot, task, backend="python")
+    assert fast.backend == "compiled" and fast.posture.target == "reference"
+    for c in (fast, slow, home):
+        c.reset(2e-3)
+    moved = 0.0
+    for q, v, ref in _random_steps(robot, task, rng, 8):
+        u_fast = fast.step(0.0, q, v, ref)
+        u_slow = slow.compute(0.0, q, v, ref)
+        np.testing.assert_allclose(u_fast, u_slow, rtol=0, atol=RTOL * max(1, np.abs(u_slow).max()))
+        moved = max(moved, np.abs(u_slow - home.compute(0.0, q, v, ref)).max())
+    assert moved > 1e-3  # the target matters: towards q_home the torques differ
 
 
 @pytest.mark.parametrize("name", ["report-e3", "report-e6", "report-e7", "report-e8", "report-e12"])

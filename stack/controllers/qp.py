@@ -160,7 +160,7 @@ class QPLaw(Controller):
     """What the QP laws share: the limits, the per-step record and the last problem solved
     (``last``, a :class:`Problem`; None after a relaxed solve or a clipped minimiser; after
     the fallback to the torque bounds, that problem). On the compiled backend
-    (``qp-computed-torque``, ``qp-inverse-dynamics``: ``kernels/laws.cpp``) the kernel keeps
+    (``qp-computed-torque``, ``qp-inverse-dynamics``: ``kernels/qp_laws.cpp``) the kernel keeps
     the record, read by :meth:`diagnostics`, but not the problems: ``last`` and ``solved``
     are the Python body's."""
 

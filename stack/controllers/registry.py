@@ -42,7 +42,7 @@ class LawSpec:
 
     cls : the Controller subclass; its ``name`` is the registry name.
     description : one line for ``--list-controllers``.
-    kernel : it has a compiled kernel in ``kernels/laws.cpp`` (tested against the extension).
+    kernel : it has a compiled kernel in ``kernels/`` (tested against the extension).
     flags : (command-line gain flag, constructor gain) pairs where they differ (backstepping:
         kp → k1, kd → k2).
     tuned : ``"joint"`` or ``"task"``: where the user gives no kp or kd, it takes the arm's

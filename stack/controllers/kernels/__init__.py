@@ -1,7 +1,8 @@
 """Optional compiled kernels of the control laws: the same law, one C++ call per step.
 
-A law is written once, in Python (its ``compute``). For the laws on the hot path,
-``laws.cpp`` beside this file holds the same arithmetic against Pinocchio's C++ API, built into
+A law is written once, in Python (its ``compute``). For the laws on the hot path, the C++
+files beside this one (one per law family, ``law.hpp`` says which) hold the same arithmetic
+against Pinocchio's C++ API, built into
 ``stack.controllers.kernels._laws`` when the package is installed with a working C++ compiler
 (without one, the install skips it and every law runs its Python body). The tests hold every
 kernel to its Python body step by step (``tests/test_kernels.py``); the registry
@@ -88,7 +89,7 @@ def why_not(controller, law_class: type) -> str | None:
     if EXTENSION is None:
         return UNAVAILABLE
     if name not in NAMES:
-        return f"the built kernels have none for {name!r} (built from an older laws.cpp?)"
+        return f"the built kernels have none for {name!r} (built from older kernel sources?)"
     posture = getattr(controller, "posture", None)
     if posture is not None and posture.target not in getattr(EXTENSION, "POSTURE_TARGETS",
                                                              ("home",)):

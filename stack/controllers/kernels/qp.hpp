@@ -1,21 +1,18 @@
-// The QP laws' pieces for the compiled kernels (laws.cpp), each the twin of a Python function
-// that stays the reference: JointBounds::acceleration_bounds (stack.limits.acceleration_bounds
+// The QP laws' pieces for the compiled kernels (qp_laws.cpp), each the twin of a Python function
+// that stays the reference: JointBounds::acceleration_bounds (stack.model.limits.acceleration_bounds
 // and exact_acceleration_bounds), task_damping (stack.controllers.qp._damping) and DenseQP
 // (stack.controllers.qp.DenseQP, ProxQP's dense solver through its C++ API, with the same
-// settings, warm start and cold retry).
+// settings, warm start and cold retry). DenseQP's ProxQP problem is defined in qp.cpp, the one
+// file that includes ProxQP's headers (its solver is most of a QP law's build).
 
 #pragma once
 
-#include <proxsuite/proxqp/dense/dense.hpp>
-
 #include <Eigen/Core>
-#include <Eigen/Eigenvalues>
 
 #include <algorithm>
 #include <cmath>
 #include <limits>
 #include <memory>
-#include <string>
 
 namespace stack_qp {
 
@@ -34,7 +31,7 @@ inline double np_max(double a, double b) { return (a != a || b != b) ? kNaN : st
 struct JointBounds {
   Vec q_min, q_max, v_max, a_max;
 
-  // (lo, hi) [rad/s²] over the next period dt [s] from (q, v): stack.limits.acceleration_bounds
+  // (lo, hi) [rad/s²] over the next period dt [s] from (q, v): stack.model.limits.acceleration_bounds
   // (a q of another size than v, nq ≠ nv, has no position limits: the velocity bounds alone)
   void acceleration_bounds(const Vec & q, const Vec & v, double dt, Vec & lo, Vec & hi) const {
     const Eigen::Index n = v.size();
@@ -57,7 +54,7 @@ struct JointBounds {
   }
 
  private:
-  // stack.limits.exact_acceleration_bounds for joint i
+  // stack.model.limits.exact_acceleration_bounds for joint i
   void exact(Eigen::Index i, double q, double v, double dt, double & lo, double & hi) const {
     const double qmin = q_min[i], qmax = q_max[i], vmax = v_max[i], amax = a_max[i];
     const double stop = -v / dt;
@@ -94,13 +91,7 @@ struct JointBounds {
 };
 
 // stack.controllers.qp._damping: μ added near a singular configuration, from J Jᵀ
-inline double task_damping(const Mat & JJt, double rcond) {
-  const Vec w = Eigen::SelfAdjointEigenSolver<Mat>(JJt, Eigen::EigenvaluesOnly).eigenvalues();
-  const double threshold = rcond * std::max(w[w.size() - 1], std::numeric_limits<double>::min());
-  if (w[0] >= threshold) return 0.0;
-  const double r = std::max(w[0], 0.0) / threshold;
-  return (1.0 - r * r) * threshold;
-}
+double task_damping(const Mat & JJt, double rcond);
 
 // ProxQP's settings as stack.controllers.qp sets them
 struct QPSettings {
@@ -108,73 +99,32 @@ struct QPSettings {
   long max_iter = 200, max_iter_in = 200;
 };
 
-inline const char * status_name(proxsuite::proxqp::QPSolverOutput status) {
-  using S = proxsuite::proxqp::QPSolverOutput;
-  switch (status) {
-    case S::PROXQP_SOLVED: return "PROXQP_SOLVED";
-    case S::PROXQP_MAX_ITER_REACHED: return "PROXQP_MAX_ITER_REACHED";
-    case S::PROXQP_PRIMAL_INFEASIBLE: return "PROXQP_PRIMAL_INFEASIBLE";
-    case S::PROXQP_SOLVED_CLOSEST_PRIMAL_FEASIBLE: return "PROXQP_SOLVED_CLOSEST_PRIMAL_FEASIBLE";
-    case S::PROXQP_DUAL_INFEASIBLE: return "PROXQP_DUAL_INFEASIBLE";
-    case S::PROXQP_NOT_RUN: return "PROXQP_NOT_RUN";
-  }
-  return "unknown";
-}
-
 // stack.controllers.qp.DenseQP: min ½ xᵀHx + gᵀx s.t. l ≤ C x ≤ u, lb ≤ x ≤ ub (no equality
 // rows), set up at its first solve and warm-started from the last after; a failed warm solve
 // is retried cold, on a new ProxQP problem (init keeps the failed solve's multipliers and
 // proximal parameters, from which a retry failed on QPs a new problem solves)
 class DenseQP {
  public:
-  using QP = proxsuite::proxqp::dense::QP<double>;
-
-  DenseQP(Eigen::Index n, Eigen::Index n_in, const QPSettings & s)
-      : n_(n), n_in_(n_in), settings_(s), qp_(make()) {}
+  DenseQP(Eigen::Index n, Eigen::Index n_in, const QPSettings & s);
+  ~DenseQP();
 
   // true when ProxQP solved it
   bool solve(const Mat & H, const Vec & g, const Mat & C, const Vec & l, const Vec & u,
-             const Vec & lb, const Vec & ub) {
-    using proxsuite::nullopt;
-    if (ready_) {
-      qp_->update(H, g, nullopt, nullopt, C, l, u, lb, ub, false);
-    } else {
-      qp_->init(H, g, nullopt, nullopt, C, l, u, lb, ub);
-      ready_ = true;
-    }
-    qp_->solve();
-    if (!solved()) {
-      qp_ = make();
-      qp_->init(H, g, nullopt, nullopt, C, l, u, lb, ub);
-      qp_->solve();
-    }
-    return solved();
-  }
-
-  bool solved() const {
-    return qp_->results.info.status == proxsuite::proxqp::QPSolverOutput::PROXQP_SOLVED;
-  }
-  const char * status() const { return status_name(qp_->results.info.status); }
-  long iterations() const { return static_cast<long>(qp_->results.info.iter); }
-  const Vec & x() const { return qp_->results.x; }
+             const Vec & lb, const Vec & ub);
+  bool solved() const;
+  const char * status() const;
+  long iterations() const;
+  const Vec & x() const;
   // multipliers of the rows of C, then of the box
-  const Vec & z() const { return qp_->results.z; }
+  const Vec & z() const;
 
  private:
-  std::unique_ptr<QP> make() const {
-    auto qp = std::make_unique<QP>(n_, 0, n_in_, true);
-    auto & st = qp->settings;
-    st.eps_abs = settings_.eps_abs, st.eps_rel = 0.0;
-    st.eps_primal_inf = settings_.eps_primal_inf;
-    st.default_rho = settings_.rho;
-    st.max_iter = settings_.max_iter, st.max_iter_in = settings_.max_iter_in;
-    st.initial_guess = proxsuite::proxqp::InitialGuessStatus::WARM_START_WITH_PREVIOUS_RESULT;
-    return qp;
-  }
+  struct Problem;  // ProxQP's dense QP (qp.cpp)
+  std::unique_ptr<Problem> make() const;
 
   Eigen::Index n_, n_in_;
   QPSettings settings_;
-  std::unique_ptr<QP> qp_;
+  std::unique_ptr<Problem> qp_;
   bool ready_ = false;
 };
 
