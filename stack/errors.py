@@ -109,6 +109,11 @@ class ControlFailed(StackError):
         super().__init__(f"the controller failed at t = {time:.6g} s: {cause}")
 
 
+class DependencyError(StackError):
+    """An installed library that cannot run here (crocoddyl built on another Pinocchio): the
+    message names the versions found and what to install."""
+
+
 class RunInterrupted(KeyboardInterrupt):
     """A run stopped by Ctrl-C (or SIGTERM, which the command line turns into this): ``log``
     holds every step done, marked ``interrupted``. A KeyboardInterrupt, so that code which does

@@ -112,6 +112,17 @@ PRESETS["friction-xarm7"] = dict(
     integrator="semi-implicit", dt=0.001, duration=10.0, controller="computed-torque",
 )
 
+# model predictive control (the mpc law, crocoddyl): the fast circle and limits of
+# limits-panda-circle under CSQP's velocity and position constraints; the report's E6 (its arm,
+# sine and start; computed torque there has Kp = Kd = 4); a UR5 point-to-point at 0.3× torque
+PRESETS.update({
+    "mpc-panda-circle": dict(_LIMITS, robot="panda", controller="mpc", mpc_solver="csqp"),
+    "mpc-e6": dict(_SINE, controller="mpc", q0=[0.0, np.pi / 12]),
+    "mpc-ur5-reach": dict(robot="ur5", space="joint", trajectory="min-jerk",
+                          params={"goal": [1.0, -0.8, 1.2, -1.6, -1.2, 0.5], "tf": 1.0},
+                          q0="ref", dt=0.002, duration=2.0, limit_scale=0.3, controller="mpc"),
+})
+
 PRESET_HELP = {
     "report-e1": "kinematic open loop on the unit arm: the 0.1 rad offset stays",
     "report-e2": "kinematic P, λ = 4: the offset shrinks by (1 − λ dt) = 0.6 per step",
@@ -135,6 +146,12 @@ PRESET_HELP = {
     "friction-xarm7": "xArm7 with its URDF friction, integrated implicitly: computed torque "
                       "leaves the light joints stuck; --compensate-friction reference frees "
                       "them",
+    "mpc-panda-circle": "limits-panda-circle by model predictive control: CSQP under the "
+                        "torque, velocity and position limits, 25 knots of 10 ms",
+    "mpc-e6": "E6's arm, sine and start by model predictive control (Box-FDDP, 25 knots of "
+              "20 ms); computed torque (Kp = Kd = 4) is report-e6",
+    "mpc-ur5-reach": "UR5 point-to-point (minimum jerk in 1 s) at 0.3× torque by model "
+                     "predictive control (Box-FDDP): the plan sees the torque limits coming",
     "adaptive-pe": "the same plant on a two-frequency sine, Γ shaped by its excitation: the "
                    "estimate converges to the plant's parameters",
     "adaptive-e6": "E6 on a plant 30 % heavier with a 0.5 kg payload: adaptive computed torque "

@@ -23,6 +23,7 @@ import numpy as np
 
 from stack._checks import as_vector
 from stack.controllers.integral import WithIntegral
+from stack.controllers.mpc.options import scenario_options
 from stack.controllers.plugin import run_users_law
 from stack.controllers.registry import GAIN_FLAGS, LawSpec, law, make_controller, why_no_kernel
 from stack.controllers.task import TaskController
@@ -85,6 +86,13 @@ class Scenario:
     seed: int = 0
     preset: str | None = None
     log_every: int = 1  # keep every N-th step in the log (and the last); metrics use every step
+    # the mpc law's (None: its defaults, stack.controllers.mpc.options): knots, knot length [s],
+    # "fddp" or "csqp", solver iterations per solve, control periods per solve
+    horizon: int | None = None
+    knot_dt: float | None = None
+    mpc_solver: str | None = None
+    mpc_iters: int | None = None
+    mpc_every: int | None = None
 
     def replace(self, **changes) -> Scenario:
         return dataclasses.replace(self, **changes)
@@ -191,6 +199,7 @@ def build(scenario: Scenario) -> Setup:
         options["torque_limit"] = plant.torque_limit
     if cls.uses_limits:
         options["limits"] = plant.limits
+    options.update(scenario_options(s, hasattr(cls, "set_preview"), controller_name, s.dt))
     if cls.takes_posture and defaults.posture_gains is not None:
         options.update(zip(("kp_posture", "kd_posture"), defaults.posture_gains))
     if defaults.posture_target != "home" and _takes_posture_target(cls):
@@ -199,6 +208,8 @@ def build(scenario: Scenario) -> Setup:
         spec, robot, task, **_default_gains(s, defaults, spec), backend=s.backend,
         **options,
     )
+    if hasattr(controller, "set_preview"):  # a law that plans ahead reads the reference ahead
+        controller.set_preview(t, reference)
     start = defaults.start(trajectory_name)
     if start is None or isinstance(start, str):  # home, or "ref": on the reference
         start = robot.home if start is None else reference.q[0]

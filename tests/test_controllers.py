@@ -394,6 +394,9 @@ def test_no_controller_blows_up_at_the_stretched_arm(two_link, two_link_task, na
             u = controller.compute(0.0, q, np.array([0.3, -0.2]), ref)
             assert np.all(np.isfinite(u))
             bound = 10.0 if controller.command == "velocity" else 100.0
+            if name == "mpc":  # its torque bounds are the effort limit, 100 N·m: it may sit on it
+                assert np.abs(u).max() <= bound, (q, x_ref, u)
+                continue
             assert np.abs(u).max() < bound, (q, x_ref, u)
 
 

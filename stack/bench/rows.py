@@ -19,6 +19,7 @@ import pinocchio as pin
 from stack.batch import BatchPlant, make_batch_controller, simulate_batch
 from stack.bench import ident
 from stack.bench.live import format_live, interactive_figures
+from stack.bench.mpc import mpc_floor
 from stack.bench.qp import (
     format_along,
     format_pink,
@@ -94,7 +95,7 @@ LATENCY_TARGET_COMPUTED_TORQUE = 1.5  # … and joint-space computed torque with
 def latency_target(controller: str) -> float:
     """The ratio to its floor a law's row should stay within (inf: none in this table; the QP
     laws' targets are in :func:`qp_latency`'s block)."""
-    if controller.startswith("qp-"):
+    if controller.startswith("qp-") or controller == "mpc":
         return float("inf")
     return LATENCY_TARGET_COMPUTED_TORQUE if controller == "computed-torque" else LATENCY_TARGET
 
@@ -116,7 +117,7 @@ def control_latency(arms=("two_link", "ur5", "panda"), number=3000) -> list[dict
             python = make_controller(name, robot, task, backend="python", **opts)
             for c in (controller, python):
                 c.reset(1e-3)
-            floor = _floor_calls(name, robot, task, q, v, ref)
+            floor = _floor_calls(name, robot, task, q, v, ref) or mpc_floor(controller, q, v, ref)
             calls = [lambda f=controller.step, q=q, v=v, ref=ref: f(0.0, q, v, ref),
                      lambda f=python.step, q=q, v=v, ref=ref: f(0.0, q, v, ref)]
             if floor is not None:  # (batches interleaved in the order ours, floor, Python)

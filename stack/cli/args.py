@@ -117,6 +117,11 @@ def add_run_arguments(p: argparse.ArgumentParser) -> dict:
         metavar="{consistent[:DELTA],none}",
         help="what keeps adaptive-computed-torque's estimate plausible after each update: a projection onto physically consistent inertial parameters whenever a body's smallest pseudo-inertia eigenvalue falls below -DELTA times its norm (consistent, the default: DELTA = 1e-3; consistent:0 projects on every step), or none",
     )
+    ctrl.add_argument("--horizon", type=int, metavar="N", help="the mpc law's horizon in knots (default 25)")
+    ctrl.add_argument("--knot-dt", type=float, metavar="S", help="the mpc law's knot length [s] (default 0.01; 0.02 on the 2-link arms)")
+    ctrl.add_argument("--mpc-solver", metavar="{fddp,ddp,csqp}", help="the mpc law's solver: Box-FDDP under the torque limits (fddp, default), Box-DDP (ddp), or CSQP under the torque, velocity and position limits (csqp)")
+    ctrl.add_argument("--mpc-iters", type=int, metavar="N", help="the mpc law's solver iterations per solve (default 1: real-time iteration)")
+    ctrl.add_argument("--mpc-every", type=int, metavar="N", help="the mpc law solves every N control periods, its Riccati feedback in between (default 1)")
     ctrl.add_argument(
         "--anti-windup",
         choices=ANTI_WINDUP,
@@ -318,6 +323,11 @@ def scenario_from_args(args) -> Scenario:
         "position_limits",
         "log_every",
         "limit_scale",
+        "horizon",
+        "knot_dt",
+        "mpc_solver",
+        "mpc_iters",
+        "mpc_every",
     ):
         value = getattr(args, name)
         if value is not None:
@@ -383,6 +393,9 @@ def scenario_from_args(args) -> Scenario:
             for gain in GAIN_FLAGS:
                 if gain not in changes and gain not in accepted:
                     changes[gain] = None
+            if not hasattr(law(args.controller).cls, "set_preview"):  # a preset's mpc options
+                for name in ("horizon", "knot_dt", "mpc_solver", "mpc_iters", "mpc_every"):
+                    changes.setdefault(name, None)
     return base.replace(**changes)
 
 

@@ -23,6 +23,7 @@ from stack.controllers.base import BACKENDS, Controller
 from stack.controllers.cascade import Backstepping
 from stack.controllers.joint import ComputedTorque, FeedForward, PDGravity, PIDGravity
 from stack.controllers.kinematic import KinematicOpenLoop, KinematicP, KinematicPI, ResolvedRate
+from stack.controllers.mpc import MPC
 from stack.controllers.plugin import build_users_law, is_plugin, load_law_class, source_file
 from stack.controllers.qp import QPComputedTorque, QPInverseDynamics, QPResolvedRate
 from stack.controllers.task import (
@@ -153,6 +154,8 @@ LAWS: dict[str, LawSpec] = _rows(
             tuned="task"),
     LawSpec(QPResolvedRate, "resolved-rate (differential IK) as a QP under the joint position "
             "and velocity limits (ProxQP)"),
+    LawSpec(MPC, "model predictive control on crocoddyl: Box-FDDP under the torque limits, "
+            "or CSQP under the torque, velocity and position limits (joint or task space)"),
 )
 
 

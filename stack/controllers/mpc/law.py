@@ -1,0 +1,234 @@
+"""``mpc``: nonlinear model predictive control on crocoddyl, by real-time iteration.
+
+Every ``every`` control periods the law solves the problem of :mod:`.problem` from the
+measured state x = (q, v): the reference's samples at t + i·knot_dt, i = 0…N (its preview,
+:meth:`MPC.set_preview`; without one the sample at t is held over the horizon), warm-started
+from the previous solution shifted by the time since it (knot by knot, interpolated between
+knots; the last knot repeated), ``iters`` iterations of Box-FDDP (default) or CSQP
+(``solver="csqp"``, with the velocity and position limits as constraints). The command is the
+plan's first control u₀; between solves it is the plan at the time τ since the solve with the
+solver's Riccati feedback, u = u_i − K_i (x ⊖ x̂(τ)), x̂ the plan's state interpolated at τ
+(knot i = ⌊τ/knot_dt⌋). The command is clipped to ±τ_max (Box-FDDP's u₀ is inside already;
+CSQP's within its tolerance; the feedback term may leave them).
+
+A solve whose plan is not finite, or whose state leaves the runner's velocity bound, raises
+:class:`~stack.errors.ControlFailed`: the run stops there and keeps its log. The record of
+every step is :class:`~stack.controllers.mpc.record.SolverRecord`'s.
+"""
+
+from __future__ import annotations
+
+import time
+
+import numpy as np
+import pinocchio as pin
+
+from stack.controllers.base import Controller
+from stack.controllers.mpc.options import SOLVERS, defaults_for, validate
+from stack.controllers.mpc.record import SolverRecord
+from stack.errors import ControlFailed
+from stack.model.limits import JointLimits
+from stack.reference import Reference
+
+STATE_BOUND = 1e3  # [rad/s]: a plan whose velocity norm passes this has diverged
+# the first solve of a run starts cold: it iterates to convergence (at most this many), as a
+# real-time loop would before it starts; every later one does ``iters``
+FIRST_ITERS = 100
+CSQP_TOLERANCE = 1e-4  # CSQP's KKT termination tolerance (its ADMM's eps_abs, eps_rel: 1e-4)
+# ADMM iterations per SQP iteration, mim-solvers' default: on the Panda circle a solve takes
+# up to all of them (60 ms); at 100 it took 24 ms and broke v_max by 0.19 rad/s, not 0.02
+CSQP_QP_ITERS = 1000
+# the share of each position range and velocity limit CSQP's constraints keep in reserve for
+# what the plan's 10 ms Euler knots do not see of the plant (it broke v_max by 3 % without)
+MARGIN = 0.03
+
+
+class MPC(Controller):
+    """Model predictive control on crocoddyl (see the module docstring), joint or task space.
+
+    horizon : knots N [-]; knot_dt : their length [s] (None: the arm's defaults,
+        :data:`~stack.controllers.mpc.options.DEFAULTS`).
+    solver : ``"fddp"`` (Box-FDDP, torque bounds) or ``"csqp"`` (mim-solvers, torque,
+        velocity and position limits as constraints).
+    iters : solver iterations per solve [-]; every : control periods between solves [-].
+    limits : the run's JointLimits (None: the arm's URDF limits).
+    """
+
+    name = "mpc"
+    space = "task"  # built with a task space; ``space="joint"`` tracks q_d, v_d instead
+    needs = ("q", "v")
+    uses_limits = True
+    diagnostics_name = "solver"
+
+    def __init__(self, robot, task=None, *, space: str = "task", horizon=None, knot_dt=None,
+                 solver: str = "fddp", iters: int = 1, every: int = 1,
+                 limits: JointLimits | None = None):
+        super().__init__(robot)
+        from stack.controllers.mpc.check import require_crocoddyl
+
+        require_crocoddyl()  # a crash in a child process, not here
+        from stack.controllers.mpc.problem import MPCProblem
+
+        default_horizon, default_knot_dt = defaults_for(robot.name)
+        self.horizon = default_horizon if horizon is None else horizon
+        self.knot_dt = default_knot_dt if knot_dt is None else knot_dt
+        self.solver_name, self.iters, self.every = solver, iters, every
+        validate(self.horizon, self.knot_dt, solver, iters, every)
+        self.tracks = space
+        self.limits = limits if limits is not None else JointLimits.of(robot)
+        self.task = task if space == "task" else None
+        self.kept = self.limits.tightened(MARGIN) if solver == "csqp" else self.limits
+        self.mpc = MPCProblem(robot, self.task, self.kept, self.horizon, self.knot_dt, solver)
+        self.solver = self.mpc.solver
+        if solver == "csqp":
+            self.solver.termination_tolerance = CSQP_TOLERANCE
+            self.solver.max_qp_iters = CSQP_QP_ITERS
+        self.tau_max = np.asarray(self.limits.tau_max, dtype=float)
+        self._preview = None
+        self.record = SolverRecord(solver)
+        self._reset_plan()
+
+    # ------------------------------------------------------------------ the reference ahead
+    def set_preview(self, t: np.ndarray, reference) -> None:
+        """The run's reference rows (:class:`~stack.reference.ReferenceArrays`) at the times
+        ``t`` [s] (uniform): the samples each solve reads at t + i·knot_dt, interpolated
+        linearly between rows and held at the last."""
+        self._preview = (float(t[0]), float(t[1] - t[0]) if len(t) > 1 else 1.0, reference)
+
+    def _ahead(self, t: float, ref: Reference):
+        """(q_d, v_d, x_d) at the N+1 knots from t."""
+        n = self.horizon + 1
+        if self._preview is None:
+            rows = lambda value: None if value is None else np.repeat(  # noqa: E731
+                np.asarray(value, dtype=float)[None], n, axis=0)
+            return rows(ref.q), rows(ref.v), rows(ref.x)
+        t0, dt, r = self._preview
+        index = (t - t0 + self.knot_dt * np.arange(n)) / dt
+        last = len(r.q) - 1
+        index = np.clip(index, 0.0, last)
+        lo = np.minimum(np.floor(index + 1e-9).astype(int), last)
+        hi = np.minimum(lo + 1, last)
+        w = np.clip(index - lo, 0.0, 1.0)[:, None]
+
+        def at(values):
+            if values is None:
+                return None
+            return values[lo] * (1.0 - w) + values[hi] * w
+
+        q_d = at(r.q)
+        if self.model.nq != self.model.nv:
+            q_d = np.array([pin.normalize(self.model, q) for q in q_d])
+        return q_d, at(r.v), at(r.x)
+
+    # ------------------------------------------------------------------ a run
+    def _reset_plan(self) -> None:
+        self._plan = None  # (t of the solve, xs (N+1, nx), us (N, nu), K (N, nu, ndx))
+        self._k = 0
+
+    def reset(self, dt: float) -> None:
+        super().reset(dt)
+        self._reset_plan()
+        self.record = SolverRecord(self.solver_name)
+
+    def compute(self, t, q, v, ref: Reference) -> np.ndarray:
+        start = time.perf_counter()
+        x = np.concatenate([q, v])
+        solve = self._plan is None or self._k % self.every == 0
+        self._k += 1
+        if solve:
+            u = self._solve(t, x, ref)
+        else:
+            u = self._feedback(t, x)
+        u = np.clip(u, -self.tau_max, self.tau_max)
+        self.record.step_us(solve, (time.perf_counter() - start) * 1e6)
+        return u
+
+    def _warm_start(self, t: float, x: np.ndarray):
+        if self._plan is None:
+            return self.mpc.cold_start(x)
+        t_plan, xs, us, _ = self._plan
+        shift = (t - t_plan) / self.knot_dt
+        n = self.horizon
+        xs_new, us_new = [x.copy()], []
+        model = self.model
+        nq = model.nq
+        for i in range(n + 1):
+            s = min(i + shift, n)
+            j = min(int(np.floor(s + 1e-9)), n)
+            f = s - j
+            if i > 0:
+                if f <= 1e-9 or j >= n:
+                    xs_new.append(xs[j].copy())
+                else:
+                    a, b = xs[j], xs[j + 1]
+                    qi = pin.interpolate(model, a[:nq], b[:nq], f)
+                    xs_new.append(np.concatenate([qi, a[nq:] * (1 - f) + b[nq:] * f]))
+            if i < n:  # the controls interpolated too (piecewise constant, a fractional
+                # shift of a period would hold u₀ for ever)
+                k = min(j, n - 1)
+                us_new.append(us[k] * (1 - f) + us[k + 1] * f if f > 1e-9 and k + 1 < n
+                              else us[k].copy())
+        return xs_new, us_new
+
+    def _solve(self, t: float, x: np.ndarray, ref: Reference) -> np.ndarray:
+        mpc, solver = self.mpc, self.solver
+        q_d, v_d, x_d = self._ahead(t, ref)
+        if self.task is not None and self.task.kind == "planar":
+            mpc.plane_offset = self._frame_position(x[: self.model.nq])
+        mpc.set_references(q_d, v_d, x_d)
+        mpc.set_state(x)
+        iters = self.iters if self._plan is not None else max(self.iters, FIRST_ITERS)
+        xs0, us0 = self._warm_start(t, x)
+        start = time.perf_counter()
+        solver.solve(xs0, us0, iters, False)
+        solve_us = (time.perf_counter() - start) * 1e6
+        xs, us = np.array(solver.xs), np.array(solver.us)
+        if not (np.all(np.isfinite(xs)) and np.all(np.isfinite(us))):
+            self.record.solve(solve_us, solver, us, self.tau_max)
+            raise ControlFailed(t, f"the {self.solver_name} solve of mpc gave a plan that is "
+                                   "not finite")
+        speed = np.linalg.norm(xs[:, self.model.nq:], axis=1).max()
+        self.record.solve(solve_us, solver, us, self.tau_max)
+        if speed > STATE_BOUND:
+            raise ControlFailed(t, f"the {self.solver_name} solve of mpc diverged: its plan's "
+                                   f"joint speed reaches {speed:.3g} rad/s")
+        K = np.array(solver.K)
+        self._plan = (t, xs, us, K)
+        return us[0].copy()
+
+    def _feedback(self, t: float, x: np.ndarray) -> np.ndarray:
+        t_plan, xs, us, K = self._plan
+        tau = t - t_plan
+        n = self.horizon
+        i = min(int(np.floor(tau / self.knot_dt + 1e-9)), n - 1)
+        f = min(tau / self.knot_dt - i, 1.0)
+        nq = self.model.nq
+        a, b = xs[i], xs[i + 1]
+        q_hat = pin.interpolate(self.model, a[:nq], b[:nq], f)
+        v_hat = a[nq:] * (1 - f) + b[nq:] * f
+        dx = np.concatenate([pin.difference(self.model, q_hat, x[:nq]), x[nq:] - v_hat])
+        return us[i] - K[i] @ dx
+
+    def _frame_position(self, q: np.ndarray) -> np.ndarray:
+        pin.framesForwardKinematics(self.model, self.data, q)
+        return self.data.oMf[self.task.frame_id].translation.copy()
+
+    # ------------------------------------------------------------------ the record
+    def diagnostics(self) -> dict[str, np.ndarray]:
+        return self.record.arrays()
+
+    def diagnostics_summary(self) -> dict:
+        return self.record.summary(horizon=self.horizon, knot_dt=self.knot_dt,
+                                   iters=self.iters, every=self.every, space=self.tracks)
+
+    @property
+    def gains(self) -> dict:
+        return {}
+
+    def __repr__(self) -> str:
+        return (f"MPC({self.robot.name!r}, {self.tracks}, solver={self.solver_name}, "
+                f"horizon={self.horizon}, knot_dt={self.knot_dt:g}, iters={self.iters}, "
+                f"every={self.every})")
+
+
+__all__ = ["MPC", "SOLVERS"]

@@ -1,0 +1,209 @@
+"""The MPC's optimal-control problem, built from crocoddyl's action models.
+
+One :class:`MPCProblem` per law: a shooting problem of ``horizon`` knots of ``knot_dt`` [s]
+(Euler, symplectic: v⁺ = v + dt·a, q⁺ = q ⊕ dt·v⁺), the forward dynamics of the controller's
+own model (``DifferentialActionModelFreeFwdDynamics``: a plant mismatch is not in it), full
+actuation τ = u. Its models are built once; every solve moves x0 and the references of the
+knots (:meth:`MPCProblem.set_references`).
+
+Costs, each integrated over its knot (crocoddyl multiplies a running cost by knot_dt), with
+the weights below:
+
+- tracking: joint space ``W_Q ‖q ⊖ q_d‖² + W_V ‖v − v_d‖²`` (``ResidualModelState``); task
+  space ``W_X ‖p − p_d‖²`` of the tracked frame's translation (``ResidualModelFrameTranslation``;
+  a planar task's out-of-plane coordinate is held where the frame is), or with a ``pose``
+  task ``W_X ‖log₆(M_d⁻¹ M)‖²`` of its placement (``ResidualModelFramePlacement``);
+- control regularisation about gravity compensation, ``W_U ‖u − g(q)‖²``
+  (``ResidualModelControlGrav``);
+- state regularisation: task space ``W_POSTURE ‖q ⊖ q_d‖² + W_DAMP ‖v − v_d‖²`` about the
+  reference's joint path (its IK, which keeps a redundant arm's self-motion where the
+  reference has it); joint space ``W_DAMP ‖v − v_d‖²`` in the tracking term already;
+- terminal: the tracking and regularisation terms at the last knot, × ``TERMINAL``.
+
+Limits. The torque limits are the control bounds of every knot (``u_lb``, ``u_ub``: Box-FDDP
+keeps them exactly, by clamping in its forward pass). With ``solver="csqp"`` they are
+constraints of mim-solvers' CSQP (``ResidualModelControl`` between ±τ_max) and so are the
+velocity and position limits (``ResidualModelState`` about the neutral configuration between
+the limits): on every knot but the first, whose state is the measured one and cannot move (a
+constraint there that the measured state breaks makes every QP infeasible), see
+:func:`state_bounds` for the first knots' bounds.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import pinocchio as pin
+
+from stack.model.limits import JointLimits
+
+BOX_SOLVERS = {"fddp": "SolverBoxFDDP", "ddp": "SolverBoxDDP"}  # crocoddyl's, by option
+W_Q, W_V = 1e5, 1e1  # joint tracking [1/(rad²·s)], [s/rad²]
+W_X = 1e5  # task tracking [1/(m²·s)] (a pose's rotation rows [1/(rad²·s)])
+W_U = 1e-2  # control about gravity compensation [1/(N²·m²·s)]
+W_POSTURE, W_DAMP = 1e1, 1e0  # state regularisation about the reference's joint path
+TERMINAL = 10.0  # the terminal knot's weights, relative to a running knot's (× 1 s)
+BIG = 1e6  # stands for an infinite limit in a constraint's bounds (CSQP's ADMM takes no inf)
+# the first knots' state bounds widen to the measured state's excess over a limit, shrinking
+# to none at knot RELAX [-]; a position's excess counts where it would stop at RECOVERY
+# [rad/s²] (see MPCProblem.state_bounds)
+RELAX = 5
+RECOVERY = 50.0
+
+
+def _finite(values: np.ndarray) -> np.ndarray:
+    return np.clip(values, -BIG, BIG)
+
+
+class MPCProblem:
+    """A crocoddyl shooting problem for ``robot`` (see the module docstring).
+
+    robot : the controller's arm (its model, gravity included).
+    task : the TaskSpace tracked (None: joint space).
+    limits : the run's JointLimits: τ_max the control bounds, and with CSQP q and v limits.
+    horizon : knots N [-]; knot_dt [s]; solver ``"fddp"`` (Box-FDDP), ``"ddp"`` (Box-DDP)
+        or ``"csqp"``.
+    """
+
+    def __init__(self, robot, task, limits: JointLimits, horizon: int, knot_dt: float,
+                 solver: str):
+        import crocoddyl
+
+        self.crocoddyl = crocoddyl
+        self.robot, self.task, self.limits = robot, task, limits
+        self.horizon, self.knot_dt, self.solver_name = int(horizon), float(knot_dt), solver
+        model = robot.model
+        self.nq, self.nv = model.nq, model.nv
+        self.state = crocoddyl.StateMultibody(model)
+        self.actuation = crocoddyl.ActuationModelFull(self.state)
+        self.tau_max = np.asarray(limits.tau_max, dtype=float)
+        self.neutral = pin.neutral(model)
+        running = [self._knot(i, knot_dt) for i in range(self.horizon)]
+        terminal = self._knot(self.horizon, 0.0)
+        x0 = np.concatenate([robot.home, np.zeros(self.nv)])
+        self.models = running + [terminal]
+        self.problem = crocoddyl.ShootingProblem(x0, running, terminal)
+        # one thread: the wheels' OpenMP default spins several per solve, which on a loaded
+        # 2-core machine made a 25-knot solve 15 ms instead of 0.3 ms
+        self.problem.nthreads = 1
+        if solver == "csqp":
+            import mim_solvers
+
+            self.solver = mim_solvers.SolverCSQP(self.problem)
+        else:
+            self.solver = getattr(crocoddyl, BOX_SOLVERS[solver])(self.problem)
+
+    # ------------------------------------------------------------------ building
+    def _knot(self, i: int, dt: float):
+        cr, state, nv = self.crocoddyl, self.state, self.nv
+        nu = nv
+        costs = cr.CostModelSum(state, nu)
+        scale = 1.0 if dt > 0 else TERMINAL
+        if self.task is None:
+            weights = np.concatenate([np.full(nv, W_Q), np.full(nv, W_V + W_DAMP)])
+            track = cr.ResidualModelState(state, np.concatenate([self.neutral, np.zeros(nv)]),
+                                          nu)
+            costs.addCost("track", cr.CostModelResidual(
+                state, cr.ActivationModelWeightedQuad(weights), track), scale)
+        else:
+            fid = self.task.frame_id
+            if self.task.kind == "pose":
+                track = cr.ResidualModelFramePlacement(state, fid, pin.SE3.Identity(), nu)
+            else:
+                track = cr.ResidualModelFrameTranslation(state, fid, np.zeros(3), nu)
+            costs.addCost("track", cr.CostModelResidual(state, track), W_X * scale)
+            weights = np.concatenate([np.full(nv, W_POSTURE), np.full(nv, W_DAMP)])
+            posture = cr.ResidualModelState(state, np.concatenate([self.neutral, np.zeros(nv)]),
+                                            nu)
+            costs.addCost("posture", cr.CostModelResidual(
+                state, cr.ActivationModelWeightedQuad(weights), posture), scale)
+        if dt > 0:
+            costs.addCost("effort", cr.CostModelResidual(
+                state, cr.ResidualModelControlGrav(state, nu)), W_U)
+        constraints = self._constraints(i, dt) if self.solver_name == "csqp" else None
+        if constraints is None:
+            dam = cr.DifferentialActionModelFreeFwdDynamics(state, self.actuation, costs)
+        else:
+            dam = cr.DifferentialActionModelFreeFwdDynamics(state, self.actuation, costs,
+                                                            constraints)
+        knot = cr.IntegratedActionModelEuler(dam, dt)
+        bound = _finite(self.tau_max)
+        dam.u_lb, dam.u_ub = -bound, bound
+        knot.u_lb, knot.u_ub = -bound, bound
+        return knot
+
+    def _constraints(self, i: int, dt: float):
+        cr, state, nv = self.crocoddyl, self.state, self.nv
+        manager = cr.ConstraintModelManager(state, nv)
+        if dt > 0:
+            bound = _finite(self.tau_max)
+            manager.addConstraint("torque", cr.ConstraintModelResidual(
+                state, cr.ResidualModelControl(state, nv), -bound, bound))
+        if i > 0:
+            lo, hi = self.state_bounds(i, np.concatenate([self.neutral, np.zeros(nv)]))
+            residual = cr.ResidualModelState(state, np.concatenate([self.neutral,
+                                                                    np.zeros(nv)]), nv)
+            manager.addConstraint("state", cr.ConstraintModelResidual(state, residual, lo, hi))
+        return manager
+
+    def state_bounds(self, i: int, x0: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """The state constraint's bounds at knot ``i`` ≥ 1 from the measured state ``x0``, on
+        the residual x ⊖ (neutral, 0): the position and velocity limits, widened at the first
+        knots by the measured state's excess over them (a position's: where it would stop
+        from its velocity at a deceleration of RECOVERY), the excess shrinking linearly to
+        zero at knot RELAX. So a measured state just outside a limit, or too fast to stop
+        inside it at once (the plant's integration error, or a start there), still has a
+        feasible QP. An nq ≠ nv model (continuous joints) has no position limits."""
+        lim, nv = self.limits, self.nv
+        share = max(0.0, 1.0 - (i - 1) / RELAX)
+        v0 = x0[self.nq:]
+        v_hi = lim.v_max + share * np.maximum(0.0, np.abs(v0) - lim.v_max)
+        if self.nq == nv:
+            q0 = x0[: self.nq]
+            stop = v0 * np.abs(v0) / (2.0 * RECOVERY)  # signed stopping distance [rad]
+            q_hi = lim.q_max + share * np.maximum(0.0, q0 + np.maximum(stop, 0.0) - lim.q_max)
+            q_lo = lim.q_min - share * np.maximum(0.0, lim.q_min - q0 - np.minimum(stop, 0.0))
+            q_lo, q_hi = q_lo - self.neutral, q_hi - self.neutral
+        else:
+            q_lo, q_hi = np.full(nv, -np.inf), np.full(nv, np.inf)
+        return _finite(np.concatenate([q_lo, -v_hi])), _finite(np.concatenate([q_hi, v_hi]))
+
+    # ------------------------------------------------------------------ each solve
+    def set_state(self, x0: np.ndarray) -> None:
+        """The measured state as the problem's x0, and with CSQP the first knots' bounds."""
+        self.problem.x0 = x0
+        if self.solver_name == "csqp":
+            for i in range(1, min(RELAX, self.horizon) + 1):
+                lo, hi = self.state_bounds(i, x0)
+                self._manager(i).constraints["state"].constraint.updateBounds(lo, hi)
+
+    def _manager(self, i: int):
+        return self.models[i].differential.constraints
+
+    def set_references(self, q_d, v_d, x_d=None) -> None:
+        """The references of knots 0…N: joint rows q_d (N+1, nq), v_d (N+1, nv), and in task
+        space the task rows x_d (N+1, m) and the frame's current translation for a planar
+        task's out-of-plane coordinate (taken from q_d's first row)."""
+        for i, knot in enumerate(self.models):
+            costs = knot.differential.costs.costs
+            x_ref = np.concatenate([q_d[i], v_d[i]])
+            if self.task is None:
+                costs["track"].cost.residual.reference = x_ref
+                continue
+            costs["posture"].cost.residual.reference = x_ref
+            costs["track"].cost.residual.reference = self._frame_target(x_d[i])
+
+    def _frame_target(self, x):
+        task = self.task
+        if task.kind == "pose":
+            return pin.SE3(pin.exp3(x[3:]), x[:3])
+        if task.kind == "position":
+            return np.asarray(x, dtype=float)
+        S = task.S  # planar: in-plane from x, out-of-plane where the plane lies
+        return S.T @ x + (np.eye(3) - S.T @ S) @ self.plane_offset
+
+    plane_offset = np.zeros(3)  # a planar task's frame position (out-of-plane part used)
+
+    def cold_start(self, x0: np.ndarray) -> tuple[list, list]:
+        """The cold start: x0 at every knot, the quasi-static controls (gravity) at x0."""
+        xs = [x0.copy() for _ in range(self.horizon + 1)]
+        return xs, list(self.problem.quasiStatic(xs[:-1]))
