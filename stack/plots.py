@@ -277,3 +277,19 @@ def plot_jobs(log: RunLog, directory: str | Path) -> list:
 def plot_run(log: RunLog, directory: str | Path) -> list[Path]:
     """Every plot that applies to ``log``, as PNG files in ``directory``."""
     return [draw() for draw in plot_jobs(log, directory)]
+
+
+def plot_comparison(runs: list[tuple[str, np.ndarray, np.ndarray]], path: Path,
+                    title: str) -> Path:
+    """Task error ‖x_ref − x‖ [mm] against time [s] of several runs, one line each:
+    ``runs`` holds (label, t, error [m]) with the label naming the law and its RMS."""
+    fig, ax = _figure()
+    for label, t, error in runs:
+        td, ed = decimate(t, error[:, None] * 1e3)
+        ax.semilogy(td, ed[:, 0], lw=1.0, label=label)
+    ax.set_ylim(bottom=0.5)  # [mm] (each run starts on the reference: 0 at t = 0)
+    ax.set_xlabel("t [s]")
+    ax.set_ylabel("task error [mm]")
+    ax.set_title(title, fontsize=10)
+    _legend(ax)
+    return _save(fig, path)

@@ -117,13 +117,51 @@ PRESETS["friction-xarm7"] = dict(
 # sine and start; computed torque there has Kp = Kd = 4); a UR5 point-to-point at 0.3× torque
 PRESETS.update({
     "mpc-panda-circle": dict(_LIMITS, robot="panda", controller="mpc", mpc_solver="csqp"),
+    "mpc-fast-circle": dict(_LIMITS, robot="panda", controller="mpc", mpc_solver="csqp",
+                            params={"omega": 14.0, "radius": 0.05}, limit_scale=0.35,
+                            v0=None, duration=3.0),
     "mpc-e6": dict(_SINE, controller="mpc", q0=[0.0, np.pi / 12]),
     "mpc-ur5-reach": dict(robot="ur5", space="joint", trajectory="min-jerk",
                           params={"goal": [1.0, -0.8, 1.2, -1.6, -1.2, 0.5], "tf": 1.0},
                           q0="ref", dt=0.002, duration=2.0, limit_scale=0.3, controller="mpc"),
 })
 
+# obstacles and self-collision (stack.collision; docs/obstacles.md): the Panda's default circle
+# (centre (0.307, 0.1, 0.487) m, radius 0.1 m in the y-z plane, here at 0.5 rad/s: one lap in
+# 12.6 s) past a 4 cm sphere 2 cm below its lowest point; the report's E10 (operational space,
+# Kp = Kd = 4, g = 0) past a 5 cm sphere centred on its circle (a disc in the arm's x-z plane);
+# the Panda folding its elbow (joint 4 to -3.0 rad, joint 2 upright) until its fingers reach
+# link 1 (hull distance -3 cm at the goal), by computed torque on a minimum-jerk path in 2 s
+PRESETS.update({
+    "obstacle-panda-circle": dict(robot="panda", space="task", trajectory="circle",
+                                  params={"omega": 0.5}, duration=14.0,
+                                  obstacles=("sphere:0.3069,0.1,0.367,0.04",)),
+    "obstacle-2dof": dict(_CIRCLE, controller="operational-space", kp=4.0, kd=4.0,
+                          gravity=False, q0=_OFF_CIRCLE, obstacles=("sphere:0.7,0,0.4,0.05",)),
+    "self-collision-panda": dict(robot="panda", space="joint", trajectory="min-jerk",
+                                 params={"goal": [0.0, 0.0, 0.0, -3.0, 0.0, np.pi / 2,
+                                                  np.pi / 4], "tf": 2.0},
+                                 q0="ref", dt=0.002, duration=3.0,
+                                 controller="computed-torque", self_collision=True),
+})
+
+# learning-based computed torque (docs/learning.md): E6's arm, sine, start and unknown plant
+# (30 % heavier, a 0.5 kg payload) with what no rigid-body model has, a joint spring and a
+# torque ripple; gains Kp = 100 1/s², Kd = 20 1/s (E6's 4, 4 leave this plant 1.4 rad off).
+# Computed torque on the nominal model; --model-urdf IDENTIFIED for the identified one;
+# --controller learned-computed-torque --residual DIR for the learned law
+PRESETS["learning-e6"] = dict(
+    _SINE, controller="computed-torque", kp=100.0, kd=20.0, q0=[0.0, np.pi / 12],
+    mass_scale=1.3, payload=0.5, joint_spring=([3.0, 1.5], 0.0), torque_ripple=([0.5, 0.3], 4.0),
+)
+
 PRESET_HELP = {
+    "obstacle-panda-circle": "Panda's default circle (at 0.5 rad/s) past a 4 cm sphere in its "
+                             "path: operational space runs into it (metrics.collision)",
+    "obstacle-2dof": "the report's E10 past a 5 cm disc centred on its circle: operational "
+                     "space runs through it",
+    "self-collision-panda": "Panda folding its elbow onto itself (min-jerk to joint 4 at -3.0 "
+                            "rad): computed torque drives its fingers into link 1",
     "report-e1": "kinematic open loop on the unit arm: the 0.1 rad offset stays",
     "report-e2": "kinematic P, λ = 4: the offset shrinks by (1 − λ dt) = 0.6 per step",
     "report-e3": "kinematic PI (gains not in the report: Kp = 4, Ki = 1 [1/s²])",
@@ -148,12 +186,18 @@ PRESET_HELP = {
                       "them",
     "mpc-panda-circle": "limits-panda-circle by model predictive control: CSQP under the "
                         "torque, velocity and position limits, 25 knots of 10 ms",
+    "mpc-fast-circle": "a faster Panda circle (r 5 cm, ω 14 rad/s, limits at 0.35×) by "
+                       "model predictive control (CSQP), from rest on the circle: a one-step "
+                       "law's greedy optimum falls behind there",
     "mpc-e6": "E6's arm, sine and start by model predictive control (Box-FDDP, 25 knots of "
               "20 ms); computed torque (Kp = Kd = 4) is report-e6",
     "mpc-ur5-reach": "UR5 point-to-point (minimum jerk in 1 s) at 0.3× torque by model "
                      "predictive control (Box-FDDP): the plan sees the torque limits coming",
     "adaptive-pe": "the same plant on a two-frequency sine, Γ shaped by its excitation: the "
                    "estimate converges to the plant's parameters",
+    "learning-e6": "E6's arm and sine on a plant 30 % heavier with a 0.5 kg payload, a joint "
+                   "spring (K = 3, 1.5 N·m/rad) and a torque ripple (0.5, 0.3 N·m, 4/rad): "
+                   "computed torque (Kp = 100, Kd = 20); the learned law in docs/learning.md",
     "adaptive-e6": "E6 on a plant 30 % heavier with a 0.5 kg payload: adaptive computed torque "
                    "(Λ = 4 1/s, K_D = 10 N·m·s/rad) estimates the parameters online",
 }

@@ -22,7 +22,9 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from stack._checks import as_vector
+from stack.collision.distance import collision_of
 from stack.controllers.integral import WithIntegral
+from stack.controllers.learned import residual_options
 from stack.controllers.mpc.options import scenario_options
 from stack.controllers.plugin import run_users_law
 from stack.controllers.registry import GAIN_FLAGS, LawSpec, law, make_controller, why_no_kernel
@@ -31,11 +33,12 @@ from stack.errors import InvalidArgument
 from stack.model import catalogue
 from stack.model.catalogue import ArmDefaults
 from stack.model.check import require_dynamics
+from stack.model.controller_model import load_controller_model
 from stack.model.limits import JointLimits
 from stack.model.robot import Robot, load_robot
 from stack.output.log import RunLog
 from stack.reference import sample_reference
-from stack.sim import Friction, Mismatch, Plant, simulate, time_grid
+from stack.sim import Friction, JointEffects, Mismatch, Plant, simulate, time_grid
 from stack.sim.footprint import check_run_fits
 from stack.sim.runner import step_count
 from stack.task_space import TaskSpace
@@ -76,6 +79,11 @@ class Scenario:
     # velocity), "reference" (of the reference's: a feed-forward)
     compensate_friction: object = False
     implicit_friction: bool = False  # the plant's friction by a backward-Euler step
+    joint_spring: object = None  # plant-only (K [N·m/rad], Q0 [rad]), scalars or per joint
+    torque_ripple: object = None  # plant-only (A [N·m], N [1/rad]): A sin(N q)
+    residual: str | None = None  # learned-computed-torque's: learn.py's folder, and where it
+    residual_at: str | None = None  # evaluates r̂, "reference" or "measured" (None: reference)
+    model_urdf: str | None = None  # the law's model from this URDF of the arm (None: the arm's)
     torque_limit: object = "urdf"  # "urdf", "none" or numbers [N·m]
     velocity_limit: object = "urdf"  # "urdf", "none" or numbers [rad/s]
     limit_scale: float = 1.0  # multiplies the URDF's effort and velocity limits [-]
@@ -93,6 +101,11 @@ class Scenario:
     mpc_solver: str | None = None
     mpc_iters: int | None = None
     mpc_every: int | None = None
+    mpc_filter: str | None = None  # "qp" (the one-step limit filter) or "none"
+    obstacles: tuple = ()  # collision checks (stack.collision), on when any of these is given
+    scene: str | None = None
+    safety_margin: float | None = None  # [m]; None: 0.01
+    self_collision: bool = False
 
     def replace(self, **changes) -> Scenario:
         return dataclasses.replace(self, **changes)
@@ -161,7 +174,9 @@ def build(scenario: Scenario) -> Setup:
         velocity_limit=s.velocity_limit,
         limit_scale=s.limit_scale,
         implicit_friction=s.implicit_friction,
+        effects=JointEffects.make(robot.nv, s.joint_spring, s.torque_ripple),
     )
+    plant.collision = collision_of(robot, s)  # (None: no collision checks)
     if s.implicit_friction:
         from stack.sim.integrators import step_of
 
@@ -200,12 +215,14 @@ def build(scenario: Scenario) -> Setup:
     if cls.uses_limits:
         options["limits"] = plant.limits
     options.update(scenario_options(s, hasattr(cls, "set_preview"), controller_name, s.dt))
+    options.update(residual_options(s, cls, controller_name))
     if cls.takes_posture and defaults.posture_gains is not None:
         options.update(zip(("kp_posture", "kd_posture"), defaults.posture_gains))
     if defaults.posture_target != "home" and _takes_posture_target(cls):
         options["posture_target"] = defaults.posture_target
+    law_robot, law_task = load_controller_model(robot, task, s.model_urdf)
     controller = make_controller(
-        spec, robot, task, **_default_gains(s, defaults, spec), backend=s.backend,
+        spec, law_robot, law_task, **_default_gains(s, defaults, spec), backend=s.backend,
         **options,
     )
     if hasattr(controller, "set_preview"):  # a law that plans ahead reads the reference ahead
@@ -218,6 +235,7 @@ def build(scenario: Scenario) -> Setup:
     q0 = q0 + (offset[0] if offset.shape == (1,) else as_vector("q0_offset", offset, robot.nq))
     v0 = _initial(s.v0, reference.v[0], np.zeros(robot.nv), robot.nv, "v0")
     _require_inside(robot, plant.limits, q0)
+    plant.collision and plant.collision.start_check(q0)  # a start in collision is refused
     if s.gamma is not None:
         if not hasattr(controller, "gamma"):
             raise InvalidArgument(
@@ -262,7 +280,7 @@ def build(scenario: Scenario) -> Setup:
         "task_frame": task.frame if task else None,
         "controller": controller_name,
         "controller_repr": repr(controller),
-        "controller_source": spec.source(),
+        "controller_source": spec.source(), "model_urdf": s.model_urdf,
         "backend": controller.backend,
         # why a law with a kernel runs in Python (None: the kernel runs, or the law has none)
         "backend_note": (why_no_kernel(spec, controller)
@@ -286,10 +304,12 @@ def build(scenario: Scenario) -> Setup:
         "torque_limit": None if plant.torque_limit is None else plant.torque_limit.tolist(),
         "velocity_limit": plant.limits.v_max.tolist(),
         "limit_scale": s.limit_scale,
-        "mismatch": {"mass_scale": s.mass_scale, "payload": s.payload},
+        "mismatch": {"mass_scale": s.mass_scale, "payload": s.payload}, **plant.effects.settings(),
+        "residual": s.residual, "residual_at": getattr(controller, "residual_at", None),
         "initial_state": {"q0": q0.tolist(), "v0": v0.tolist()},
         "seed": s.seed,
         "preset": s.preset,
+        "collision": plant.collision.settings() if plant.collision is not None else None,
     }
     return Setup(s, robot, task, controller, spec, plant, reference, t, q0, v0, trajectory,
                  settings)
@@ -357,6 +377,8 @@ def _refuse_plant_options(s: Scenario, controller: str) -> None:
         given.append("mismatch")
     if not (isinstance(s.torque_limit, str) and s.torque_limit in ("urdf", "none")):
         given.append("torque limit")
+    if s.joint_spring is not None or s.torque_ripple is not None:
+        given.append("joint spring / torque ripple")
     if s.v0 is not None:
         given.append("v0")
     if s.position_limits:

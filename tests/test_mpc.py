@@ -11,11 +11,11 @@ import numpy as np
 import pytest
 
 import stack
-from stack.controllers.mpc import check
 from stack.controllers.mpc.law import CSQP_TOLERANCE, FIRST_ITERS
 from stack.controllers.mpc.problem import RELAX
 from stack.controllers.registry import make_controller
 from stack.errors import DependencyError
+from stack.model import optimal_control as check
 from stack.model.limits import JointLimits
 from stack.presets import preset
 from stack.reference import Reference
@@ -249,3 +249,74 @@ def test_bad_options_exit_2_with_one_line(flags, words):
 def test_mpc_options_refused_for_another_law():
     with pytest.raises(stack.errors.InvalidArgument, match="--horizon"):
         build(Scenario(controller="computed-torque", space="joint", horizon=5))
+
+
+@pytest.mark.parametrize("robot, space", [("two_link", "task"), ("ur5", "joint")])
+def test_interactive_mpc_plans_toward_the_moved_target(robot, space):
+    """--interactive --controller mpc: the law reads the live reference ahead, so after the
+    target slider moves, every knot's reference is the live reference at its time, and the
+    arm reaches the new target."""
+    from stack.live.session import LiveSession
+
+    s = LiveSession(build(Scenario(robot=robot, space=space, controller="mpc",
+                                   duration=0.5)))
+    s.advance_to(0.2)
+    step = np.zeros(len(s.target))
+    step[0] = 0.05 if space == "task" else 0.3
+    assert s.set_target(s.target + step).accepted
+    s.advance_to(s.t + s.dt)  # one solve after the move
+    c = s.controller
+    t_solve = s.t - s.dt
+    for i, knot in enumerate(c.mpc.models):
+        expected = s.reference.at(t_solve + c.mpc.times[i])
+        costs = knot.differential.costs.costs
+        name = "posture" if space == "task" else "track"
+        x_ref = costs[name].cost.residual.reference
+        assert np.allclose(x_ref[: s.robot.nq], expected.q, atol=1e-12)
+    s.advance_to(4.0)
+    if space == "task":
+        assert np.linalg.norm(s.task.x(s.q) - s.target) < 1e-3  # [m]
+    else:
+        assert np.linalg.norm(s.q - s.target) < 1e-3  # [rad]
+    assert s.divergence is None
+
+
+def test_the_limit_filter_keeps_the_next_steps_limits_and_is_the_nearest_torque():
+    """The filter (filter.py) returns a command that keeps the limits unchanged; one that
+    would pass a velocity limit within the next period becomes the torque whose acceleration
+    keeps every bound, and no feasible torque sampled in the box is nearer to the command
+    in the inertia metric (τ − u)ᵀ M⁻¹ (τ − u)."""
+    import pinocchio as pin
+
+    from stack.controllers.mpc.filter import LimitFilter
+    from stack.model.limits import acceleration_bounds
+    from stack.model.robot import load_robot
+
+    robot = load_robot("ur5")
+    limits = JointLimits.of(robot, scale=0.3)
+    f = LimitFilter(robot, limits)
+    dt = 0.002
+    f.reset(dt)
+    rng = np.random.default_rng(3)
+    model, data = robot.model, robot.model.createData()
+    q = robot.home.copy()
+    for _ in range(20):
+        v = rng.uniform(-0.9, 0.9, robot.nv) * limits.v_max
+        n = pin.nonLinearEffects(model, data, q, v)
+        quiet = np.clip(n, -0.9 * limits.tau_max, 0.9 * limits.tau_max)  # a ≈ 0: keeps all
+        assert np.array_equal(f.filter(0.0, q, v, quiet), quiet)
+        u = np.clip(n + rng.uniform(-1, 1, robot.nv) * 5 * limits.tau_max,
+                    -limits.tau_max, limits.tau_max)
+        tau = f.filter(0.0, q, v, u)
+        M = pin.crba(model, data, q)
+        M = np.triu(M) + np.triu(M, 1).T
+        a = np.linalg.solve(M, tau - n)
+        lo, hi = acceleration_bounds(q, v, dt, f.kept)
+        assert np.all(a >= lo - 1e-6) and np.all(a <= hi + 1e-6)
+        assert np.all(np.abs(tau) <= limits.tau_max + 1e-9)
+        for _ in range(200):  # feasible candidates: none nearer the command
+            b = rng.uniform(lo, hi)
+            cand = M @ b + n
+            if np.all(np.abs(cand) <= limits.tau_max):
+                d_tau = (tau - u) @ np.linalg.solve(M, tau - u)
+                assert d_tau <= (cand - u) @ np.linalg.solve(M, cand - u) + 1e-6

@@ -3,7 +3,9 @@
      Generated from the parameters in urdf/README.md. World: z up, gravity -z.
      The report's X-Y plane is the world x-z plane: report X = world x, report Y = world z.
      Joint frames are rolled +90 deg about x, so each joint axis (local z) is world -y and a
-     positive angle raises the arm from the horizontal (theta = 0 along +x). -->
+     positive angle raises the arm from the horizontal (theta = 0 along +x).
+     Collision: the visuals' base plate, link cylinders (r = 0.02 m) and tip sphere; no
+     inertia (the dynamics are the point masses only). -->
 <robot name="two_link">
   <material name="base_grey"><color rgba="0.35 0.35 0.38 1"/></material>
   <material name="link1_blue"><color rgba="0.15 0.45 0.85 1"/></material>
@@ -17,6 +19,10 @@
       <geometry><box size="0.15 0.15 0.05"/></geometry>
       <material name="base_grey"/>
     </visual>
+    <collision>
+      <origin xyz="0 0 -0.025" rpy="0 0 0"/>
+      <geometry><box size="0.15 0.15 0.05"/></geometry>
+    </collision>
   </link>
 
   <joint name="joint1" type="revolute">
@@ -39,6 +45,10 @@
       <geometry><cylinder radius="0.02" length="0.5"/></geometry>
       <material name="link1_blue"/>
     </visual>
+    <collision>
+      <origin xyz="0.25 0 0" rpy="0 1.5707963267948966 0"/>
+      <geometry><cylinder radius="0.02" length="0.5"/></geometry>
+    </collision>
     <visual>
       <origin xyz="0 0 0" rpy="0 0 0"/>
       <geometry><cylinder radius="0.035" length="0.06"/></geometry>
@@ -65,6 +75,10 @@
       <geometry><cylinder radius="0.02" length="0.4"/></geometry>
       <material name="link2_orange"/>
     </visual>
+    <collision>
+      <origin xyz="0.2 0 0" rpy="0 1.5707963267948966 0"/>
+      <geometry><cylinder radius="0.02" length="0.4"/></geometry>
+    </collision>
     <visual>
       <origin xyz="0 0 0" rpy="0 0 0"/>
       <geometry><cylinder radius="0.035" length="0.06"/></geometry>
@@ -84,5 +98,9 @@
       <geometry><sphere radius="0.03"/></geometry>
       <material name="tip_red"/>
     </visual>
+    <collision>
+      <origin xyz="0 0 0" rpy="0 0 0"/>
+      <geometry><sphere radius="0.03"/></geometry>
+    </collision>
   </link>
 </robot>

@@ -21,6 +21,9 @@ def mpc_floor(controller, q, v, ref):
         return None
     controller.compute(0.0, q, v, ref)  # (the first solve: the problem set up, a plan held)
     solver = type(controller.mpc.solver)(controller.mpc.problem)
+    for name in ("max_qp_iters", "termination_tolerance"):  # CSQP's settings, as the law's
+        if hasattr(solver, name):
+            setattr(solver, name, getattr(controller.mpc.solver, name))
     xs = [x.copy() for x in controller.mpc.solver.xs]
     us = [u.copy() for u in controller.mpc.solver.us]
     return lambda: solver.solve(xs, us, controller.iters, False)
@@ -41,3 +44,51 @@ def mpc_step(controller, q, v, ref, number: int = 200) -> dict:
     out = {key: float(np.median(values)) for key, values in times.items()}
     out["ratio"] = out["ours_us"] / out["floor_us"]
     return out
+
+
+# (arm, preset, solver): the presets' horizons (25 knots) and limits; Panda with both solvers
+CASES = (("two_link_report", "mpc-e6", "fddp"), ("ur5", "mpc-ur5-reach", "fddp"),
+         ("panda", "mpc-panda-circle", "fddp"), ("panda", "mpc-panda-circle", "csqp"))
+
+
+def mpc_figures(number: int = 200, loop_duration: float = 1.0) -> dict:
+    """``scripts/bench.py --only mpc``: µs per MPC step (one solve, one iteration) at each
+    preset's start state beside the bare crocoddyl solve of the same problem, and the
+    Panda's closed loop at 1 kHz (Box-FDDP, ``loop_duration`` [s] of mpc-panda-circle):
+    its real-time factor, simulated time over wall time."""
+    from stack.presets import preset
+    from stack.scenario import build, simulate_setup
+
+    steps = []
+    for arm, name, solver in CASES:
+        setup = build(preset(name).replace(mpc_solver=solver, duration=0.1))
+        c = setup.controller
+        c.reset(setup.scenario.dt)
+        ref = setup.reference.at(0)
+        row = mpc_step(c, setup.q0, setup.v0, ref, number=number)
+        steps.append(dict(arm=arm, preset=name, solver=solver, horizon=c.horizon,
+                          knot_dt=c.knot_dt, **row))
+    setup = build(preset("mpc-panda-circle").replace(mpc_solver="fddp", dt=0.001,
+                                                     duration=loop_duration))
+    start = time.perf_counter()
+    log = simulate_setup(setup)
+    wall = time.perf_counter() - start
+    loop = dict(arm="panda", preset="mpc-panda-circle", solver="fddp", dt=0.001,
+                simulated_s=float(log.t[-1] + 0.001), wall_s=wall,
+                real_time_factor=float(log.t[-1] + 0.001) / wall)
+    return {"steps": steps, "loop": loop}
+
+
+def format_mpc(results: dict) -> list[str]:
+    """The mpc block's text table."""
+    lines = ["", "mpc: µs per step (one solve of one iteration) against the bare crocoddyl "
+             "solve of the same problem (medians)"]
+    for r in results["steps"]:
+        lines.append(f"{r['arm']:16s} {r['preset']:17s} {r['solver']:5s} N {r['horizon']:3d} "
+                     f"× {r['knot_dt'] * 1e3:4.0f} ms  ours {r['ours_us']:9.1f}  floor "
+                     f"{r['floor_us']:9.1f}  ratio {r['ratio']:5.2f}")
+    loop = results["loop"]
+    lines.append(f"closed loop, Panda at 1 kHz, mpc (fddp): {loop['simulated_s']:.2f} s "
+                 f"simulated in {loop['wall_s']:.2f} s: real-time factor "
+                 f"{loop['real_time_factor']:.2f}")
+    return lines

@@ -18,8 +18,10 @@ import pinocchio as pin
 
 from stack.batch import BatchPlant, make_batch_controller, simulate_batch
 from stack.bench import ident
+from stack.bench.collision import collision_figures, format_collision
+from stack.bench.learning import format_learning, learning_figures
 from stack.bench.live import format_live, interactive_figures
-from stack.bench.mpc import mpc_floor
+from stack.bench.mpc import format_mpc, mpc_figures, mpc_floor
 from stack.bench.qp import (
     format_along,
     format_pink,
@@ -76,6 +78,7 @@ def _floor_calls(name: str, robot, task: TaskSpace, q, v, ref: Reference):
                                  pin.crba(m, d, q), pin.nonLinearEffects(m, d, q, v)),
     }
     calls["task-pid-gravity"] = calls["task-pd-gravity"]
+    calls["learned-computed-torque"] = calls["computed-torque"]  # (r̂: stack.bench.learning)
     # the QP laws: their unconstrained counterparts' Pinocchio calls (the QP block below
     # compares them with the bare ProxQP solve of their matrices)
     calls["qp-computed-torque"] = lambda: (pin.crba(m, d, q), pin.nonLinearEffects(m, d, q, v))
@@ -357,6 +360,10 @@ def blocks(quick: bool = False) -> dict:
         "adaptive_along": lambda: ident.adaptive_along(duration=5.0 if quick else None),
         "interactive": lambda: interactive_figures(duration=10.0 if quick else 30.0,
                                                    moves=4 if quick else 12),
+        "mpc": lambda: mpc_figures(number=50 if quick else 200,
+                                   loop_duration=0.3 if quick else 1.0),
+        "collision": lambda: collision_figures(number=100 if quick else 500),
+        "learning": lambda: learning_figures(number=300 if quick else 2000),
     }
 
 
@@ -412,6 +419,12 @@ def format_tables(results: dict) -> str:
         lines += ident.format_adaptive_along(results["adaptive_along"])
     if "interactive" in results:
         lines += format_live(results["interactive"])
+    if "mpc" in results:
+        lines += format_mpc(results["mpc"])
+    if "collision" in results:
+        lines += format_collision(results["collision"])
+    if "learning" in results:
+        lines += format_learning(results["learning"])
     return "\n".join(lines)
 
 

@@ -17,6 +17,7 @@ from pathlib import Path
 
 import numpy as np
 
+from stack.cli.obstacle_flags import add_collision_arguments, collision_changes
 from stack.cli.values import (  # (also imported from here by the other fronts)
     parse_friction,
     parse_mismatch,
@@ -122,6 +123,10 @@ def add_run_arguments(p: argparse.ArgumentParser) -> dict:
     ctrl.add_argument("--mpc-solver", metavar="{fddp,ddp,csqp}", help="the mpc law's solver: Box-FDDP under the torque limits (fddp, default), Box-DDP (ddp), or CSQP under the torque, velocity and position limits (csqp)")
     ctrl.add_argument("--mpc-iters", type=int, metavar="N", help="the mpc law's solver iterations per solve (default 1: real-time iteration)")
     ctrl.add_argument("--mpc-every", type=int, metavar="N", help="the mpc law solves every N control periods, its Riccati feedback in between (default 1)")
+    ctrl.add_argument("--mpc-filter", metavar="{qp,none}", help="the mpc law's command passes the QP laws' one-step limit filter, the torque nearest it that keeps the torque, velocity and position limits at the next control step (qp, the default), or not (none)")
+    ctrl.add_argument("--model-urdf", metavar="PATH", help="the law's model from this URDF of the same arm, e.g. identify.py's identified.urdf; the plant stays the --robot/--urdf arm with its --mismatch, --friction, --joint-spring, --torque-ripple (default the arm's own model)")
+    ctrl.add_argument("--residual", metavar="DIR", help="learned-computed-torque's learned residual: the --out folder of scripts/learn.py")
+    ctrl.add_argument("--residual-at", choices=("reference", "measured"), help="where learned-computed-torque evaluates its residual: at the reference (q_d, v_d, a_d), a feed-forward (default), or at the measured state (q, v) and the commanded acceleration")
     ctrl.add_argument(
         "--anti-windup",
         choices=ANTI_WINDUP,
@@ -143,7 +148,7 @@ def add_run_arguments(p: argparse.ArgumentParser) -> dict:
     ref.add_argument(
         "--waypoints",
         metavar="Q1;Q2;…",
-        help="waypoints for --trajectory waypoints: comma lists separated by ';', or a CSV file with one waypoint a row; joint values [rad], or with --space task the task's coordinates [m] (mapped by IK along the path)",
+        help="waypoints for --trajectory waypoints or optimal: comma lists separated by ';', or a CSV file with one waypoint a row; joint values [rad], or with --space task the task's coordinates [m] (mapped by IK along the path)",
     )
     ref.add_argument(
         "--timing",
@@ -154,7 +159,7 @@ def add_run_arguments(p: argparse.ArgumentParser) -> dict:
         "--torque-margin",
         type=float,
         metavar="F",
-        help="fraction of each torque limit toppra leaves for feedback (default 0.1)",
+        help="fraction of each torque limit toppra (and --trajectory optimal) leaves for feedback (default 0.1)",
     )
     ref.add_argument(
         "--list-trajectories",
@@ -232,6 +237,18 @@ def add_run_arguments(p: argparse.ArgumentParser) -> dict:
         help="plant model error: scale of every link's mass (or comma list per link) and a payload [kg] at the end effector",
     )
     sim.add_argument(
+        "--joint-spring",
+        nargs=2,
+        metavar=("K", "Q0"),
+        help="plant-only joint spring −K (q − Q0): stiffness K [N·m/rad] and rest position Q0 [rad], scalars or comma lists per joint (default none)",
+    )
+    sim.add_argument(
+        "--torque-ripple",
+        nargs=2,
+        metavar=("A", "N"),
+        help="plant-only torque ripple A sin(N q): amplitude A [N·m] and N periods per radian [1/rad], scalars or comma lists per joint (default none)",
+    )
+    sim.add_argument(
         "--position-limits",
         action=argparse.BooleanOptionalAction,
         help="stop joints at their URDF position limits (default off)",
@@ -256,6 +273,7 @@ def add_run_arguments(p: argparse.ArgumentParser) -> dict:
         metavar="N",
         help="keep every N-th step in the log (log.csv, log.npz, plots) and the last: memory and files N times smaller; the metrics still use every step (default 1)",
     )
+    add_collision_arguments(sim)
     return {"arm": arm, "control": ctrl, "reference": ref, "simulation": sim, "output": out}
 
 
@@ -328,6 +346,8 @@ def scenario_from_args(args) -> Scenario:
         "mpc_solver",
         "mpc_iters",
         "mpc_every",
+        "mpc_filter",
+        "residual_at",
     ):
         value = getattr(args, name)
         if value is not None:
@@ -384,6 +404,12 @@ def scenario_from_args(args) -> Scenario:
             ) from None
     if args.mismatch:
         changes["mass_scale"], changes["payload"] = parse_mismatch(args.mismatch)
+    for name in ("joint_spring", "torque_ripple"):
+        if getattr(args, name):
+            changes[name] = tuple(parse_numbers(x) for x in getattr(args, name))
+    for name in ("residual", "model_urdf"):  # (absolute: a sweep's workers find them)
+        if getattr(args, name) is not None:
+            changes[name] = str(Path(getattr(args, name)).expanduser().resolve())
     if args.preset:  # what a preset set for its own trajectory or law does not carry over
         if args.trajectory and args.trajectory != base.trajectory:
             user_params = dict(parse_param(p) for p in args.param or ())
@@ -394,8 +420,10 @@ def scenario_from_args(args) -> Scenario:
                 if gain not in changes and gain not in accepted:
                     changes[gain] = None
             if not hasattr(law(args.controller).cls, "set_preview"):  # a preset's mpc options
-                for name in ("horizon", "knot_dt", "mpc_solver", "mpc_iters", "mpc_every"):
+                for name in ("horizon", "knot_dt", "mpc_solver", "mpc_iters", "mpc_every",
+                             "mpc_filter"):
                     changes.setdefault(name, None)
+    changes.update(collision_changes(args))
     return base.replace(**changes)
 
 

@@ -43,8 +43,12 @@ class Figure:
     args: tuple[str, ...]
     source: str
     size: tuple[int, int] = (900, 600)
+    runs: tuple[tuple[str, tuple[str, ...]], ...] = ()  # source "compare": (label, extra args)
 
     def command(self) -> str:
+        if self.source == "compare":  # one run per law: the shared arguments, then its own
+            return "; ".join(shlex.join(["python", f"scripts/{self.script}", *self.args, *a])
+                             for _, a in self.runs)
         return shlex.join(["python", f"scripts/{self.script}", *self.args])
 
 
@@ -66,6 +70,12 @@ FIGURES = (
                                            "--html", "page.html"), "html"),
     Figure("interactive.png", "track.py", ("--interactive", "--no-plot", "--duration", "60"),
            "interactive", size=(1100, 640)),
+    # the fast Panda circle (r 5 cm, ω 14 rad/s, limits at 0.35×) by three laws, 3 s each
+    Figure("mpc_fast_circle.png", "track.py", ("--preset", "mpc-fast-circle", "--no-plot"),
+           "compare", runs=(
+        ("mpc (CSQP), every limit kept", ()),
+        ("qp-inverse-dynamics", ("--controller", "qp-inverse-dynamics")),
+        ("operational space, torques clipped", ("--controller", "operational-space")))),
 )
 BY_NAME = {f.name: f for f in FIGURES}
 
@@ -110,6 +120,29 @@ def _interactive(figure: Figure, out: Path, dest: Path) -> None:
             proc.wait()
 
 
+def _compare(figure: Figure, out: Path, dest: Path) -> Path:
+    """Each run of a comparison in its own folder, then their task errors on one plot."""
+    import json
+
+    import numpy as np
+
+    from stack.plots import plot_comparison
+
+    series = []
+    for i, (label, extra) in enumerate(figure.runs):
+        folder = out.parent / f"run{i}"
+        cmd = [sys.executable, str(ROOT / "scripts" / figure.script), *figure.args, *extra,
+               "--out", str(folder), "--quiet"]
+        done = subprocess.run(cmd, cwd=ROOT, capture_output=True, text=True)
+        if done.returncode != 0:
+            raise RuntimeError(f"{shlex.join(cmd)} exited {done.returncode}: {done.stderr}")
+        with np.load(folder / "log.npz") as log:
+            t, error = log["t"], np.linalg.norm(log["x_ref"] - log["x"], axis=1)
+        rms = json.loads((folder / "summary.json").read_text())["metrics"]["task"]["rms"]
+        series.append((f"{label}: RMS {rms * 1e3:.3g} mm", t, error))
+    return plot_comparison(series, dest, "Panda circle r 5 cm, ω 14 rad/s, limits 0.35×")
+
+
 def make(figure: Figure, dest_dir: Path) -> Path:
     """Run the figure's command in a scratch folder and write the figure to ``dest_dir``."""
     dest = dest_dir / figure.name
@@ -125,6 +158,8 @@ def make(figure: Figure, dest_dir: Path) -> Path:
         done = subprocess.run(cmd, cwd=ROOT, capture_output=True, text=True)
         if done.returncode != 0:
             raise RuntimeError(f"{figure.command()} exited {done.returncode}: {done.stderr}")
+        if figure.source == "compare":
+            return _compare(figure, out, dest)
         if figure.source == "html":
             _screenshot((out / "page.html").as_uri(), figure.size, dest)
         else:

@@ -235,6 +235,7 @@ def _read_log(folder: Path, robot) -> dict:
     if settings.get("robot") not in (None, robot.name):
         raise InvalidArgument(f"{where} is a run of {settings['robot']!r}, not "
                               f"of {robot.name!r}: give the same --robot or --urdf")
+    log["settings"] = settings  # (the run's record, for a caller that needs more)
     return log
 
 

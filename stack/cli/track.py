@@ -27,6 +27,7 @@ from stack.cli.args import (
     scenario_from_args,
 )
 from stack.cli.console import one_line_warnings
+from stack.collision.report import collision_lines
 from stack.errors import InvalidArgument, RunInterrupted, StackError
 from stack.output import interrupts
 from stack.output.atomic import probe_writable
@@ -226,6 +227,7 @@ def format_summary(log, setup, out_dir: Path) -> str:
         f"saturated {m['saturated_time']:g} s"
     )
     lines += limit_lines(m.get("limits") or {})
+    lines += collision_lines(m.get("collision"))
     lines.append(f"outputs: {out_dir}")
     return "\n".join(lines)
 

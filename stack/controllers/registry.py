@@ -23,6 +23,7 @@ from stack.controllers.base import BACKENDS, Controller
 from stack.controllers.cascade import Backstepping
 from stack.controllers.joint import ComputedTorque, FeedForward, PDGravity, PIDGravity
 from stack.controllers.kinematic import KinematicOpenLoop, KinematicP, KinematicPI, ResolvedRate
+from stack.controllers.learned import LearnedComputedTorque
 from stack.controllers.mpc import MPC
 from stack.controllers.plugin import build_users_law, is_plugin, load_law_class, source_file
 from stack.controllers.qp import QPComputedTorque, QPInverseDynamics, QPResolvedRate
@@ -147,6 +148,8 @@ LAWS: dict[str, LawSpec] = _rows(
     ),
     LawSpec(AdaptiveComputedTorque, "adaptive computed torque (Slotine–Li): the inertial "
             "parameters estimated online", kernel=True, flags=(("kp", "lam"),)),
+    LawSpec(LearnedComputedTorque, "computed torque plus a residual torque learned from earlier "
+            "runs by Gaussian-process regression (--residual DIR of learn.py)", tuned="joint"),
     LawSpec(QPComputedTorque, "joint-space computed torque as a QP under the joint limits (ProxQP)",
             kernel=True, tuned="joint"),
     LawSpec(QPInverseDynamics,

@@ -42,8 +42,10 @@ def _five_point(x: np.ndarray, dt: float) -> np.ndarray:
     return d
 
 
-def derivatives(t, q, tau, dt: float, cutoff: float | None):
-    """(keep mask, q, v, a, τ) after filtering and differentiating (module docstring)."""
+def derivatives(t, q, tau, dt: float, cutoff: float | None, *, reversals: bool = False):
+    """(keep mask, q, v, a, τ) after filtering and differentiating (module docstring);
+    ``reversals=True`` keeps the samples at a velocity's sign change or with a slow joint
+    (a model without a Coulomb column, such as a learned residual, can use them)."""
     if cutoff is not None:
         from scipy.signal import butter, filtfilt
 
@@ -65,7 +67,8 @@ def derivatives(t, q, tau, dt: float, cutoff: float | None):
     for k in np.flatnonzero(change):
         flips[max(0, k - window):k + window + 2] = True
     slow = np.any(np.abs(np.nan_to_num(v)) < V_MIN, axis=1)
-    keep &= ~flips & ~slow
+    if not reversals:
+        keep &= ~flips & ~slow
     if cutoff is not None:  # decimate: filtered samples closer than 1/(2.5 fc) are not
         # independent, and least squares' σ assumes they are
         step = max(1, int(1.0 / (DECIMATE * cutoff * dt)))

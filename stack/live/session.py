@@ -148,6 +148,8 @@ class LiveSession:
         self.reference = LiveReference(self.robot, self.task if self.space == "task" or
                                        self.controller.space == "task" else None,
                                        self.robot.home, self.limits.v_max)
+        if hasattr(self.controller, "follow"):  # a law that plans ahead reads the live target
+            self.controller.follow(self.reference.at)
         self._set_target(self.home_target(), self.robot.home)
         self._push_until = -np.inf
         self._gains_row()
@@ -223,8 +225,8 @@ class LiveSession:
 
     def _gains_row(self) -> None:
         """Every gain's diagonal in one row, as the log records them (kept until they change)."""
-        self._gains = np.concatenate([np.diag(getattr(self.controller, g))
-                                      for g in self.controller.gain_names])
+        self._gains = np.concatenate([np.zeros(0)] + [np.diag(getattr(self.controller, g))
+                                                      for g in self.controller.gain_names])
 
     def _ik(self, x) -> np.ndarray | None:
         seed = self.reference.q_target

@@ -59,7 +59,7 @@ class ArmDefaults:
 
     def start(self, trajectory: str) -> np.ndarray | str | None:
         """q0 [rad] of a run of ``trajectory``, ``"ref"`` (on the reference) or None (home)."""
-        if trajectory == "waypoints":  # a path through the user's points starts at the first
+        if trajectory in ("waypoints", "optimal"):  # through the user's points: on the first
             return "ref"
         start = dict(self.starts).get(trajectory)
         return start if start is None or isinstance(start, str) else np.array(start)

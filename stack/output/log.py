@@ -8,7 +8,12 @@ is used, ``x1..xm``, ``x_ref1..x_refm``: 1-based, SI units, full double precisio
 significant digits). For kinematic runs the tau columns are absent and ``v`` holds the
 commanded joint velocity. An interactive run (``--interactive``) adds ``target1..m`` (the
 page's target: task [m] or joint [rad]), each gain's diagonal (``kp1..``, ``kd1..``, ...) and
-``f_ext1..3`` (the push at the end effector, world frame [N]).
+``f_ext1..3`` (the push at the end effector, world frame [N]). A run that checks collisions
+(:mod:`stack.collision`) adds ``d_min`` [m] (the smallest signed distance over its pairs),
+``d_min_pair`` (that pair's index in ``settings.collision``'s order) and ``d_witness1..6`` (its
+witness points on the two geometries, world frame [m]), in log.npz as ``d_min``,
+``d_min_pair``, ``d_witness``; summary.json's ``metrics.collision`` is
+:mod:`stack.collision.report`'s.
 
 ``summary.json``: ``metrics`` → ``joint`` (and ``task`` where a task space is used), each with
 ``rms``, ``max``, ``final``, ``steady_state`` (norms of the error vector [rad] or [m]), and
@@ -85,6 +90,7 @@ class RunLog:
     interrupted: dict | None = None  # {"time", "duration"} [s] of a run stopped by a signal
     extra: dict | None = None  # more columns, name → (K,) or (K, n): an interactive run's
     extra_summary: dict | None = None  # more summary.json keys (an interactive run's record)
+    collision: dict | None = None  # metrics["collision"] (stack.collision.report), or None
 
     @classmethod
     def allocate(cls, t, nq, nv, q_ref, *, torque: bool, x_ref=None, **kw) -> RunLog:
@@ -147,10 +153,13 @@ class RunLog:
             if self.torque_limit is not None:
                 over = np.any(np.abs(tau_cmd) > self.torque_limit, axis=1)
                 saturated = float(np.count_nonzero(over) * self.dt)
-        return run_metrics(self.t, joint, tracked, effort, saturated, self.diverged,
-                           kinematic=self.tau is None,
-                           limits=limit_excess(self.limits, self.dt, self.q, self.v, tau_held,
-                                               self.joint_names))
+        out = run_metrics(self.t, joint, tracked, effort, saturated, self.diverged,
+                          kinematic=self.tau is None,
+                          limits=limit_excess(self.limits, self.dt, self.q, self.v, tau_held,
+                                              self.joint_names))
+        if self.collision is not None:
+            out["collision"] = self.collision
+        return out
 
     # ------------------------------------------------------------------ files
     def columns(self) -> tuple[list[str], np.ndarray]:
@@ -168,8 +177,9 @@ class RunLog:
             names += [f"x{i}" for i in range(1, m + 1)] + [f"x_ref{i}" for i in range(1, m + 1)]
             blocks += [self.x, self.x_ref]
         for name, values in (self.extra or {}).items():
+            one = np.ndim(values) == 1  # one value per step: the column is the name itself
             values = np.asarray(values, dtype=float).reshape(len(self.t), -1)
-            names += [f"{name}{i}" for i in range(1, values.shape[1] + 1)]
+            names += [name] if one else [f"{name}{i}" for i in range(1, values.shape[1] + 1)]
             blocks.append(values)
         return names, np.hstack(blocks)
 

@@ -12,6 +12,13 @@ Friction (unknown to the controller unless ``--compensate-friction``)
     Euler in the friction (:mod:`stack.sim.friction_step`): stable for any b, and a joint
     whose stopping impulse is within c·dt sticks.
 
+Joint effects no rigid-body model has (:class:`JointEffects`, ``--joint-spring``,
+    ``--torque-ripple``; unknown to every controller)
+    τ_e = −K ⊙ (q − Q0) + A ⊙ sin(N ⊙ q), per joint: a spring K [N·m/rad] about Q0 [rad] (a
+    cable, a gravity balancer) and a ripple of amplitude A [N·m] and N periods per radian
+    [1/rad] (a gearbox's cogging). The joints feel τ + τ_e; arms with nq = nv only. It enters
+    every acceleration the plant gives (rigid or with friction); ``energy`` leaves it out.
+
 Torque saturation
     The applied torque is the command clipped to ±limit: the URDF's effort limits (``"urdf"``,
     times ``limit_scale``; joints with no limit stay unlimited), a user vector, or none. The
@@ -83,6 +90,51 @@ class Friction:
 
 
 @dataclass(frozen=True)
+class JointEffects:
+    """τ_e(q) = −K (q − Q0) + A sin(N q) per joint (module docstring); zeros: none."""
+
+    k: np.ndarray  # spring stiffness [N·m/rad]
+    q0: np.ndarray  # spring rest position [rad]
+    amplitude: np.ndarray  # ripple amplitude [N·m]
+    harmonic: np.ndarray  # ripple periods per radian N [1/rad]
+
+    @classmethod
+    def make(cls, nv: int, spring=None, ripple=None) -> JointEffects:
+        """From ``spring`` = (K, Q0) and ``ripple`` = (A, N), each value a scalar (every
+        joint) or one per joint; None: that effect off."""
+        def vectors(flag, pair, names):
+            if pair is None:
+                return np.zeros(nv), np.zeros(nv)
+            if len(pair) != 2:
+                raise InvalidArgument(f"{flag} takes two values {names}, got {pair!r}")
+            out = []
+            for name, x in zip(names.split(), pair):
+                x = np.full(nv, float(x)) if np.ndim(x) == 0 else x
+                out.append(as_vector(f"{flag} {name}", x, nv).copy())
+            return out
+
+        k, q0 = vectors("--joint-spring", spring, "K Q0")
+        a, n = vectors("--torque-ripple", ripple, "A N")
+        if np.any(k < 0):
+            raise InvalidArgument(f"--joint-spring K must be non-negative [N·m/rad], got {k}")
+        return cls(k, q0, a, n)
+
+    def torque(self, q: np.ndarray) -> np.ndarray:
+        """τ_e(q) [N·m] (q [rad])."""
+        return self.amplitude * np.sin(self.harmonic * q) - self.k * (q - self.q0)
+
+    @property
+    def active(self) -> bool:
+        return bool(np.any(self.k) or np.any(self.amplitude))
+
+    def settings(self) -> dict:
+        """For a run's record (zeros: the effect is off)."""
+        return {"joint_spring": {"k": self.k.tolist(), "q0": self.q0.tolist()},
+                "torque_ripple": {"amplitude": self.amplitude.tolist(),
+                                  "harmonic": self.harmonic.tolist()}}
+
+
+@dataclass(frozen=True)
 class Mismatch:
     mass_scale: float | tuple = 1.0  # scale of every link's inertia, or one per link
     payload: float = 0.0  # point mass at the end effector [kg]
@@ -138,6 +190,7 @@ class Plant:
         velocity_limit="urdf",
         limit_scale: float = 1.0,
         implicit_friction: bool = False,
+        effects: JointEffects | None = None,
     ):
         self.robot = robot
         self.mismatch = mismatch or Mismatch()
@@ -161,7 +214,13 @@ class Plant:
         # acceleration(q, v, τ) [rad/s²] under the applied torque τ, friction subtracted (the
         # explicit form, whatever the integration); rigid_acceleration without the friction
         # (the rigid step before an implicit friction step)
-        self.rigid_acceleration = partial(pin.aba, self.model, self.data)
+        self.effects = effects or JointEffects.make(robot.nv)
+        self._effects = self.effects.torque if self.effects.active else None
+        if self._effects is not None and robot.nq != robot.nv:
+            raise InvalidArgument("--joint-spring and --torque-ripple act on joint angles: "
+                                  f"{robot.name!r} has continuous joints (nq != nv)")
+        self.rigid_acceleration = (self._rigid_with_effects if self._effects is not None
+                                   else partial(pin.aba, self.model, self.data))
         self.acceleration = (
             self._acceleration_with_friction if self._friction_on else self.rigid_acceleration
         )
@@ -170,6 +229,9 @@ class Plant:
         self.limits = JointLimits.of(robot, torque=torque_limit, velocity=velocity_limit,
                                      scale=limit_scale)
         self.position_limits = position_limits
+        # the collision pairs whose distances the run reports at every step (a
+        # stack.collision.distance.Collision, set by the scenario), or None
+        self.collision = None
         # q ⊕ dq on the configuration manifold: plain addition when nq = nv
         self.integrate = np.add if robot.nq == robot.nv else self._integrate_manifold
         lo, hi = self.model.lowerPositionLimit, self.model.upperPositionLimit
@@ -199,7 +261,12 @@ class Plant:
 
     def _acceleration_with_friction(self, q, v, tau) -> np.ndarray:
         tau = tau - (self._b * v + self._c * np.sign(v))
+        if self._effects is not None:
+            tau = tau + self._effects(q)
         return pin.aba(self.model, self.data, q, v, tau)
+
+    def _rigid_with_effects(self, q, v, tau) -> np.ndarray:
+        return pin.aba(self.model, self.data, q, v, tau + self._effects(q))
 
     def enforce_limits(self, q: np.ndarray, v: np.ndarray) -> None:
         """Inelastic stop at finite joint limits (in place); no-op when limits are off."""

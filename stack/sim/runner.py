@@ -29,6 +29,7 @@ from itertools import repeat
 
 import numpy as np
 
+from stack.collision.report import Recorder, record_run
 from stack.controllers.base import Controller
 from stack.errors import ControlFailed, InvalidArgument, RunInterrupted
 from stack.model.limits import ExcessMeter
@@ -111,6 +112,7 @@ def simulate(
         if rows < len(t):
             log.truncate(rows)
         _task_positions(task, robot, log)
+        record_run(getattr(plant, "collision", None), log)  # d_min at every step
     else:
         log, stop = _simulate_thinned(loop, task, robot, q, v, int(log_every), settings,
                                       task_error)
@@ -293,6 +295,8 @@ def _simulate_thinned(loop: _Loop, task, robot, q, v, every: int, settings, task
     effort, saturated, done = 0.0, 0, 0
     names = velocity_names(robot.model)
     excess = ExcessMeter(loop.plant.limits, loop.dt, names)
+    collision = getattr(loop.plant, "collision", None)
+    recorder, kept_collision = (None if collision is None else Recorder(collision)), []
     divergence = stop = None
     wall = 0.0
     for k0 in range(0, n, BLOCK):
@@ -310,6 +314,7 @@ def _simulate_thinned(loop: _Loop, task, robot, q, v, every: int, settings, task
         if rows < size:
             block.truncate(rows)
         _task_positions(task, robot, block)
+        record = recorder.add(block.t, block.q) if recorder is not None else None
         span = slice(k0, k0 + rows)
         joint_norm[span] = np.linalg.norm(block.q_ref - block.q, axis=1)
         if m:
@@ -332,6 +337,8 @@ def _simulate_thinned(loop: _Loop, task, robot, q, v, every: int, settings, task
             value = getattr(block, name)
             if value is not None:
                 kept[name].append(value[rows_kept])
+        if record is not None:
+            kept_collision.append({k: v[rows_kept] for k, v in record.items()})
         done = k0 + rows
         if divergence is not None or stop is not None:
             break
@@ -350,5 +357,10 @@ def _simulate_thinned(loop: _Loop, task, robot, q, v, every: int, settings, task
                                    None if not m else task_norm[:done], effort,
                                    saturated * loop.dt, divergence is not None,
                                    kinematic=kinematic, limits=excess.result())
+    if recorder is not None:
+        log.full_metrics["collision"] = recorder.metrics(loop.dt)
+        if kept_collision:
+            log.extra = {k: np.concatenate([p[k] for p in kept_collision])
+                         for k in kept_collision[0]}
     log.settings = dict(settings, log_every=every, logged_rows=int(len(rows_all)), steps=done)
     return log, stop

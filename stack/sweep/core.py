@@ -53,9 +53,10 @@ def validate(base: Scenario, spec: SweepSpec):
             raise InvalidArgument(
                 f"cannot sweep {', '.join(missing)}: controller {name!r} takes {takes}"
             )
-    swept_friction = [p for p in spec.parameters if p in ("friction_b", "friction_c")]
-    if swept_friction and isinstance(base.friction, str):
-        apply_point(base, dict.fromkeys(swept_friction, 0.0), 0)  # raises, naming the way out
+    swept_pairs = [p for p in spec.parameters  # one half of a pair the base must complete
+                   if p in ("friction_b", "friction_c", "ripple_amplitude")]
+    if swept_pairs:
+        apply_point(base, dict.fromkeys(swept_pairs, 0.0), 0)  # raises, naming the way out
     return build(base)
 
 

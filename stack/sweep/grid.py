@@ -39,6 +39,10 @@ PARAMETERS: dict[str, str] = {
     "payload": "plant-only point mass at the end effector [kg]",
     "friction_b": "plant-only viscous friction on every joint [N·m·s/rad]",
     "friction_c": "plant-only Coulomb friction on every joint [N·m]",
+    "spring_k": "plant-only joint spring stiffness K on every joint, about --joint-spring's Q0 "
+    "(0 without it) [N·m/rad]",
+    "ripple_amplitude": "plant-only torque ripple amplitude A on every joint, of "
+    "--torque-ripple's N (which it needs) [N·m]",
     "q0_offset": "offset added to every joint of the initial position [rad]",
     "dt": "control and integration step [s]",
 }
@@ -228,4 +232,11 @@ def apply_point(base: Scenario, values: dict, seed: int) -> Scenario:
             c = value
     if sets_friction:
         changes["friction"] = (b, c)
+    if "spring_k" in values:  # (one half of the pair, as friction)
+        changes["joint_spring"] = (values["spring_k"], (base.joint_spring or (0, 0.0))[1])
+    if "ripple_amplitude" in values:
+        if base.torque_ripple is None:
+            raise InvalidArgument("a ripple_amplitude grid sets the ripple's amplitude: give "
+                                  "--torque-ripple A N for its N [1/rad]")
+        changes["torque_ripple"] = (values["ripple_amplitude"], base.torque_ripple[1])
     return base.replace(**changes)

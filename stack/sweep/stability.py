@@ -10,7 +10,7 @@ The closed loop is written as a continuous-time system ż = f(t, z) with
 - velocity (kinematic) controllers: z = q (and ξ for ``kinematic-pi``): q̇ = u(t, q[, ξ]).
 
 u is the controller's own law (so any control law works, with the model it believes
-in) and the dynamics are the *plant's* (its mass scale, payload, friction and torque limit:
+in) and the dynamics are the *plant's* (mass scale, payload, friction, spring, ripple, torque limit:
 model mismatch shows in the eigenvalues). The integral is set directly in the controller with
 its period set to 0 (``reset(0)``) while u is evaluated (so u uses exactly ξ), and ξ̇ is read
 from the controller too: the change of its integral over one probing call of period h, divided
@@ -145,7 +145,7 @@ class ClosedLoop:
         plant = self.plant
         tau = plant.saturate(u)
         fr = plant.friction
-        tau = tau - fr.b * v - fr.c * np.sign(ref.v)
+        tau = tau - fr.b * v - fr.c * np.sign(ref.v) + plant.effects.torque(q)
         a = pin.aba(plant.model, plant.data, q, v, tau)
         return np.concatenate([v, a, xi_dot])
 

@@ -28,7 +28,8 @@ from stack.trajectories.joint import Cubic, MinimumJerk, Sine, report_joint_sine
 from stack.trajectories.task import Circle, FixedOrientation, Line, report_circle
 
 __all__ = ["SPACES", "TRAJECTORIES", "TrajectorySpec", "build_trajectory", "trajectory_spec"]
-_SCALARS = ("omega", "tf", "radius", "margin")  # parameters that take one number
+# parameters that take one number
+_SCALARS = ("omega", "tf", "radius", "margin", "time_weight", "knots")
 _PER_JOINT = {"sine": ("omega",)}  # except these, one number or one per joint
 
 
@@ -78,26 +79,30 @@ def _sine(arm: Arm, p: dict) -> Trajectory:
 TIMINGS = ("toppra", "ruckig", "fixed")
 
 
-def _waypoints(arm: Arm, p: dict) -> Trajectory:
+def _joint_points(arm: Arm, p: dict, name: str):
+    """The run's limits and the waypoints of ``p`` as joint values [rad] inside them (task
+    waypoints [m] by IK along the path)."""
     from stack.model.limits import JointLimits
-    from stack.trajectories.waypoints import (
-        FixedTimeSpline,
-        ToppraTrajectory,
-        check_waypoints,
-        joint_waypoints,
-    )
+    from stack.trajectories.waypoints import check_waypoints, joint_waypoints
 
     robot = arm.robot
     limits = arm.limits if arm.limits is not None else JointLimits.of(robot)
     if p["points"] is None:
-        raise InvalidArgument("trajectory 'waypoints' needs --waypoints \"q1;q2;…\" (or a CSV "
+        raise InvalidArgument(f"trajectory {name!r} needs --waypoints \"q1;q2;…\" (or a CSV "
                               "file), each waypoint nv joint values [rad]")
     if p["space"] not in SPACES:
         raise InvalidArgument(f"waypoints space {p['space']!r}; valid: {', '.join(SPACES)}")
     points = p["points"]
     if p["space"] == "task":  # task coordinates [m]: a joint path by IK along them
         points = joint_waypoints(arm.task or TaskSpace(robot), points)
-    w = check_waypoints(points, robot.nv, limits.q_min, limits.q_max)
+    return limits, check_waypoints(points, robot.nv, limits.q_min, limits.q_max)
+
+
+def _waypoints(arm: Arm, p: dict) -> Trajectory:
+    from stack.trajectories.waypoints import FixedTimeSpline, ToppraTrajectory
+
+    robot = arm.robot
+    limits, w = _joint_points(arm, p, "waypoints")
     if p["timing"] not in TIMINGS:
         raise InvalidArgument(f"unknown timing {p['timing']!r}; valid timings: "
                               f"{', '.join(TIMINGS)}")
@@ -124,6 +129,14 @@ def _waypoints(arm: Arm, p: dict) -> Trajectory:
     margin = _scalar("waypoints", "margin", p["margin"])
     a_max = None if p["amax"] is None else _per_joint("waypoints", "amax", p["amax"], robot.nv)
     return ToppraTrajectory(robot.model, w, limits.v_max, limits.tau_max, a_max, margin)
+
+
+def _optimal(arm: Arm, p: dict) -> Trajectory:
+    from stack.trajectories.optimal import OptimalTrajectory
+
+    limits, w = _joint_points(arm, p, "optimal")  # (margin, time_weight, knots: numbers)
+    return OptimalTrajectory(arm.robot.model, w, limits, p["margin"], p["time_weight"],
+                             p["tf"], p["knots"])
 
 
 def _start_goal(arm: Arm, p: dict, name: str) -> tuple[np.ndarray, np.ndarray]:
@@ -210,6 +223,15 @@ TRAJECTORIES: dict[str, TrajectorySpec] = _rows(
                    "limits; or --timing ruckig: jerk-limited rest-to-rest segments (amax "
                    "default 10 rad/s², jmax 100 rad/s³); or --timing fixed in tf [s]",
                    _waypoints),
+    TrajectorySpec("optimal", "joint",
+                   {"points": None, "tf": None, "time_weight": 0.0, "margin": 0.1,
+                    "knots": 50, "space": "joint"},
+                   "through --waypoints, one optimal-control problem (crocoddyl Box-FDDP, "
+                   "then mim-solvers CSQP) minimising ∫τᵀτ dt + time_weight·T [N²·m²] under "
+                   "the torque (held back by --torque-margin), velocity and position "
+                   "limits; T searched from toppra's time to 3× it, or fixed by tf [s]; "
+                   "knots: the shooting intervals",
+                   _optimal),
     TrajectorySpec("report-cubic", "joint", {},
                    "the report's kinematic reference: cubic from IK(1, 1) to IK(−1, 1.5), 8 s",
                    _report_cubic),

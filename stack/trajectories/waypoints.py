@@ -215,6 +215,12 @@ class ToppraTrajectory(Trajectory):
                      "stretch": self.scale, "torque_margin": torque_margin,
                      "peak_ratios": ratios}
 
+    def waypoint_times(self) -> np.ndarray:
+        """The times [s] at which the trajectory passes its waypoints (toppra's time at each
+        waypoint's path parameter, linear between its grid points, times the stretch)."""
+        path = self._path  # (toppra's ParametrizeConstAccel: its grid _ss, its times _ts)
+        return np.interp(chord_parameters(self.waypoints), path._ss, path._ts) * self.scale
+
     def _raw(self, t):
         """Samples of the stretched trajectory at times ``t`` inside [0, duration]."""
         u = t / self.scale

@@ -8,8 +8,12 @@ knots; the last knot repeated), ``iters`` iterations of Box-FDDP (default) or CS
 (``solver="csqp"``, with the velocity and position limits as constraints). The command is the
 plan's first control u₀; between solves it is the plan at the time τ since the solve with the
 solver's Riccati feedback, u = u_i − K_i (x ⊖ x̂(τ)), x̂ the plan's state interpolated at τ
-(knot i = ⌊τ/knot_dt⌋). The command is clipped to ±τ_max (Box-FDDP's u₀ is inside already;
-CSQP's within its tolerance; the feedback term may leave them).
+(knot i = ⌊τ/knot_dt⌋, ``locate``; the plan's last control held past its end, and a
+``follow``-ed live reference read at the knots' times instead of the preview). The command
+is clipped to ±τ_max (Box-FDDP's u₀ is inside already; CSQP's within its tolerance; the
+feedback term may leave them), then passes the limit filter (:mod:`.filter`, ``filter="qp"``,
+the default): the torque nearest it that keeps the torque, velocity and position limits at the
+next control step, as the QP laws keep them.
 
 A solve whose plan is not finite, or whose state leaves the runner's velocity bound, raises
 :class:`~stack.errors.ControlFailed`: the run stops there and keeps its log. The record of
@@ -24,6 +28,7 @@ import numpy as np
 import pinocchio as pin
 
 from stack.controllers.base import Controller
+from stack.controllers.mpc.filter import LimitFilter
 from stack.controllers.mpc.options import SOLVERS, defaults_for, validate
 from stack.controllers.mpc.record import SolverRecord
 from stack.errors import ControlFailed
@@ -35,11 +40,13 @@ STATE_BOUND = 1e3  # [rad/s]: a plan whose velocity norm passes this has diverge
 # real-time loop would before it starts; every later one does ``iters``
 FIRST_ITERS = 100
 CSQP_TOLERANCE = 1e-4  # CSQP's KKT termination tolerance (its ADMM's eps_abs, eps_rel: 1e-4)
-# ADMM iterations per SQP iteration, mim-solvers' default: on the Panda circle a solve takes
-# up to all of them (60 ms); at 100 it took 24 ms and broke v_max by 0.19 rad/s, not 0.02
-CSQP_QP_ITERS = 1000
-# the share of each position range and velocity limit CSQP's constraints keep in reserve for
-# what the plan's 10 ms Euler knots do not see of the plant (it broke v_max by 3 % without)
+# ADMM iterations per SQP iteration (mim-solvers' default: 1000). The limit filter keeps the
+# limits whatever the QP's convergence; on mpc-panda-circle (10 s) 50 and 20 track alike
+# (9.4 and 9.8 mm RMS) where 1000 took up to 60 ms a solve
+CSQP_QP_ITERS = 50
+# the share of each position range and velocity limit CSQP's constraints keep in reserve, for
+# what the plan's 10 ms Euler knots do not see of the plant: without it the filter has more to
+# cut (on mpc-panda-circle's first 4 s, 51 mm RMS at 0 against 9.4 mm over 10 s at 3 %)
 MARGIN = 0.03
 
 
@@ -62,9 +69,9 @@ class MPC(Controller):
 
     def __init__(self, robot, task=None, *, space: str = "task", horizon=None, knot_dt=None,
                  solver: str = "fddp", iters: int = 1, every: int = 1,
-                 limits: JointLimits | None = None):
+                 limits: JointLimits | None = None, filter: str = "qp"):
         super().__init__(robot)
-        from stack.controllers.mpc.check import require_crocoddyl
+        from stack.model.optimal_control import require_crocoddyl
 
         require_crocoddyl()  # a crash in a child process, not here
         from stack.controllers.mpc.problem import MPCProblem
@@ -73,7 +80,7 @@ class MPC(Controller):
         self.horizon = default_horizon if horizon is None else horizon
         self.knot_dt = default_knot_dt if knot_dt is None else knot_dt
         self.solver_name, self.iters, self.every = solver, iters, every
-        validate(self.horizon, self.knot_dt, solver, iters, every)
+        validate(self.horizon, self.knot_dt, solver, iters, every, filter=filter)
         self.tracks = space
         self.limits = limits if limits is not None else JointLimits.of(robot)
         self.task = task if space == "task" else None
@@ -84,6 +91,8 @@ class MPC(Controller):
             self.solver.termination_tolerance = CSQP_TOLERANCE
             self.solver.max_qp_iters = CSQP_QP_ITERS
         self.tau_max = np.asarray(self.limits.tau_max, dtype=float)
+        self.filter_name = filter
+        self.filter = LimitFilter(robot, self.limits) if filter == "qp" else None
         self._preview = None
         self.record = SolverRecord(solver)
         self._reset_plan()
@@ -95,15 +104,27 @@ class MPC(Controller):
         linearly between rows and held at the last."""
         self._preview = (float(t[0]), float(t[1] - t[0]) if len(t) > 1 else 1.0, reference)
 
+    def follow(self, reference_at) -> None:
+        """Read the reference ahead from ``reference_at(t) -> Reference`` at each solve (a
+        live reference that can change during the run: ``--interactive``'s target), instead
+        of the sampled rows of :meth:`set_preview`."""
+        self._preview = reference_at
+
     def _ahead(self, t: float, ref: Reference):
         """(q_d, v_d, x_d) at the N+1 knots from t."""
         n = self.horizon + 1
+        if callable(self._preview):
+            rows = [self._preview(t + tau) for tau in self.mpc.times]
+            q_d = np.array([r.q for r in rows], dtype=float)
+            v_d = np.array([r.v for r in rows], dtype=float)
+            x_d = None if rows[0].x is None else np.array([r.x for r in rows], dtype=float)
+            return q_d, v_d, x_d
         if self._preview is None:
             rows = lambda value: None if value is None else np.repeat(  # noqa: E731
                 np.asarray(value, dtype=float)[None], n, axis=0)
             return rows(ref.q), rows(ref.v), rows(ref.x)
         t0, dt, r = self._preview
-        index = (t - t0 + self.knot_dt * np.arange(n)) / dt
+        index = (t - t0 + self.mpc.times) / dt
         last = len(r.q) - 1
         index = np.clip(index, 0.0, last)
         lo = np.minimum(np.floor(index + 1e-9).astype(int), last)
@@ -127,6 +148,8 @@ class MPC(Controller):
 
     def reset(self, dt: float) -> None:
         super().reset(dt)
+        if self.filter is not None:
+            self.filter.reset(dt)
         self._reset_plan()
         self.record = SolverRecord(self.solver_name)
 
@@ -140,6 +163,8 @@ class MPC(Controller):
         else:
             u = self._feedback(t, x)
         u = np.clip(u, -self.tau_max, self.tau_max)
+        if self.filter is not None:
+            u = self.filter.filter(t, q, v, u)
         self.record.step_us(solve, (time.perf_counter() - start) * 1e6)
         return u
 
@@ -147,15 +172,15 @@ class MPC(Controller):
         if self._plan is None:
             return self.mpc.cold_start(x)
         t_plan, xs, us, _ = self._plan
-        shift = (t - t_plan) / self.knot_dt
-        n = self.horizon
+        mpc, model = self.mpc, self.model
+        nq, n = model.nq, self.horizon
         xs_new, us_new = [x.copy()], []
-        model = self.model
-        nq = model.nq
-        for i in range(n + 1):
-            s = min(i + shift, n)
-            j = min(int(np.floor(s + 1e-9)), n)
-            f = s - j
+        for i, tau in enumerate(mpc.times):  # the old plan at the new knots' times
+            s = t - t_plan + tau
+            if s >= mpc.times[-1]:  # past the plan's end: its last knot, its last control
+                j, f = n, 0.0
+            else:
+                j, f = mpc.locate(s)
             if i > 0:
                 if f <= 1e-9 or j >= n:
                     xs_new.append(xs[j].copy())
@@ -199,9 +224,7 @@ class MPC(Controller):
     def _feedback(self, t: float, x: np.ndarray) -> np.ndarray:
         t_plan, xs, us, K = self._plan
         tau = t - t_plan
-        n = self.horizon
-        i = min(int(np.floor(tau / self.knot_dt + 1e-9)), n - 1)
-        f = min(tau / self.knot_dt - i, 1.0)
+        i, f = self.mpc.locate(tau)
         nq = self.model.nq
         a, b = xs[i], xs[i + 1]
         q_hat = pin.interpolate(self.model, a[:nq], b[:nq], f)
@@ -215,11 +238,18 @@ class MPC(Controller):
 
     # ------------------------------------------------------------------ the record
     def diagnostics(self) -> dict[str, np.ndarray]:
-        return self.record.arrays()
+        arrays = self.record.arrays()
+        if self.filter is not None:  # its QP's per-step record, as the QP laws log theirs
+            arrays.update({f"mpc_filter_{k.removeprefix('qp_')}": v
+                           for k, v in self.filter.diagnostics().items()})
+        return arrays
 
     def diagnostics_summary(self) -> dict:
-        return self.record.summary(horizon=self.horizon, knot_dt=self.knot_dt,
-                                   iters=self.iters, every=self.every, space=self.tracks)
+        block = self.record.summary(horizon=self.horizon, knot_dt=self.knot_dt,
+                                    iters=self.iters, every=self.every, space=self.tracks)
+        block["filter"] = (self.filter.diagnostics_summary() if self.filter is not None
+                           else "none")
+        return block
 
     @property
     def gains(self) -> dict:
@@ -228,7 +258,7 @@ class MPC(Controller):
     def __repr__(self) -> str:
         return (f"MPC({self.robot.name!r}, {self.tracks}, solver={self.solver_name}, "
                 f"horizon={self.horizon}, knot_dt={self.knot_dt:g}, iters={self.iters}, "
-                f"every={self.every})")
+                f"every={self.every}, filter={self.filter_name})")
 
 
 __all__ = ["MPC", "SOLVERS"]

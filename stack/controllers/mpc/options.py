@@ -25,7 +25,11 @@ def _whole(value) -> bool:
     return isinstance(value, numbers.Integral) and not isinstance(value, bool)
 
 
-def validate(horizon, knot_dt, solver, iters, every, dt: float | None = None) -> None:
+FILTERS = ("qp", "none")  # the one-step limit filter (filter.py), or none
+
+
+def validate(horizon, knot_dt, solver, iters, every, dt: float | None = None,
+             filter: str = "qp") -> None:
     """One line naming the valid values for a bad option (InvalidArgument): horizon and
     iters whole numbers ≥ 1, knot_dt > 0 [s], solver one of SOLVERS, every a whole number
     ≥ 1 whose periods (of ``dt`` [s], where given) fit in the horizon."""
@@ -36,6 +40,8 @@ def validate(horizon, knot_dt, solver, iters, every, dt: float | None = None) ->
     if solver not in SOLVERS:
         raise InvalidArgument(f"unknown --mpc-solver {solver!r}; valid solvers: "
                               f"{', '.join(SOLVERS)}")
+    if filter not in FILTERS:
+        raise InvalidArgument(f"unknown --mpc-filter {filter!r}; valid: {', '.join(FILTERS)}")
     if not _whole(iters) or iters < 1:
         raise InvalidArgument(f"--mpc-iters takes a whole number ≥ 1, got {iters!r}")
     if not _whole(every) or every < 1:
@@ -51,7 +57,8 @@ def validate(horizon, knot_dt, solver, iters, every, dt: float | None = None) ->
 
 
 SCENARIO_FIELDS = {"horizon": "--horizon", "knot_dt": "--knot-dt", "mpc_solver": "--mpc-solver",
-                   "mpc_iters": "--mpc-iters", "mpc_every": "--mpc-every"}
+                   "mpc_iters": "--mpc-iters", "mpc_every": "--mpc-every",
+                  "mpc_filter": "--mpc-filter"}
 
 
 def scenario_options(scenario, takes_them: bool, controller: str, dt: float) -> dict:
@@ -67,10 +74,11 @@ def scenario_options(scenario, takes_them: bool, controller: str, dt: float) -> 
         return {}
     options = {"space": scenario.space, "horizon": scenario.horizon,
                "knot_dt": scenario.knot_dt, "solver": scenario.mpc_solver,
-               "iters": scenario.mpc_iters, "every": scenario.mpc_every}
+               "iters": scenario.mpc_iters, "every": scenario.mpc_every,
+               "filter": scenario.mpc_filter}
     options = {k: v for k, v in options.items() if v is not None}
     horizon, knot_dt = defaults_for(scenario.robot)
     validate(options.get("horizon", horizon), options.get("knot_dt", knot_dt),
              options.get("solver", "fddp"), options.get("iters", 1), options.get("every", 1),
-             dt)
+             dt, options.get("filter", "qp"))
     return options

@@ -40,8 +40,12 @@ BOX_SOLVERS = {"fddp": "SolverBoxFDDP", "ddp": "SolverBoxDDP"}  # crocoddyl's, b
 W_Q, W_V = 1e5, 1e1  # joint tracking [1/(rad²·s)], [s/rad²]
 W_X = 1e5  # task tracking [1/(m²·s)] (a pose's rotation rows [1/(rad²·s)])
 W_U = 1e-2  # control about gravity compensation [1/(N²·m²·s)]
-W_POSTURE, W_DAMP = 1e1, 1e0  # state regularisation about the reference's joint path
+# state regularisation about the reference's joint path: light, as it fights the task where
+# the reference's IK is not where the task puts the joints (at 10, 1 the Panda's circles kept
+# 5-10 mm of steady error: mpc-panda-circle's last 2 s 5.8 mm, 2.5 mm at 0.1, 0.1)
+W_POSTURE, W_DAMP = 1e-1, 1e-1
 TERMINAL = 10.0  # the terminal knot's weights, relative to a running knot's (× 1 s)
+INTEGRATOR = "euler"  # the knots' integrator: "euler" (symplectic), or RK "two"/"three"/"four"
 BIG = 1e6  # stands for an infinite limit in a constraint's bounds (CSQP's ADMM takes no inf)
 # the first knots' state bounds widen to the measured state's excess over a limit, shrinking
 # to none at knot RELAX [-]; a position's excess counts where it would stop at RECOVERY
@@ -78,6 +82,7 @@ class MPCProblem:
         self.tau_max = np.asarray(limits.tau_max, dtype=float)
         self.neutral = pin.neutral(model)
         running = [self._knot(i, knot_dt) for i in range(self.horizon)]
+        self.times = knot_dt * np.arange(self.horizon + 1)  # knot i at t + times[i] [s]
         terminal = self._knot(self.horizon, 0.0)
         x0 = np.concatenate([robot.home, np.zeros(self.nv)])
         self.models = running + [terminal]
@@ -125,7 +130,10 @@ class MPCProblem:
         else:
             dam = cr.DifferentialActionModelFreeFwdDynamics(state, self.actuation, costs,
                                                             constraints)
-        knot = cr.IntegratedActionModelEuler(dam, dt)
+        if INTEGRATOR == "euler":
+            knot = cr.IntegratedActionModelEuler(dam, dt)
+        else:
+            knot = cr.IntegratedActionModelRK(dam, getattr(cr.RKType, INTEGRATOR), dt)
         bound = _finite(self.tau_max)
         dam.u_lb, dam.u_ub = -bound, bound
         knot.u_lb, knot.u_ub = -bound, bound
@@ -167,6 +175,15 @@ class MPCProblem:
             q_lo, q_hi = np.full(nv, -np.inf), np.full(nv, np.inf)
         return _finite(np.concatenate([q_lo, -v_hi])), _finite(np.concatenate([q_hi, v_hi]))
 
+    def locate(self, tau: float) -> tuple[int, float]:
+        """(i, f): the knot i whose interval [times[i], times[i+1]) holds ``tau`` [s] and the
+        fraction f of it (i ≤ N − 1; past the last knot f > 1 is clipped to 1)."""
+        times = self.times
+        i = int(np.searchsorted(times, tau + 1e-12, side="right")) - 1
+        i = min(max(i, 0), self.horizon - 1)
+        f = (tau - times[i]) / (times[i + 1] - times[i])
+        return i, float(min(max(f, 0.0), 1.0))
+
     # ------------------------------------------------------------------ each solve
     def set_state(self, x0: np.ndarray) -> None:
         """The measured state as the problem's x0, and with CSQP the first knots' bounds."""
@@ -204,6 +221,8 @@ class MPCProblem:
     plane_offset = np.zeros(3)  # a planar task's frame position (out-of-plane part used)
 
     def cold_start(self, x0: np.ndarray) -> tuple[list, list]:
-        """The cold start: x0 at every knot, the quasi-static controls (gravity) at x0."""
+        """The cold start: x0 at every knot, the quasi-static controls (gravity) at x0. (A
+        guess from the reference's states and inverse dynamics was tried: on
+        mpc-panda-circle's first second it tracked no better, 31 mm against 29 mm RMS.)"""
         xs = [x0.copy() for _ in range(self.horizon + 1)]
         return xs, list(self.problem.quasiStatic(xs[:-1]))

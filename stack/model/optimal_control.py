@@ -1,10 +1,13 @@
 """Is crocoddyl usable with this Pinocchio? A tiny solve in a child process, once per process.
 
+The optimal-control libraries' install check, for the ``mpc`` law and ``--trajectory optimal``
+alike (:func:`solvers` imports both libraries once it has passed).
+
 crocoddyl's and mim-solvers' wheels are built against one Pinocchio (4.0.0 for crocoddyl
 3.2.1 and mim-solvers 0.3.0) and ask for ``libpinocchio`` without a bound, so pip can pair them
 with another: with pin 4.1 the first ``ResidualModelControlGrav`` raises a MemoryError or the
 first solve is a segmentation fault, which no ``try`` in this process can catch. So before the
-``mpc`` law imports either library, :func:`require_crocoddyl` runs :data:`PROBE` (a 2-DOF
+``mpc`` law or ``--trajectory optimal`` imports either library, :func:`require_crocoddyl` runs :data:`PROBE` (a 2-DOF
 pendulum, a control-about-gravity and a state cost, five knots, Box-FDDP and CSQP) in a child
 Python; a crash or a wrong answer there is one :class:`~stack.errors.DependencyError` naming
 the installed versions. The outcome is cached for the process.
@@ -76,7 +79,8 @@ def require_crocoddyl() -> str:
     missing = [name for name in ("crocoddyl", "mim-solvers") if found[name] == "not installed"]
     if missing:
         raise DependencyError(
-            f"the mpc law needs {' and '.join(missing)}: pip install 'crocoddyl==3.2.1' "
+            f"model predictive control and optimal trajectories need "
+            f"{' and '.join(missing)}: pip install 'crocoddyl==3.2.1' "
             f"'mim-solvers==0.3.0' 'pin=={BUILT_WITH}.*' (found {_describe(found)})")
     try:
         done = subprocess.run([sys.executable, "-c", PROBE], capture_output=True, text=True,
@@ -95,3 +99,13 @@ def require_crocoddyl() -> str:
             f"built against Pinocchio {BUILT_WITH}.x; pip install 'pin=={BUILT_WITH}.*' "
             f"'libpinocchio=={BUILT_WITH}.*'")
     return _describe(found)
+
+
+def solvers():
+    """(crocoddyl, mim_solvers), imported once :func:`require_crocoddyl` has passed (crocoddyl
+    first: it loads the boost libraries mim_solvers needs)."""
+    require_crocoddyl()
+    import crocoddyl
+    import mim_solvers
+
+    return crocoddyl, mim_solvers

@@ -1,0 +1,134 @@
+"""The collision distances' benchmark figures (``scripts/bench.py --only collision``): µs per
+step of the distances on the Panda (its 44 self-collision pairs alone, and with three
+obstacles: a sphere, a box and a capsule), hulls against meshes, per pair and for all pairs;
+the 2-link arm's; the rows a law would read (d, n, J_d within 0.1 m); and each QP law's step
+on obstacle-panda-circle with its collision rows beside its free step (no obstacle)."""
+
+from __future__ import annotations
+
+import time
+
+import numpy as np
+import pinocchio as pin
+
+OBSTACLES = ("sphere:0.4,0,0.5,0.05", "box:0.3,0.2,0.3,0.1,0.2,0.05,0.3,0.2,0.1",
+             "capsule:0.3,-0.2,0.5,0.03,0.2,1.0,0,0")
+INFLUENCE = 0.1  # [m]: the rows' influence distance
+
+
+def _best_us(f, number: int, repeats: int = 5) -> float:
+    """The best of ``repeats`` means of ``number`` calls [µs] (the least disturbed)."""
+    best = np.inf
+    for _ in range(repeats):
+        start = time.perf_counter()
+        for _ in range(number):
+            f()
+        best = min(best, (time.perf_counter() - start) / number)
+    return best * 1e6
+
+
+def collision_figures(number: int = 500) -> list[dict]:
+    """One row per case: µs of ``pin.computeDistances`` over all pairs (the floor), of the
+    distances as the plant reads them (``Collision.distances``), and of the rows within
+    :data:`INFLUENCE`; per pair; at a spread of configurations about home."""
+    from stack.collision.distance import Collision
+    from stack.collision.obstacles import obstacles_of
+    from stack.model.robot import load_robot
+
+    rows = []
+    rng = np.random.default_rng(0)
+    cases = (("panda", (), True), ("panda", OBSTACLES, True), ("panda", (), False),
+             ("panda", OBSTACLES, False), ("two_link", OBSTACLES[:1], True))
+    robots: dict = {}
+    for arm, obstacles, hulls in cases:
+        robot = robots.setdefault(arm, load_robot(arm))
+        c = Collision(robot, obstacles_of(obstacles), hulls=hulls)
+        Q = [robot.home + rng.normal(0, 0.2, robot.nv) for _ in range(16)]
+        n = number if hulls else max(5, number // 100)
+        at = iter(range(10**9))
+
+        def floor(c=c, Q=Q, at=at):
+            pin.computeDistances(c.model, c.data, c.geom, c.gdata, Q[next(at) % 16])
+
+        def ours(c=c, Q=Q, at=at):
+            c.distances(Q[next(at) % 16])
+
+        def near(c=c, Q=Q, at=at):
+            c.rows(Q[next(at) % 16], INFLUENCE)
+
+        floor_us, ours_us = _best_us(floor, n), _best_us(ours, n)
+        rows.append({"kind": "distances", "arm": arm, "obstacles": len(obstacles), "geometry":
+                     "hulls" if hulls else "meshes", "pairs": c.n_pairs,
+                     "floor_us": floor_us, "ours_us": ours_us,
+                     "per_pair_us": ours_us / c.n_pairs,
+                     "rows_us": _best_us(near, n) if hulls else float("nan"),
+                     "rows": float(np.mean([len(c.rows(q, INFLUENCE).d) for q in Q]))})
+    return rows + avoidance_figures()
+
+
+AVOIDING_LAWS = ("qp-inverse-dynamics", "qp-computed-torque", "qp-resolved-rate")
+
+
+def avoidance_figures(preset_name: str = "obstacle-panda-circle", duration: float | None = None
+                      ) -> list[dict]:
+    """Per QP law, the preset's closed-loop run with its obstacle (collision rows) and without
+    (free), both on the Python body: µs per step of the law's ``compute`` (mean over the run,
+    and over the steps that had rows), the steps with rows, the run's d_min [m] and task RMS
+    [m]."""
+    from stack.presets import preset
+    from stack.scenario import build, simulate_setup
+
+    base = preset(preset_name).replace(backend="python")
+    if duration is not None:
+        base = base.replace(duration=duration)
+    out = []
+    for name in AVOIDING_LAWS:
+        for obstacles in (base.obstacles, ()):
+            setup = build(base.replace(controller=name, obstacles=obstacles))
+            law, spent = setup.controller, []
+
+            def timed(t, q, v, ref, body=law.compute, spent=spent):
+                start = time.perf_counter()
+                command = body(t, q, v, ref)
+                spent.append(time.perf_counter() - start)
+                return command
+
+            law.compute = timed
+            log = simulate_setup(setup)
+            us = np.array(spent) * 1e6
+            counts = np.array(law.avoidance.counts if law.avoidance is not None else [0] * len(us))
+            with_rows = counts[: len(us)] > 0
+            d_min = (log.extra or {}).get("d_min")
+            out.append({"kind": "law", "law": name, "rows_on": bool(obstacles),
+                        "steps": len(us), "steps_with_rows": int(np.count_nonzero(with_rows)),
+                        "us": float(us.mean()),
+                        "us_with_rows": float(us[with_rows].mean()) if with_rows.any()
+                        else float("nan"),
+                        "d_min": float(np.min(d_min)) if d_min is not None else float("nan"),
+                        "task_rms": float(log.metrics()["task"]["rms"])})
+    return out
+
+
+def format_collision(rows: list[dict]) -> list[str]:
+    laws = [r for r in rows if r.get("kind") == "law"]
+    rows = [r for r in rows if r.get("kind") != "law"]
+    lines = ["", "collision distances [µs per step] (pin.computeDistances: the floor; ours: "
+             "the plant's d of every pair; rows: (d, n, J_d) of the pairs within "
+             f"{INFLUENCE:g} m)",
+             f"{'arm':9s} {'obst':>4s} {'geometry':8s} {'pairs':>5s} {'floor':>9s} "
+             f"{'ours':>9s} {'per pair':>8s} {'rows':>9s} {'near':>5s}"]
+    for r in rows:
+        lines.append(f"{r['arm']:9s} {r['obstacles']:4d} {r['geometry']:8s} {r['pairs']:5d} "
+                     f"{r['floor_us']:9.1f} {r['ours_us']:9.1f} {r['per_pair_us']:8.2f} "
+                     f"{r['rows_us']:9.1f} {r['rows']:5.1f}")
+    if laws:
+        lines += ["", "QP laws on obstacle-panda-circle, Python body [µs per step of compute]: "
+                  "with the obstacle (collision rows) and without (free)",
+                  f"{'law':20s} {'rows':>5s} {'steps':>6s} {'w/ rows':>7s} {'mean':>8s} "
+                  f"{'on rows':>8s} {'d_min mm':>9s} {'rms mm':>8s}"]
+        for r in laws:
+            lines.append(f"{r['law']:20s} {'on' if r['rows_on'] else 'free':>5s} "
+                         f"{r['steps']:6d} {r['steps_with_rows']:7d} {r['us']:8.1f} "
+                         f"{r['us_with_rows']:8.1f} {r['d_min'] * 1e3:9.2f} "
+                         f"{r['task_rms'] * 1e3:8.3f}")
+    return lines

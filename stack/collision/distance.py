@@ -1,0 +1,242 @@
+"""Signed distances between the arm's collision geometry, itself and the world's obstacles,
+and their Jacobians: what the plant reports at every step and what a law constrains.
+
+Per pair k of geometries (a, b) coal gives the signed distance d_k [m] (negative: the
+penetration depth, by EPA; the arm's meshes are convex hulls, :mod:`stack.collision.geometry`),
+the witness points p_a, p_b [m] (world frame) and the unit normal n from a to b, with
+p_b − p_a = d_k n. Its rate is the normal component of the witness points' relative velocity:
+
+    ḋ_k = n · (J_b(p_b) − J_a(p_a)) v = J_d v,
+
+J_x(p) = J_v − [p − o_x]× J_ω the linear Jacobian at point p of the body of geometry x (its
+joint's Jacobian J = [J_v; J_ω] in world-aligned axes about the joint's origin o_x; zero for an
+obstacle, fixed in the world). :meth:`Collision.rows` gives (d, n, J_d) for the pairs within an
+influence distance: the rows of a velocity damper ḋ ≥ −ξ (d − d_s)/(d_i − d_s).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+import pinocchio as pin
+
+from stack.collision.geometry import arm_geometry, self_pairs
+from stack.collision.obstacles import Obstacle, obstacles_of
+from stack.errors import InvalidArgument
+from stack.model.robot import Robot
+
+DEFAULT_MARGIN = 0.01  # [m]: the safety margin a run is measured against unless given
+GJK_TOLERANCE = 1e-12  # [m]: coal's GJK/EPA stopping tolerance (its default, 1e-6, leaves
+# noise of ~1e-9 m in d; this costs no more time on the Panda, measured)
+LWA = pin.ReferenceFrame.LOCAL_WORLD_ALIGNED
+
+
+def _cross(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """Row-wise a × b of (m, 3) arrays (np.cross costs ~50 µs a call in this size)."""
+    return np.stack((a[:, 1] * b[:, 2] - a[:, 2] * b[:, 1], a[:, 2] * b[:, 0] - a[:, 0] * b[:, 2],
+                     a[:, 0] * b[:, 1] - a[:, 1] * b[:, 0]), axis=1)
+
+
+@dataclass(frozen=True)
+class Rows:
+    """The pairs within the influence distance at q: their ``index`` among the pairs,
+    signed distances ``d`` (m,) [m], normals ``n`` (m, 3) and Jacobian rows ``J`` (m, nv)
+    [m/rad]: ḋ = J v."""
+
+    index: np.ndarray
+    d: np.ndarray
+    n: np.ndarray
+    J: np.ndarray
+
+
+class Collision:
+    """The collision pairs of an arm (self-collision and world obstacles) and their distances.
+
+    Parameters
+    ----------
+    robot : the arm; its ``model`` places the geometry.
+    obstacles : world obstacles (:class:`~stack.collision.obstacles.Obstacle`).
+    margin : the safety margin d_s [m] a run is measured against (``metrics.collision``).
+    self_collision : check the arm against itself (the pairs of :func:`self_pairs`).
+    hulls : the meshes' convex hulls (default) or the meshes themselves (slow, unsigned).
+
+    Raises InvalidArgument when the arm has no collision geometry, or an obstacle overlaps a
+    geometry fixed to the world (the arm's base).
+    """
+
+    def __init__(self, robot: Robot, obstacles: list[Obstacle] | tuple = (), *,
+                 margin: float = DEFAULT_MARGIN, self_collision: bool = True,
+                 hulls: bool = True):
+        if not (np.isfinite(margin) and margin >= 0):
+            raise InvalidArgument(f"--safety-margin must be a distance ≥ 0 [m], got {margin}")
+        geom = arm_geometry(robot, hulls)
+        n_arm = geom.ngeoms
+        if n_arm == 0:
+            raise InvalidArgument(
+                f"arm {robot.name!r} has no collision geometry (no <collision> element in its "
+                "URDF): obstacles, a scene, a safety margin and self-collision need one")
+        self.robot, self.model, self.margin, self.hulls = robot, robot.model, float(margin), hulls
+        arm = range(n_arm)
+        pairs, self.rule = self_pairs(robot, geom, arm) if self_collision else ([], "off")
+        moving = [i for i in arm if geom.geometryObjects[i].parentJoint != 0]
+        fixed = [i for i in arm if geom.geometryObjects[i].parentJoint == 0]
+        self.obstacles = list(obstacles)
+        for ob in self.obstacles:
+            j = geom.addGeometryObject(pin.GeometryObject(ob.name, 0, 0, ob.placement,
+                                                          ob.geometry()))
+            pairs += [(i, j) for i in moving]
+            self._refuse_overlap(geom, fixed, j)
+        self.geom = geom
+        for i, j in pairs:
+            geom.addCollisionPair(pin.CollisionPair(i, j))
+        self.pairs = pairs
+        objs = geom.geometryObjects
+        self.names = [(objs[i].name, objs[j].name) for i, j in pairs]
+        self.joints = [(objs[i].parentJoint, objs[j].parentJoint) for i, j in pairs]
+        self._fresh()
+
+    def _fresh(self) -> None:
+        self.data = self.model.createData()
+        self.gdata = pin.GeometryData(self.geom)
+        for request in self.gdata.distanceRequests:
+            request.gjk_tolerance = GJK_TOLERANCE
+            request.epa_tolerance = GJK_TOLERANCE
+        # the results' Python wrappers, made once (each refers to its element in gdata): reading
+        # through them costs ~0.15 µs a pair, against ~0.7 µs through gdata.distanceResults
+        self._results = list(self.gdata.distanceResults)
+        self._joint_array = np.array(self.joints, dtype=int).reshape(-1, 2)
+        self._J = np.zeros((self.model.njoints, 6, self.model.nv))  # each joint's [J_v; J_ω]
+        self._origins = np.zeros((self.model.njoints, 3))  # and its origin [m]
+
+    def _refuse_overlap(self, geom, fixed, j) -> None:
+        """An obstacle overlapping the world-fixed geometry (the base) is refused."""
+        if not fixed:
+            return
+        probe = pin.GeometryModel()
+        for obj in geom.geometryObjects:
+            probe.addGeometryObject(obj)
+        for i in fixed:
+            probe.addCollisionPair(pin.CollisionPair(i, j))
+        gdata = pin.GeometryData(probe)
+        data = self.model.createData()
+        pin.computeDistances(self.model, data, probe, gdata, self.robot.home)
+        for i, r in zip(fixed, gdata.distanceResults):
+            if r.min_distance < 0:
+                raise InvalidArgument(
+                    f"obstacle {geom.geometryObjects[j].name!r} overlaps the arm's base "
+                    f"{geom.geometryObjects[i].name!r} (by {-r.min_distance * 1e3:.3g} mm): "
+                    "move it clear of the base")
+
+    def copy(self) -> Collision:
+        """The same pairs with their own work data (a controller's, beside the plant's)."""
+        other = object.__new__(Collision)
+        other.__dict__.update(self.__dict__)
+        other._fresh()
+        return other
+
+    @property
+    def n_pairs(self) -> int:
+        return len(self.pairs)
+
+    # ------------------------------------------------------------------ distances
+    def distances(self, q: np.ndarray) -> np.ndarray:
+        """The signed distance of every pair at q [m] (also leaves the witness points in
+        ``gdata`` and the kinematics in ``data``)."""
+        pin.computeDistances(self.model, self.data, self.geom, self.gdata, q)
+        return np.array([r.min_distance for r in self._results])
+
+    def closest(self, q: np.ndarray) -> tuple[float, int, np.ndarray, np.ndarray]:
+        """(d_min [m], its pair's index, witness point on a, on b [m]) at q; (inf, -1, NaN,
+        NaN) without pairs."""
+        if not self.pairs:
+            return np.inf, -1, np.full(3, np.nan), np.full(3, np.nan)
+        d = self.distances(q)
+        k = int(np.argmin(d))
+        r = self._results[k]
+        return float(d[k]), k, r.getNearestPoint1().copy(), r.getNearestPoint2().copy()
+
+    def witnesses(self, index) -> tuple[np.ndarray, np.ndarray]:
+        """The witness points on a and on b [m] ((m, 3) each) of the pairs ``index``, at the
+        q of the last :meth:`distances` (or :meth:`rows`) call."""
+        results = [self._results[k] for k in np.asarray(index, dtype=int).tolist()]
+        return (np.array([r.getNearestPoint1() for r in results]).reshape(-1, 3),
+                np.array([r.getNearestPoint2() for r in results]).reshape(-1, 3))
+
+    def rows(self, q: np.ndarray, influence: float) -> Rows:
+        """(d, n, J_d) of the pairs whose distance at q is below ``influence`` [m]."""
+        d = self.distances(q) if self.pairs else np.zeros(0)
+        near = np.flatnonzero(d < influence)
+        if not len(near):
+            return Rows(near, d[near], np.zeros((0, 3)), np.zeros((0, self.model.nv)))
+        pin.computeJointJacobians(self.model, self.data, q)
+        results = [self._results[k] for k in near.tolist()]
+        ends = (np.array([r.getNearestPoint1() for r in results]),
+                np.array([r.getNearestPoint2() for r in results]))
+        n = np.array([r.normal for r in results])
+        if not self.hulls:  # coal leaves a mesh pair's normal unset: p_b − p_a = d n
+            apart = d[near] > 1e-12
+            n[apart] = (ends[1] - ends[0])[apart] / d[near][apart, None]
+        joints = self._joint_array[near]  # (m, 2)
+        for j in set(joints.ravel().tolist()) - {0}:
+            self._J[j] = pin.getJointJacobian(self.model, self.data, j, LWA)
+            self._origins[j] = self.data.oMi[j].translation
+        J = np.zeros((len(near), self.model.nv))
+        w = np.empty((len(near), 6))
+        w[:, :3] = n
+        for side, sign in ((0, -1.0), (1, 1.0)):
+            js = joints[:, side]
+            Jj = self._J[js]  # (m, 6, nv); zero for the world (joint 0)
+            w[:, 3:] = _cross(ends[side] - self._origins[js], n)  # n·(J_v + ω×r) = [n; r×n]·J
+            J += sign * np.einsum("mi,min->mn", w, Jj)
+        return Rows(near, d[near], n, J)
+
+    def jacobian(self, q: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """(d, J_d) of every pair at q: ḋ = J_d v [m/s]."""
+        rows = self.rows(q, np.inf)
+        return rows.d, rows.J
+
+    # ------------------------------------------------------------------ record
+    def record(self, Q: np.ndarray) -> dict[str, np.ndarray]:
+        """Per row of Q: ``d_min`` [m], ``d_min_pair`` (its pair's index, -1 without pairs)
+        and ``d_witness`` (K, 6): the witness points on a and b [m]."""
+        K = len(Q)
+        d_min, pair, witness = np.full(K, np.inf), np.full(K, -1), np.full((K, 6), np.nan)
+        for i, q in enumerate(Q):
+            if not np.all(np.isfinite(q)):
+                d_min[i] = np.nan
+                continue
+            d, k, pa, pb = self.closest(q)
+            d_min[i], pair[i] = d, k
+            witness[i, :3], witness[i, 3:] = pa, pb
+        return {"d_min": d_min, "d_min_pair": pair, "d_witness": witness}
+
+    def start_check(self, q0: np.ndarray) -> None:
+        """A start already in collision (a pair overlapping at q0) is refused."""
+        if not self.pairs:
+            return
+        d = self.distances(q0)
+        k = int(np.argmin(d))
+        if d[k] < 0:
+            a, b = self.names[k]
+            raise InvalidArgument(
+                f"the start q0 is in collision: {a!r} and {b!r} overlap by "
+                f"{-d[k] * 1e3:.3g} mm; give a --q0 clear of them or move the obstacle")
+
+    def settings(self) -> dict:
+        """summary.json's settings.collision."""
+        return {"margin": self.margin, "geometry": "convex hulls" if self.hulls else "meshes",
+                "pairs": self.n_pairs, "self_pairs": self.rule,
+                "obstacles": [o.as_dict() for o in self.obstacles],
+                "pair_names": [list(p) for p in self.names]}  # log's d_min_pair indexes these
+
+
+def collision_of(robot: Robot, scenario) -> Collision | None:
+    """A run's collision pairs: the arm against itself and the world's obstacles (the
+    scenario's ``obstacles``, ``--obstacle`` values, and ``scene`` file), when any of them, a
+    ``safety_margin`` [m] or ``self_collision`` is given; else None (no distances checked)."""
+    s = scenario
+    if not (s.obstacles or s.scene or s.self_collision or s.safety_margin is not None):
+        return None
+    return Collision(robot, obstacles_of(s.obstacles, s.scene),
+                     margin=DEFAULT_MARGIN if s.safety_margin is None else float(s.safety_margin))
