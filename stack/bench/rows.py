@@ -98,8 +98,8 @@ LATENCY_TARGET_COMPUTED_TORQUE = 1.5  # … and joint-space computed torque with
 def latency_target(controller: str) -> float:
     """The ratio to its floor a law's row should stay within (inf: none in this table; the QP
     laws' targets are in :func:`qp_latency`'s block)."""
-    if controller.startswith("qp-") or controller == "mpc":
-        return float("inf")
+    if controller.startswith("qp-") or controller in ("mpc", "learned-computed-torque"):
+        return float("inf")  # (the learned law's targets: the learning block's r̂ per step)
     return LATENCY_TARGET_COMPUTED_TORQUE if controller == "computed-torque" else LATENCY_TARGET
 
 

@@ -23,7 +23,6 @@ import math
 from dataclasses import dataclass
 from pathlib import Path
 
-import coal
 import numpy as np
 import pinocchio as pin
 
@@ -53,6 +52,8 @@ class Obstacle:
 
     def geometry(self):
         """The coal shape, centred on its own frame."""
+        import coal  # (here: coal's import costs 70 ms, and the command line reads FORMS)
+
         if self.shape == "sphere":
             return coal.Sphere(self.size[0])
         if self.shape == "box":
