@@ -12,8 +12,8 @@ solver's Riccati feedback, u = u_i − K_i (x ⊖ x̂(τ)), x̂ the plan's state
 ``follow``-ed live reference read at the knots' times instead of the preview). The command
 is clipped to ±τ_max (Box-FDDP's u₀ is inside already; CSQP's within its tolerance; the
 feedback term may leave them), then passes the limit filter (:mod:`.filter`, ``filter="qp"``,
-the default): the torque nearest it that keeps the torque, velocity and position limits at the
-next control step, as the QP laws keep them.
+the default): the torque nearest it in the inertia metric that keeps the torque, velocity and
+position limits at the next control step, as the QP laws keep them.
 
 A solve whose plan is not finite, or whose state leaves the runner's velocity bound, raises
 :class:`~stack.errors.ControlFailed`: the run stops there and keeps its log. The record of
@@ -40,13 +40,13 @@ STATE_BOUND = 1e3  # [rad/s]: a plan whose velocity norm passes this has diverge
 # real-time loop would before it starts; every later one does ``iters``
 FIRST_ITERS = 100
 CSQP_TOLERANCE = 1e-4  # CSQP's KKT termination tolerance (its ADMM's eps_abs, eps_rel: 1e-4)
-# ADMM iterations per SQP iteration (mim-solvers' default: 1000). The limit filter keeps the
-# limits whatever the QP's convergence; on mpc-panda-circle (10 s) 50 and 20 track alike
-# (9.4 and 9.8 mm RMS) where 1000 took up to 60 ms a solve
+# ADMM iterations per SQP iteration (mim-solvers' default: 1000, up to 60 ms a Panda solve).
+# The limit filter keeps the limits whatever the QP's convergence; on mpc-panda-circle (10 s,
+# measured with the filter's first, torque metric) 50 and 20 tracked alike (9.4, 9.8 mm)
 CSQP_QP_ITERS = 50
 # the share of each position range and velocity limit CSQP's constraints keep in reserve, for
 # what the plan's 10 ms Euler knots do not see of the plant: without it the filter has more to
-# cut (on mpc-panda-circle's first 4 s, 51 mm RMS at 0 against 9.4 mm over 10 s at 3 %)
+# cut (mpc-panda-circle's first 4 s with the torque-metric filter: 51 mm RMS at 0, 9 mm at 3 %)
 MARGIN = 0.03
 
 
