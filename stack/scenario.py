@@ -23,6 +23,7 @@ import numpy as np
 
 from stack._checks import as_vector
 from stack.collision.distance import collision_of
+from stack.controllers.avoidance import avoidance_options
 from stack.controllers.integral import WithIntegral
 from stack.controllers.learned import residual_options
 from stack.controllers.mpc.options import scenario_options
@@ -212,8 +213,8 @@ def build(scenario: Scenario) -> Setup:
                 "has none: give --torque-limit urdf or numbers [N·m]"
             )
         options["torque_limit"] = plant.torque_limit
-    if cls.uses_limits:
-        options["limits"] = plant.limits
+    if cls.uses_limits:  # (and the QP laws their own copy of the collision pairs)
+        options.update(limits=plant.limits, **avoidance_options(spec, plant.collision))
     options.update(scenario_options(s, hasattr(cls, "set_preview"), controller_name, s.dt))
     options.update(residual_options(s, cls, controller_name))
     if cls.takes_posture and defaults.posture_gains is not None:

@@ -63,7 +63,7 @@ def collision_figures(number: int = 500) -> list[dict]:
                      "per_pair_us": ours_us / c.n_pairs,
                      "rows_us": _best_us(near, n) if hulls else float("nan"),
                      "rows": float(np.mean([len(c.rows(q, INFLUENCE).d) for q in Q]))})
-    return rows
+    return rows + avoidance_figures()
 
 
 AVOIDING_LAWS = ("qp-inverse-dynamics", "qp-computed-torque", "qp-resolved-rate")

@@ -39,6 +39,10 @@ A run is never ended by the solver; only a problem that is not finite (no minimi
 :class:`~stack.errors.ControlFailed` naming the time and ProxQP's status, never a NaN torque.
 (``qp-resolved-rate``'s QP is a box alone: its fallback is the minimiser clipped to it.)
 
+In a run with collision checks the pairs closer than an influence distance add inequality rows
+(:mod:`stack.controllers.avoidance`, Python body only): a velocity damper to
+``qp-resolved-rate``, its acceleration form with a braking term to the torque laws.
+
 Each step's outcome is recorded (:meth:`QPLaw.diagnostics`): ``status`` (0 the cost's
 minimiser was feasible, 1 solved by ProxQP, 2 solved with the acceleration bounds relaxed,
 3 the fallback to the torque bounds alone, 4 the fallback to the clipped minimiser), ProxQP's
@@ -60,14 +64,23 @@ import numpy as np
 import pinocchio as pin
 
 from stack._checks import as_gain
+from stack.controllers.avoidance import Avoidance, rate_with_rows, stack_rows
 from stack.controllers.base import Controller
-from stack.controllers.qp_problem import ACTIVE_TOL, Problem, polish_box
+from stack.controllers.qp_problem import (
+    ACTIVE_TOL,
+    Problem,
+    active_count,
+    is_solved,
+    polish_box,
+    relaxed_problem,
+    singular_damping,
+)
 from stack.errors import ControlFailed
 from stack.model._pin import mass_matrix
 from stack.model.limits import JointLimits, acceleration_bounds
 from stack.model.robot import Robot
 from stack.reference import Reference
-from stack.task_space import RCOND, TaskSpace
+from stack.task_space import TaskSpace
 
 EPS_ABS = 1e-10  # ProxQP's absolute tolerance on the KKT residuals
 REGULARISATION = 1e-12  # ε, relative to the trace of JᵀJ [-]
@@ -139,40 +152,28 @@ class DenseQP:
         return problem, r.info.status.name, int(r.info.iter)
 
 
-def _damping(JJt: np.ndarray) -> float:
-    """μ added near a singular configuration, as :func:`~stack.task_space.damped_inverse_spd`
-    damps J Jᵀ (given): 0 while its smallest eigenvalue w is above RCOND·w_max, else
-    (1 − (w/threshold)²)·threshold (bounded accelerations at the singularity)."""
-    w = np.linalg.eigvalsh(JJt)
-    threshold = RCOND * max(w[-1], np.finfo(float).tiny)
-    return 0.0 if w[0] >= threshold else (1.0 - (max(w[0], 0.0) / threshold) ** 2) * threshold
-
-
-def _solved(status: str) -> bool:
-    return status == "PROXQP_SOLVED"
-
-
-def _active(problem: Problem) -> int:
-    return int(np.count_nonzero(np.abs(problem.z) > ACTIVE_TOL))
-
-
 class QPLaw(Controller):
     """What the QP laws share: the limits, the per-step record and the last problem solved
     (``last``, a :class:`Problem`; None after a relaxed solve or a clipped minimiser; after
     the fallback to the torque bounds, that problem). On the compiled backend
     (``qp-computed-torque``, ``qp-inverse-dynamics``: ``kernels/qp_laws.cpp``) the kernel keeps
     the record, read by :meth:`diagnostics`, but not the problems: ``last`` and ``solved``
-    are the Python body's."""
+    are the Python body's. Given ``collision`` (a run's pairs, its own copy), the law keeps
+    them apart by the rows of :mod:`stack.controllers.avoidance` (``avoidance``; Python body
+    only)."""
 
     uses_limits = True
+    avoids_collisions = True  # a run with collision checks gives it ``collision``
 
-    def __init__(self, robot: Robot, limits: JointLimits | None = None):
+    def __init__(self, robot: Robot, limits: JointLimits | None = None, collision=None):
         super().__init__(robot)
         self.limits = limits if limits is not None else JointLimits.of(robot)
         self.kept = self.limits.tightened(MARGIN)  # what the constraints keep
+        self.avoidance = None if collision is None else Avoidance(collision)
         self._record: list[tuple[int, int, int, float]] = []
         self.last: Problem | None = None
         self.solved: list[Problem] = []  # the QPs ProxQP solved at the last step (bench)
+        self._sized: dict[tuple, DenseQP] = {}  # ProxQP problems with collision rows, by size
         self._new_solvers()
 
     def reset(self, dt: float) -> None:
@@ -181,14 +182,23 @@ class QPLaw(Controller):
         setup differ)."""
         super().reset(dt)
         self._record = []
-        self.last, self.solved = None, []
+        self.last, self.solved, self._sized = None, [], {}
         self._new_solvers()
+        if self.avoidance is not None:
+            self.avoidance.reset()
         if self.kernel is not None:
             self.kernel.reset_qp()
 
     def _new_solvers(self) -> None:
         """Fresh ProxQP problems for the next run (built here, at construction and at
         every reset; a subclass that solves QPs of its own overrides it)."""
+
+    def _sized_qp(self, *shape: int) -> DenseQP:
+        """The ProxQP problem of this shape (collision rows vary in number), made once a run."""
+        qp = self._sized.get(shape)
+        if qp is None:
+            qp = self._sized[shape] = DenseQP(*shape)
+        return qp
 
     def kernel_params(self) -> dict:
         """What the compiled kernel copies besides gains and task: the limits kept and the
@@ -219,6 +229,7 @@ class QPLaw(Controller):
         solved = d["qp_status"] > 0
         return {
             "steps": n,
+            **({} if self.avoidance is None else {"collision_rows": self.avoidance.summary()}),
             "status_counts": {STATUS[k]: int(np.count_nonzero(d["qp_status"] == k))
                               for k in STATUS},
             "iterations": {"mean": float(d["qp_iterations"].mean()),
@@ -246,53 +257,55 @@ class _AccelerationQP(QPLaw):
         self._box = DenseQP(nv, 0, nv)  # the fallback: the torque rows alone
 
     def _torque(self, t, q, v, H, g, M, n, a) -> np.ndarray:
-        """τ = M a + n for the QP's solution a; ``a`` is the cost's minimiser (−H⁻¹g)."""
+        """τ = M a + n for the QP's solution a; ``a`` is the cost's minimiser (−H⁻¹g). With
+        collision rows (C a ≥ c_lo, :mod:`stack.controllers.avoidance`) they join the torque
+        rows, and the relaxed QP's slack covers them; the last two fallbacks drop them."""
         tau_max = self.limits.tau_max
         a_lo, a_hi = acceleration_bounds(q, v, self.dt, self.kept)
+        rows = (None if self.avoidance is None
+                else self.avoidance.acceleration_rows(q, v, self.dt))
         start = time.perf_counter()
         tau = M @ a + n
         l, u = -tau_max - n, tau_max - n
-        if (a_lo - a).max() <= 0 and (a - a_hi).max() <= 0 and (abs(tau) - tau_max).max() <= 0:
+        C, cl, cu = (M, l, u) if rows is None else stack_rows(M, l, u, *rows)
+        if (a_lo - a).max() <= 0 and (a - a_hi).max() <= 0 and (abs(tau) - tau_max).max() <= 0 \
+                and (rows is None or (rows[0] @ a - rows[1]).min() >= 0):
             self._record.append((0, 0, 0, (time.perf_counter() - start) * 1e6))
-            self.last = Problem(H, g, None, None, M, l, u, a_lo, a_hi, a, None, None)
+            self.last = Problem(H, g, None, None, C, cl, cu, a_lo, a_hi, a, None, None)
             self.solved = []
             return tau
-        problem, status, iterations = self._qp.solve(H, g, None, None, M, l, u, a_lo, a_hi)
+        qp = self._qp if rows is None else self._sized_qp(len(g), 0, len(cl))
+        problem, status, iterations = qp.solve(H, g, None, None, C, cl, cu, a_lo, a_hi)
         code = 1
-        if not _solved(status):  # torque and acceleration bounds in conflict
-            problem, status, iterations = self._solve_relaxed(H, g, M, l, u, a_lo, a_hi)
+        if not is_solved(status):  # torque, acceleration (and collision) bounds in conflict
+            problem, status, iterations = self._solve_relaxed(H, g, M, l, u, a_lo, a_hi, rows)
             code = 2
-        if not _solved(status):  # ProxQP failed on a QP that has a solution: the torque box
+        if not is_solved(status):  # ProxQP failed on a QP that has a solution: the torque box
             inf = np.full(len(g), np.inf)
             problem, status, iterations = self._box.solve(H, g, None, None, M, l, u, -inf, inf)
             code = 3
         self.solved = [problem]
-        if not _solved(status):  # and where even that fails, the minimiser's torque clipped
+        if not is_solved(status):  # and where even that fails, the minimiser's torque clipped
             if not np.all(np.isfinite(tau)):
                 raise self._fail(t, status, iterations)
             self._record.append((4, iterations, 0, (time.perf_counter() - start) * 1e6))
             self.last = None
             return np.clip(tau, -tau_max, tau_max)
-        self._record.append((code, iterations, _active(problem),
+        self._record.append((code, iterations, active_count(problem),
                              (time.perf_counter() - start) * 1e6))
         a = problem.x[: self.robot.nv]
         self.last = problem if code != 2 else None
         # feasible to ProxQP's tolerance: the torque within it of its bound, then clipped
         return np.clip(M @ a + n, -tau_max, tau_max)
 
-    def _solve_relaxed(self, H, g, M, l, u, lb, ub):
-        """[a, s]: a_lo − s ≤ a ≤ a_hi + s, s ≥ 0, cost + W_SLACK Σ s; torque rows hard."""
-        nv = self.robot.nv
-        eye, zero = np.eye(nv), np.zeros((nv, nv))
-        H2 = np.block([[H, zero], [zero, np.eye(nv) * W_SLACK_QUADRATIC]])
-        g2 = np.concatenate([g, np.full(nv, W_SLACK)])
-        C2 = np.block([[M, zero], [eye, -eye], [eye, eye]])
-        inf = np.full(nv, np.inf)
-        l2 = np.concatenate([l, -inf, lb])
-        u2 = np.concatenate([u, ub, inf])
-        lb2 = np.concatenate([-inf, np.zeros(nv)])
-        ub2 = np.concatenate([inf, inf])
-        return self._relaxed.solve(H2, g2, None, None, C2, l2, u2, lb2, ub2)
+    def _solve_relaxed(self, H, g, M, l, u, lb, ub, rows=None):
+        """[a, s]: a_lo − s ≤ a ≤ a_hi + s, s ≥ 0, cost + W_SLACK Σ s; torque rows hard; and
+        with collision rows a slack on them too (:func:`~.qp_problem.relaxed_problem`)."""
+        C, lower = (np.zeros((0, len(g))), np.zeros(0)) if rows is None else rows
+        problem = relaxed_problem(H, g, M, l, u, lb, ub, C, lower, W_SLACK, W_SLACK_QUADRATIC)
+        qp = self._relaxed if rows is None else self._sized_qp(len(problem[1]), 0,
+                                                                len(problem[5]))
+        return qp.solve(*problem)
 
 
 class QPComputedTorque(_AccelerationQP):
@@ -302,8 +315,9 @@ class QPComputedTorque(_AccelerationQP):
     gain_names = ("kp", "kd")
     gain_units = {"kp": "1/s²", "kd": "1/s"}
 
-    def __init__(self, robot: Robot, kp=4.0, kd=4.0, limits: JointLimits | None = None):
-        super().__init__(robot, limits)
+    def __init__(self, robot: Robot, kp=4.0, kd=4.0, limits: JointLimits | None = None,
+                 collision=None):
+        super().__init__(robot, limits, collision)
         self.set_gains(kp=kp, kd=kd)
         self._H = np.eye(robot.nv)
 
@@ -326,8 +340,8 @@ class QPInverseDynamics(_AccelerationQP):
     gain_units = {"kp": "1/s²", "kd": "1/s"}
 
     def __init__(self, robot: Robot, task: TaskSpace, kp=4.0, kd=4.0, kp_posture=10.0,
-                 kd_posture=None, limits: JointLimits | None = None):
-        super().__init__(robot, limits)
+                 kd_posture=None, limits: JointLimits | None = None, collision=None):
+        super().__init__(robot, limits, collision)
         self.redundant = task.m < robot.nv
         self.task = task
         self.set_gains(kp=kp, kd=kd)
@@ -348,7 +362,7 @@ class QPInverseDynamics(_AccelerationQP):
         a_x = ref.ddx + self._kd(ref.dx - st.dx) + self._kp(self.task.error(ref.x, st.x)) - st.dJ_v
         H = J.T @ J
         JJt = J @ J.T
-        mu = _damping(JJt)
+        mu = singular_damping(JJt)
         M = mass_matrix(model, data, q)
         n = pin.nonLinearEffects(model, data, q, v)
         if not self.redundant:
@@ -376,8 +390,8 @@ class QPResolvedRate(QPLaw):
     gain_units = {"kp": "1/s"}
 
     def __init__(self, robot: Robot, task: TaskSpace, kp=4.0, damping=DAMPING,
-                 limits: JointLimits | None = None):
-        super().__init__(robot, limits)
+                 limits: JointLimits | None = None, collision=None):
+        super().__init__(robot, limits, collision)
         self.task = task
         self.set_gains(kp=kp)
         self.damping = float(damping)
@@ -405,8 +419,11 @@ class QPResolvedRate(QPLaw):
         H.flat[:: self.robot.nv + 1] += self.damping
         g = -(J.T @ target)
         lo, hi = self.bounds(q)
+        rows = None if self.avoidance is None else self.avoidance.velocity_rows(q)
         start = time.perf_counter()
         qdot = np.linalg.solve(H, -g)
+        if rows is not None:
+            return rate_with_rows(self, t, H, g, lo, hi, qdot, *rows, start)
         if (lo - qdot).max() <= 0 and (qdot - hi).max() <= 0:
             self._record.append((0, 0, 0, (time.perf_counter() - start) * 1e6))
             self.last = Problem(H, g, None, None, None, None, None, lo, hi, qdot, None, None)
@@ -414,7 +431,7 @@ class QPResolvedRate(QPLaw):
             return qdot
         problem, status, iterations = self._qp.solve(H, g, None, None, None, None, None, lo, hi)
         self.solved = [problem]
-        if not _solved(status):  # ProxQP failed on a box (never empty): the minimiser clipped
+        if not is_solved(status):  # ProxQP failed on a box (never empty): the minimiser clipped
             if not np.all(np.isfinite(qdot)):
                 raise self._fail(t, status, iterations)
             self._record.append((4, iterations, 0, (time.perf_counter() - start) * 1e6))
@@ -423,6 +440,8 @@ class QPResolvedRate(QPLaw):
         polished = polish_box(H, g, lo, hi, problem.x, problem.z)
         if polished is not None:
             problem = problem._replace(x=polished[0], z=polished[1])
-        self._record.append((1, iterations, _active(problem), (time.perf_counter() - start) * 1e6))
+        self._record.append((1, iterations, active_count(problem),
+                             (time.perf_counter() - start) * 1e6))
         self.last = problem
         return np.clip(problem.x, lo, hi)  # feasible to ProxQP's tolerance: exactly inside
+

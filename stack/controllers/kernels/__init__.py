@@ -19,7 +19,7 @@ A kernel applies when the extension is built for the Pinocchio that is running (
 Pinocchio's C++ types, so another version is refused rather than risked), ``STACK_PURE_PYTHON``
 is not set, the law has a kernel, the controller is exactly the registered class (a subclass
 may change what ``compute`` does), its task is a plain :class:`~stack.task_space.TaskSpace`,
-and anti-windup is off (it runs in Python only).
+anti-windup is off and there are no collision rows (both run in Python only).
 
 A kernel copies the model, task rows, posture and gains when it is built and keeps the
 integral's array (updated in place, so ``controller.state`` sees it); it follows
@@ -86,6 +86,8 @@ def why_not(controller, law_class: type) -> str | None:
     integral = getattr(controller, "integral", None)
     if integral is not None and integral.mode != "none":
         return f"anti-windup {integral.mode!r} runs only in the Python body"
+    if getattr(controller, "avoidance", None) is not None:
+        return "its collision rows (stack.controllers.avoidance) run only in the Python body"
     if EXTENSION is None:
         return UNAVAILABLE
     if name not in NAMES:
