@@ -215,3 +215,18 @@ def test_the_compiled_backend_names_the_collision_rows_and_other_laws_are_unchan
         setup.settings["backend_note"]
     free = build(scenario.replace(controller="qp-inverse-dynamics", obstacles=()))
     assert free.controller.avoidance is None
+
+
+def test_the_qp_law_keeps_the_folding_arm_off_itself():
+    """self-collision-panda: computed torque folds the Panda's fingers into its first link
+    (32.6 mm, panda_link1_0 into panda_leftfinger_3, test_collision); qp-computed-torque,
+    whose rows cover the self pairs as they do obstacles, keeps every self pair ≥ the margin
+    − 1 mm at every step (measured: 10.0 mm closest, panda_link1_0 to panda_rightfinger_3),
+    recomputed from the logged q by coal alone."""
+    log, setup = run(preset("self-collision-panda").replace(controller="qp-computed-torque"))
+    settings = setup.settings["collision"]
+    names = [tuple(p) for p in settings["pair_names"]]
+    d = _coal_min_distances(setup.robot, log.q, settings["obstacles"], names)
+    assert d.min() >= settings["margin"] - 1e-3, (d.min(), log.t[np.argmin(d)])
+    assert log.metrics()["collision"]["penetration"] is None
+    assert np.count_nonzero(setup.controller.avoidance.counts) > 50  # the rows held it
