@@ -96,13 +96,13 @@ class Scenario:
     preset: str | None = None
     log_every: int = 1  # keep every N-th step in the log (and the last); metrics use every step
     # the mpc law's (None: its defaults, stack.controllers.mpc.options): knots, knot length [s],
-    # "fddp" or "csqp", solver iterations per solve, control periods per solve
+    # solver, iterations per solve, control periods per solve, "qp" (the limit filter) or "none"
     horizon: int | None = None
     knot_dt: float | None = None
     mpc_solver: str | None = None
     mpc_iters: int | None = None
     mpc_every: int | None = None
-    mpc_filter: str | None = None  # "qp" (the one-step limit filter) or "none"
+    mpc_filter: str | None = None
     obstacles: tuple = ()  # collision checks (stack.collision), on when any of these is given
     scene: str | None = None
     safety_margin: float | None = None  # [m]; None: 0.01
@@ -429,17 +429,13 @@ def _require_inside(robot: Robot, limits, q0: np.ndarray) -> None:
     """A start outside the joint position limits is refused, naming the joints."""
     if robot.nq != robot.nv:
         return
-    outside = limits.outside(q0)
+    outside, names = limits.outside(q0), robot.joint_names
     if len(outside):
-        names = robot.joint_names
         listed = "; ".join(
             f"{names[i]!r} at {q0[i]:.6g}, limits [{limits.q_min[i]:.6g}, {limits.q_max[i]:.6g}]"
-            for i in outside[:5]
-        )
-        raise InvalidArgument(
-            f"the start q0 is outside the joint position limits [rad or m]: {listed}; give a "
-            "--q0 inside them"
-        )
+            for i in outside[:5])
+        raise InvalidArgument(f"the start q0 is outside the joint position limits [rad or m]: "
+                              f"{listed}; give a --q0 inside them")
 
 
 def _initial(value, ref_value, default, size, name):

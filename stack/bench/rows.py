@@ -11,14 +11,13 @@ import json
 import os
 import platform
 import time
-import tracemalloc
 
 import numpy as np
 import pinocchio as pin
 
-from stack.batch import BatchPlant, make_batch_controller, simulate_batch
 from stack.bench import ident
 from stack.bench.collision import collision_figures, format_collision
+from stack.bench.growth import batched, memory_growth
 from stack.bench.learning import format_learning, learning_figures
 from stack.bench.live import format_live, interactive_figures
 from stack.bench.mpc import format_mpc, mpc_figures, mpc_floor
@@ -31,7 +30,7 @@ from stack.bench.qp import (
     qp_latency,
     resolved_rate_vs_pink,
 )
-from stack.bench.timing import best_time, best_times  # noqa: F401 (best_time: the bench API)
+from stack.bench.timing import best_time, best_times, run_time  # noqa: F401 (best_time: the bench API)
 from stack.bench.traj import format_traj, retarget_time, toppra_time
 from stack.controllers.registry import LAWS, make_controller
 from stack.model.robot import load_robot
@@ -187,15 +186,6 @@ def _hand_loop_osc(robot, task, t, q0, ref, kp, kd, kp_n, kd_n):
     return Q
 
 
-def _run_time(f, repeats=5) -> float:
-    best = np.inf
-    for _ in range(repeats):
-        start = time.perf_counter()
-        f()
-        best = min(best, time.perf_counter() - start)
-    return best
-
-
 def closed_loop(duration_e6=10.0, duration_panda=2.0) -> list[dict]:
     rows = []
     setup = build(preset("report-e6").replace(dt=1e-3, duration=duration_e6))
@@ -205,9 +195,9 @@ def closed_loop(duration_e6=10.0, duration_panda=2.0) -> list[dict]:
         simulate(setup.controller, setup.plant, setup.reference, setup.t, setup.q0,
                  integrator="report")
 
-    floor = _run_time(lambda: _hand_loop_e6(setup.robot, setup.t, setup.q0, setup.reference,
+    floor = run_time(lambda: _hand_loop_e6(setup.robot, setup.t, setup.q0, setup.reference,
                                             4.0, 4.0))
-    ours = _run_time(ours_e6)
+    ours = run_time(ours_e6)
     rows.append({"loop": "E6 computed torque, 2-DOF, dt = 1 ms", "steps": n,
                  "floor_us": floor / n * 1e6, "ours_us": ours / n * 1e6, "ratio": ours / floor,
                  "real_time_factor": duration_e6 / ours})
@@ -215,51 +205,14 @@ def closed_loop(duration_e6=10.0, duration_panda=2.0) -> list[dict]:
                            torque_limit="none"))
     n = len(setup.t)
     c = setup.controller
-    floor = _run_time(lambda: _hand_loop_osc(
+    floor = run_time(lambda: _hand_loop_osc(
         setup.robot, setup.task, setup.t, setup.q0, setup.reference, c.kp[0, 0], c.kd[0, 0],
         c.posture.kp[0, 0], c.posture.kd[0, 0]))
-    ours = _run_time(lambda: simulate(c, setup.plant, setup.reference, setup.t, setup.q0,
+    ours = run_time(lambda: simulate(c, setup.plant, setup.reference, setup.t, setup.q0,
                                       integrator="rk4", task=setup.task))
     rows.append({"loop": "Panda operational space, 7-DOF, RK4, dt = 1 ms", "steps": n,
                  "floor_us": floor / n * 1e6, "ours_us": ours / n * 1e6, "ratio": ours / floor,
                  "real_time_factor": duration_panda / ours})
-    return rows
-
-
-def memory_growth() -> dict:
-    """Peak traced memory of E6 runs of 5 s and 20 s, less their preallocated log arrays."""
-    out = {}
-    for duration in (5.0, 20.0):
-        setup = build(preset("report-e6").replace(dt=1e-3, duration=duration))
-        tracemalloc.start()
-        log = simulate(setup.controller, setup.plant, setup.reference, setup.t, setup.q0,
-                       integrator="report")
-        peak = tracemalloc.get_traced_memory()[1]
-        tracemalloc.stop()
-        arrays = sum(a.nbytes for a in (log.q, log.v, log.tau, log.tau_cmd))
-        out[f"{duration:g} s"] = {"steps": len(log.t), "peak_bytes": peak,
-                                  "log_bytes": arrays, "other_bytes": peak - arrays}
-    return out
-
-
-def batched(batches=(1, 16, 64, 256, 1024), threads=(1, 2), duration=2.0) -> list[dict]:
-    rows = []
-    setup = build(preset("report-e6").replace(duration=duration))
-    robot, t, ref = setup.robot, setup.t, setup.reference
-    single = _run_time(lambda: simulate(setup.controller, setup.plant, ref, t, setup.q0,
-                                        integrator="report"))
-    single_rate = len(t) / single  # rollout-steps per second of the single-rollout loop
-    for th in threads:
-        for B in batches:
-            ctrl = make_batch_controller("computed-torque", robot, B,
-                                         kp=np.linspace(2, 8, B), kd=4.0, threads=th)
-            plant = BatchPlant(robot.model, B, threads=th)
-            q0 = np.repeat(setup.q0[:, None], B, axis=1)
-            elapsed = _run_time(lambda c=ctrl, p=plant, q=q0: simulate_batch(
-                c, p, ref, t, q, integrator="report"), repeats=2)
-            rate = B * len(t) / elapsed
-            rows.append({"B": B, "threads": th, "us_per_step": elapsed / len(t) * 1e6,
-                         "rollout_steps_per_s": rate, "speedup_vs_single": rate / single_rate})
     return rows
 
 
@@ -269,10 +222,10 @@ def growth_nv(arms=("two_link", "ur5", "panda"), duration=1.0) -> list[dict]:
         setup = build(Scenario(robot=arm, space="joint", dt=1e-3, duration=duration,
                                integrator="report", torque_limit="none"))
         n = len(setup.t)
-        ours = _run_time(lambda s=setup: simulate(s.controller, s.plant, s.reference, s.t,
+        ours = run_time(lambda s=setup: simulate(s.controller, s.plant, s.reference, s.t,
                                                   s.q0, integrator="report"))
         kp, kd = setup.controller.kp[0, 0], setup.controller.kd[0, 0]
-        floor = _run_time(
+        floor = run_time(
             lambda s=setup, kp=kp, kd=kd: _hand_loop_e6(s.robot, s.t, s.q0, s.reference, kp, kd)
         )
         rows.append({"arm": arm, "nv": setup.robot.nv, "floor_us": floor / n * 1e6,

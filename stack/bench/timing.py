@@ -26,3 +26,13 @@ def best_times(fs: list[Callable[[], object]], number: int, repeats: int = 5) ->
                 f()
             best[i] = min(best[i], (time.perf_counter() - start) / number)
     return [b * 1e6 for b in best]
+
+
+def run_time(f: Callable[[], object], repeats: int = 5) -> float:
+    """The best of ``repeats`` wall times of one call of ``f`` [s]."""
+    best = np.inf
+    for _ in range(repeats):
+        start = time.perf_counter()
+        f()
+        best = min(best, time.perf_counter() - start)
+    return best
