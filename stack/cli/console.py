@@ -24,3 +24,19 @@ def one_line_warnings(prog: str):
         warnings.simplefilter("ignore", RuntimeWarning)
         warnings.showwarning = show
         yield
+
+
+def run_guarded(prog: str, body) -> int:
+    """``body()``'s exit status, with signals turned into KeyboardInterrupt and warnings into
+    one line each (:func:`one_line_warnings`); an interrupt before anything was written is one
+    line ("interrupted (SIGINT); nothing written") and the signal's exit status. For a
+    command that writes its outputs only at its end (identify.py, learn.py)."""
+    from stack.output import interrupts
+
+    with interrupts.handled(), one_line_warnings(prog):
+        try:
+            return body()
+        except KeyboardInterrupt as exc:
+            print(f"{prog}: interrupted ({interrupts.signal_name(exc)}); nothing written",
+                  file=sys.stderr)
+            return interrupts.exit_status(exc)

@@ -24,7 +24,7 @@ from stack.cli.args import (
     parse_mismatch,
     resolve_path,
 )
-from stack.cli.console import one_line_warnings
+from stack.cli.console import run_guarded
 from stack.errors import InvalidArgument, StackError
 from stack.output import interrupts
 
@@ -100,13 +100,7 @@ OUTPUTS = ("identified.urdf", "parameters.csv", "report.json", "torques_heldout.
 
 
 def main(argv: list[str] | None = None, prog: str = "identify.py") -> int:
-    with interrupts.handled(), one_line_warnings(prog):
-        try:
-            return _main(argv, prog)
-        except KeyboardInterrupt as exc:
-            print(f"{prog}: interrupted ({interrupts.signal_name(exc)}); nothing written",
-                  file=sys.stderr)
-            return interrupts.exit_status(exc)
+    return run_guarded(prog, lambda: _main(argv, prog))
 
 
 def _main(argv, prog: str) -> int:

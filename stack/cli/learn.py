@@ -16,7 +16,7 @@ from pathlib import Path
 import numpy as np
 
 from stack.cli.args import EXIT_OK, EXIT_USAGE, OneLineParser
-from stack.cli.console import one_line_warnings
+from stack.cli.console import run_guarded
 from stack.errors import InvalidArgument, StackError
 from stack.output import interrupts
 
@@ -55,13 +55,7 @@ def build_parser(prog: str = "learn.py") -> OneLineParser:
 
 
 def main(argv: list[str] | None = None, prog: str = "learn.py") -> int:
-    with interrupts.handled(), one_line_warnings(prog):
-        try:
-            return _main(argv, prog)
-        except KeyboardInterrupt as exc:
-            print(f"{prog}: interrupted ({interrupts.signal_name(exc)}); nothing written",
-                  file=sys.stderr)
-            return interrupts.exit_status(exc)
+    return run_guarded(prog, lambda: _main(argv, prog))
 
 
 def _main(argv, prog: str) -> int:
