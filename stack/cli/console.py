@@ -29,13 +29,23 @@ def one_line_warnings(prog: str):
 def run_guarded(prog: str, body) -> int:
     """``body()``'s exit status, with signals turned into KeyboardInterrupt and warnings into
     one line each (:func:`one_line_warnings`); an interrupt before anything was written is one
-    line ("interrupted (SIGINT); nothing written") and the signal's exit status. For a
+    line ("interrupted (SIGINT); nothing written") and the signal's exit status; a user's
+    mistake (StackError) or a file that cannot be written is one line and exit status 2. For a
     command that writes its outputs only at its end (identify.py, learn.py)."""
+    from stack.cli.args import EXIT_USAGE
+    from stack.errors import StackError
     from stack.output import interrupts
 
     with interrupts.handled(), one_line_warnings(prog):
         try:
             return body()
+        except StackError as exc:
+            print(f"{prog}: error: {exc}", file=sys.stderr)
+            return EXIT_USAGE
+        except OSError as exc:
+            print(f"{prog}: error: cannot write {exc.filename or ''}: {exc.strerror or exc}",
+                  file=sys.stderr)
+            return EXIT_USAGE
         except KeyboardInterrupt as exc:
             print(f"{prog}: interrupted ({interrupts.signal_name(exc)}); nothing written",
                   file=sys.stderr)

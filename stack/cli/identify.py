@@ -11,21 +11,19 @@ servo's command, all of which the arm feels.
 from __future__ import annotations
 
 import json
-import sys
 from pathlib import Path
 
 import numpy as np
 
 from stack.cli.args import (
     EXIT_OK,
-    EXIT_USAGE,
     OneLineParser,
     parse_friction,
     parse_mismatch,
     resolve_path,
 )
 from stack.cli.console import run_guarded
-from stack.errors import InvalidArgument, StackError
+from stack.errors import InvalidArgument
 from stack.output import interrupts
 
 # identification runs to reproduce, by name (--preset): flags given beside one override it
@@ -112,54 +110,46 @@ def _main(argv, prog: str) -> int:
     if args.list_presets:
         print("\n".join(f"{name:18s} {PRESET_HELP[name]}" for name in PRESETS))
         return EXIT_OK
-    try:
-        if args.preset is not None:
-            _apply_preset(args)
-        name = args.robot or (resolve_path(args.urdf) if args.urdf else "ur5")
-        robot = load_robot(name, package_dirs=list(args.package_dir or ()),
-                           locked_joints=list(args.lock or ()))
-        out = Path(args.out or f"runs/identify-{Path(str(name)).stem}")
-        found = [n for n in OUTPUTS if (out / n).exists()]
-        if found and not args.overwrite:
-            raise InvalidArgument(f"--out {str(out)!r} already holds an identification "
-                                  f"({', '.join(found)}); give a new folder or --overwrite")
-        options = Options()
-        for key in ("duration", "dt", "harmonics", "period", "maxiter", "seed", "cutoff",
-                    "limit_scale"):
-            value = getattr(args, key)
-            if value is not None:
-                setattr(options, key, value)
-        if args.noise:
-            options.noise = tuple(args.noise)
-        _check(options)
-        log = plant = None
-        if args.log:
-            if args.mismatch or args.friction or args.noise:
-                raise InvalidArgument("--log identifies from a recorded run: --mismatch, "
-                                      "--friction and --noise describe a simulated one; drop "
-                                      "them")
-            log = _read_log(Path(args.log), robot)
-        else:
-            scale, payload = parse_mismatch(args.mismatch) if args.mismatch else (1.0, 0.0)
-            friction = parse_friction(args.friction) if args.friction else "urdf"
-            plant = Plant(robot, friction=Friction.of(robot, friction), torque_limit="none",
-                          mismatch=Mismatch(scale, payload),
-                          limit_scale=options.limit_scale)
-        result = identify(robot, plant, options, log=log)
-        result.report["preset"] = args.preset
-        if plant is not None:  # what the simulated truth was, to rerun it
-            result.report["plant"] = {"mismatch": [scale, payload],
-                                      "friction": {"b": plant.friction.b.tolist(),
-                                                   "c": plant.friction.c.tolist()}}
-        with interrupts.deferred():
-            write_outputs(result, out, plot=not args.no_plot)
-    except StackError as exc:
-        print(f"{prog}: error: {exc}", file=sys.stderr)
-        return EXIT_USAGE
-    except OSError as exc:
-        print(f"{prog}: error: cannot write {exc.filename or ''}: {exc.strerror or exc}",
-              file=sys.stderr)
-        return EXIT_USAGE
+    if args.preset is not None:
+        _apply_preset(args)
+    name = args.robot or (resolve_path(args.urdf) if args.urdf else "ur5")
+    robot = load_robot(name, package_dirs=list(args.package_dir or ()),
+                       locked_joints=list(args.lock or ()))
+    out = Path(args.out or f"runs/identify-{Path(str(name)).stem}")
+    found = [n for n in OUTPUTS if (out / n).exists()]
+    if found and not args.overwrite:
+        raise InvalidArgument(f"--out {str(out)!r} already holds an identification "
+                              f"({', '.join(found)}); give a new folder or --overwrite")
+    options = Options()
+    for key in ("duration", "dt", "harmonics", "period", "maxiter", "seed", "cutoff",
+                "limit_scale"):
+        value = getattr(args, key)
+        if value is not None:
+            setattr(options, key, value)
+    if args.noise:
+        options.noise = tuple(args.noise)
+    _check(options)
+    log = plant = None
+    if args.log:
+        if args.mismatch or args.friction or args.noise:
+            raise InvalidArgument("--log identifies from a recorded run: --mismatch, "
+                                  "--friction and --noise describe a simulated one; drop "
+                                  "them")
+        log = _read_log(Path(args.log), robot)
+    else:
+        scale, payload = parse_mismatch(args.mismatch) if args.mismatch else (1.0, 0.0)
+        friction = parse_friction(args.friction) if args.friction else "urdf"
+        plant = Plant(robot, friction=Friction.of(robot, friction), torque_limit="none",
+                      mismatch=Mismatch(scale, payload),
+                      limit_scale=options.limit_scale)
+    result = identify(robot, plant, options, log=log)
+    result.report["preset"] = args.preset
+    if plant is not None:  # what the simulated truth was, to rerun it
+        result.report["plant"] = {"mismatch": [scale, payload],
+                                  "friction": {"b": plant.friction.b.tolist(),
+                                               "c": plant.friction.c.tolist()}}
+    with interrupts.deferred():
+        write_outputs(result, out, plot=not args.no_plot)
     if not args.quiet:
         print(summary(result, out))
     return EXIT_OK

@@ -10,14 +10,13 @@ status 0, or 2 for a user's mistake (one line on stderr).
 from __future__ import annotations
 
 import json
-import sys
 from pathlib import Path
 
 import numpy as np
 
-from stack.cli.args import EXIT_OK, EXIT_USAGE, OneLineParser
+from stack.cli.args import EXIT_OK, OneLineParser
 from stack.cli.console import run_guarded
-from stack.errors import InvalidArgument, StackError
+from stack.errors import InvalidArgument
 from stack.output import interrupts
 
 
@@ -60,15 +59,7 @@ def main(argv: list[str] | None = None, prog: str = "learn.py") -> int:
 
 def _main(argv, prog: str) -> int:
     args = build_parser(prog).parse_args(argv)
-    try:
-        fit, out = learn(args)
-    except StackError as exc:
-        print(f"{prog}: error: {exc}", file=sys.stderr)
-        return EXIT_USAGE
-    except OSError as exc:
-        print(f"{prog}: error: cannot write {exc.filename or ''}: {exc.strerror or exc}",
-              file=sys.stderr)
-        return EXIT_USAGE
+    fit, out = learn(args)
     if not args.quiet:
         print(summary(fit, out))
     return EXIT_OK
