@@ -46,9 +46,12 @@ def mpc_step(controller, q, v, ref, number: int = 200) -> dict:
     return out
 
 
-# (arm, preset, solver): the presets' horizons (25 knots) and limits; Panda with both solvers
+# (arm, preset, solver): the presets' horizons (25 knots) and limits; Panda with both solvers,
+# and with CSQP on obstacle-panda-circle: its sphere's distance constraints (the pairs its path
+# brings near, stack.controllers.mpc.distance) beside the torque, velocity and position ones
 CASES = (("two_link_report", "mpc-e6", "fddp"), ("ur5", "mpc-ur5-reach", "fddp"),
-         ("panda", "mpc-panda-circle", "fddp"), ("panda", "mpc-panda-circle", "csqp"))
+         ("panda", "mpc-panda-circle", "fddp"), ("panda", "mpc-panda-circle", "csqp"),
+         ("panda", "obstacle-panda-circle", "csqp"))
 
 
 def mpc_figures(number: int = 200, loop_duration: float = 1.0) -> dict:
@@ -61,13 +64,13 @@ def mpc_figures(number: int = 200, loop_duration: float = 1.0) -> dict:
 
     steps = []
     for arm, name, solver in CASES:
-        setup = build(preset(name).replace(mpc_solver=solver, duration=0.1))
+        setup = build(preset(name).replace(controller="mpc", mpc_solver=solver))
         c = setup.controller
         c.reset(setup.scenario.dt)
         ref = setup.reference.at(0)
         row = mpc_step(c, setup.q0, setup.v0, ref, number=number)
         steps.append(dict(arm=arm, preset=name, solver=solver, horizon=c.horizon,
-                          knot_dt=c.knot_dt, **row))
+                          knot_dt=c.knot_dt, pairs=len(c.constrained or ()), **row))
     setup = build(preset("mpc-panda-circle").replace(mpc_solver="fddp", dt=0.001,
                                                      duration=loop_duration))
     start = time.perf_counter()
@@ -84,9 +87,10 @@ def format_mpc(results: dict) -> list[str]:
     lines = ["", "mpc: µs per step (one solve of one iteration) against the bare crocoddyl "
              "solve of the same problem (medians)"]
     for r in results["steps"]:
-        lines.append(f"{r['arm']:16s} {r['preset']:17s} {r['solver']:5s} N {r['horizon']:3d} "
-                     f"× {r['knot_dt'] * 1e3:4.0f} ms  ours {r['ours_us']:9.1f}  floor "
-                     f"{r['floor_us']:9.1f}  ratio {r['ratio']:5.2f}")
+        pairs = f" + {r['pairs']} pairs" if r.get("pairs") else ""
+        lines.append(f"{r['arm']:16s} {r['preset']:21s} {r['solver']:5s}{pairs} N "
+                     f"{r['horizon']:3d} × {r['knot_dt'] * 1e3:4.0f} ms  ours "
+                     f"{r['ours_us']:9.1f}  floor {r['floor_us']:9.1f}  ratio {r['ratio']:5.2f}")
     loop = results["loop"]
     lines.append(f"closed loop, Panda at 1 kHz, mpc (fddp): {loop['simulated_s']:.2f} s "
                  f"simulated in {loop['wall_s']:.2f} s: real-time factor "

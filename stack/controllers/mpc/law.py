@@ -15,6 +15,13 @@ feedback term may leave them), then passes the limit filter (:mod:`.filter`, ``f
 the default): the torque nearest it in the inertia metric that keeps the torque, velocity and
 position limits at the next control step, as the QP laws keep them.
 
+Collision pairs (a run's ``collision``, :class:`~stack.collision.distance.Collision`): the
+limit filter keeps every pair apart at each control step with the QP laws' acceleration rows
+(:mod:`stack.controllers.avoidance`), and with CSQP the plan constrains d ≥ d_s at every knot
+for the pairs the reference's path brings near (:mod:`.distance`; chosen at the first solve,
+from the preview's joint rows, or the measured q without one). Box-FDDP's plan has no state
+constraints: there the filter alone keeps them.
+
 A solve whose plan is not finite, or whose state leaves the runner's velocity bound, raises
 :class:`~stack.errors.ControlFailed`: the run stops there and keeps its log. The record of
 every step is :class:`~stack.controllers.mpc.record.SolverRecord`'s.
@@ -23,6 +30,7 @@ every step is :class:`~stack.controllers.mpc.record.SolverRecord`'s.
 from __future__ import annotations
 
 import time
+import warnings
 
 import numpy as np
 import pinocchio as pin
@@ -65,16 +73,16 @@ class MPC(Controller):
     space = "task"  # built with a task space; ``space="joint"`` tracks q_d, v_d instead
     needs = ("q", "v")
     uses_limits = True
+    avoids_collisions = True  # a run with collision checks gives it ``collision``
     diagnostics_name = "solver"
 
     def __init__(self, robot, task=None, *, space: str = "task", horizon=None, knot_dt=None,
                  solver: str = "fddp", iters: int = 1, every: int = 1,
-                 limits: JointLimits | None = None, filter: str = "qp"):
+                 limits: JointLimits | None = None, filter: str = "qp", collision=None):
         super().__init__(robot)
         from stack.model.optimal_control import require_crocoddyl
 
         require_crocoddyl()  # a crash in a child process, not here
-        from stack.controllers.mpc.problem import MPCProblem
 
         default_horizon, default_knot_dt = defaults_for(robot.name)
         self.horizon = default_horizon if horizon is None else horizon
@@ -85,17 +93,47 @@ class MPC(Controller):
         self.limits = limits if limits is not None else JointLimits.of(robot)
         self.task = task if space == "task" else None
         self.kept = self.limits.tightened(MARGIN) if solver == "csqp" else self.limits
-        self.mpc = MPCProblem(robot, self.task, self.kept, self.horizon, self.knot_dt, solver)
-        self.solver = self.mpc.solver
-        if solver == "csqp":
-            self.solver.termination_tolerance = CSQP_TOLERANCE
-            self.solver.max_qp_iters = CSQP_QP_ITERS
+        self.collision = collision
+        self.constrained: list[int] | None = None  # the pairs the plan constrains (csqp)
+        self._make_problem(None)
         self.tau_max = np.asarray(self.limits.tau_max, dtype=float)
         self.filter_name = filter
-        self.filter = LimitFilter(robot, self.limits) if filter == "qp" else None
+        self.filter = (LimitFilter(robot, self.limits, collision=collision)
+                       if filter == "qp" else None)
+        if collision is not None and filter == "none" and solver != "csqp":
+            warnings.warn(f"mpc with --mpc-solver {solver} and --mpc-filter none keeps no "
+                          "collision pair apart (its plan has no state constraints): the run "
+                          "only reports them; give --mpc-solver csqp or --mpc-filter qp",
+                          stacklevel=2)
         self._preview = None
         self.record = SolverRecord(solver)
         self._reset_plan()
+
+    def _make_problem(self, distance) -> None:
+        from stack.controllers.mpc.problem import MPCProblem
+
+        self.mpc = MPCProblem(self.robot, self.task, self.kept, self.horizon, self.knot_dt,
+                              self.solver_name, distance)
+        self.solver = self.mpc.solver
+        if self.solver_name == "csqp":
+            self.solver.termination_tolerance = CSQP_TOLERANCE
+            self.solver.max_qp_iters = CSQP_QP_ITERS
+
+    def _constrain_pairs(self, q: np.ndarray) -> None:
+        """With CSQP and collision pairs, the problem rebuilt with the distance constraints
+        of the pairs the reference's path (or q) brings near (once a law's life)."""
+        if self.constrained is not None or self.collision is None or self.solver_name != "csqp":
+            return
+        from stack.controllers.mpc.distance import constrained_pairs
+
+        rows = q[None]
+        if self._preview is not None and not callable(self._preview):
+            reference = self._preview[2]
+            rows = np.vstack([reference.q[:: max(1, len(reference.q) // 500)], q[None]])
+        c = self.collision
+        self.constrained = constrained_pairs(c, rows, c.margin)
+        if self.constrained:
+            self._make_problem((c.geom, [c.pairs[k] for k in self.constrained], c.margin))
 
     # ------------------------------------------------------------------ the reference ahead
     def set_preview(self, t: np.ndarray, reference) -> None:
@@ -196,6 +234,7 @@ class MPC(Controller):
         return xs_new, us_new
 
     def _solve(self, t: float, x: np.ndarray, ref: Reference) -> np.ndarray:
+        self._constrain_pairs(x[: self.model.nq])
         mpc, solver = self.mpc, self.solver
         q_d, v_d, x_d = self._ahead(t, ref)
         if self.task is not None and self.task.kind == "planar":
@@ -249,6 +288,11 @@ class MPC(Controller):
                                     iters=self.iters, every=self.every, space=self.tracks)
         block["filter"] = (self.filter.diagnostics_summary() if self.filter is not None
                            else "none")
+        if self.collision is not None:
+            names = self.collision.names
+            block["collision"] = {
+                "plan_constrains": [list(names[k]) for k in (self.constrained or [])],
+                "filter_rows": self.filter is not None}
         return block
 
     @property

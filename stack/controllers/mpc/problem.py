@@ -26,7 +26,9 @@ constraints of mim-solvers' CSQP (``ResidualModelControl`` between ±τ_max) and
 velocity and position limits (``ResidualModelState`` about the neutral configuration between
 the limits): on every knot but the first, whose state is the measured one and cannot move (a
 constraint there that the measured state breaks makes every QP infeasible), see
-:func:`state_bounds` for the first knots' bounds.
+:func:`state_bounds` for the first knots' bounds. With collision pairs (``distance``), each
+constrained pair's signed distance ≥ the safety margin is one more CSQP constraint on those
+knots (:mod:`.distance`).
 """
 
 from __future__ import annotations
@@ -66,13 +68,16 @@ class MPCProblem:
     limits : the run's JointLimits: τ_max the control bounds, and with CSQP q and v limits.
     horizon : knots N [-]; knot_dt [s]; solver ``"fddp"`` (Box-FDDP), ``"ddp"`` (Box-DDP)
         or ``"csqp"``.
+    distance : (geom, pairs, margin): a pinocchio GeometryModel, the (a, b) geometry indices
+        of the pairs constrained to d ≥ margin [m] (CSQP only), or None.
     """
 
     def __init__(self, robot, task, limits: JointLimits, horizon: int, knot_dt: float,
-                 solver: str):
+                 solver: str, distance=None):
         import crocoddyl
 
         self.crocoddyl = crocoddyl
+        self.distance = distance if solver == "csqp" else None
         self.robot, self.task, self.limits = robot, task, limits
         self.horizon, self.knot_dt, self.solver_name = int(horizon), float(knot_dt), solver
         model = robot.model
@@ -151,6 +156,13 @@ class MPCProblem:
             residual = cr.ResidualModelState(state, np.concatenate([self.neutral,
                                                                     np.zeros(nv)]), nv)
             manager.addConstraint("state", cr.ConstraintModelResidual(state, residual, lo, hi))
+        if i > 0 and self.distance is not None:
+            from stack.controllers.mpc.distance import residual_class
+
+            geom, pairs, margin = self.distance
+            residual = residual_class()(state, nv, geom, pairs)
+            manager.addConstraint("distance", cr.ConstraintModelResidual(
+                state, residual, np.full(len(pairs), margin), np.full(len(pairs), BIG)))
         return manager
 
     def state_bounds(self, i: int, x0: np.ndarray) -> tuple[np.ndarray, np.ndarray]:

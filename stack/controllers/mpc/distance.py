@@ -1,0 +1,146 @@
+"""The mpc law's collision constraints: the pairs' signed distances as a crocoddyl residual.
+
+With ``--mpc-solver csqp`` and a run's collision pairs (``--obstacle``, ``--scene``,
+``--self-collision``), every knot but the first gets, for each constrained pair, the CSQP
+inequality d_k(q) ≥ d_s (the run's safety margin [m]), as colmpc's
+``ResidualDistanceCollision`` poses it (Haffemayer et al., 2024). colmpc's wheel is built for
+Pinocchio 4.1 and fails on the 4.0 that crocoddyl's wheels need (a ``MemoryError`` at its
+constructor), so the residual is written here: coal's distances (Pinocchio's
+``computeDistances`` on the pairs' own geometry model) and Pinocchio's joint Jacobians,
+evaluated in Python, one call a knot for all its pairs.
+
+Residual r = (d_k), one row per constrained pair k of geometries a, b (each on its joint's
+body, or fixed in the world): coal's signed distance of the two shapes at the knot's
+placements (the arm's meshes as their convex hulls, :mod:`stack.collision.geometry`), and
+its derivative in q,
+
+    ∂d/∂q = n · (J_b(p_b) − J_a(p_a)) = Σ_x ±[n; r_x × n] · J_x,
+
+n the unit normal from a to b, p the witness points, J_x the 6×nv Jacobian of x's joint in
+world-aligned axes about its origin o_x and r_x = p_x − o_x (zero for the world), as
+:meth:`stack.collision.distance.Collision.rows` has it. The kinematics are the knot's own:
+the differential model's ``calc`` has placed the joints (``data.shared.pinocchio.oMi``) and
+its ``calcDiff`` has their Jacobians (``data.J``).
+
+Which pairs (:func:`constrained_pairs`): each knot evaluates every constrained pair in
+Python, so only the pairs that come within :data:`SELECT` [m] of the margin somewhere on the
+reference's joint path (its IK) are constrained; the plant still reports every pair, and the
+limit filter's collision rows (the QP laws' ones) keep every pair at each control step.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import pinocchio as pin
+
+SELECT = 0.1  # [m]: a pair is constrained where the reference's path brings it this near
+GJK_TOLERANCE = 1e-9  # [m]: coal's GJK/EPA tolerance for the constraint's distance
+LWA = pin.ReferenceFrame.LOCAL_WORLD_ALIGNED
+
+
+def constrained_pairs(collision, q_rows: np.ndarray, margin: float) -> list[int]:
+    """The indices of ``collision``'s pairs whose distance along the joint rows ``q_rows``
+    (n, nq) comes below ``margin`` + :data:`SELECT` [m] (sorted)."""
+    near = np.zeros(collision.n_pairs, dtype=bool)
+    for q in np.atleast_2d(q_rows):
+        near |= collision.distances(q) < margin + SELECT
+    return np.flatnonzero(near).tolist()
+
+
+def residual_class():
+    """:class:`ResidualPairDistances`' class, made on first use (crocoddyl is imported only
+    after the install check, :func:`stack.model.optimal_control.require_crocoddyl`)."""
+    global _CLASSES
+    if _CLASSES is None:
+        _CLASSES = _make_classes()
+    return _CLASSES[0]
+
+
+_CLASSES = None
+
+
+def _make_classes():
+    import crocoddyl
+
+    class ResidualPairDistances(crocoddyl.ResidualModelAbstract):
+        """r_k = d_k(q) [m], one row per pair (a, b) of ``geom``'s objects in ``pairs``
+        (see the module docstring): one residual for all of a knot's pairs, so that a knot
+        costs one call into Python and one Jacobian per joint however many pairs share it."""
+
+        def __init__(self, state, nu: int, geom, pairs):
+            crocoddyl.ResidualModelAbstract.__init__(self, state, len(pairs), nu, True, False,
+                                                     False)
+            objects = geom.geometryObjects
+            self.pairs = [(int(a), int(b)) for a, b in pairs]
+            used = sorted({g for pair in self.pairs for g in pair})
+            slot = {g: i for i, g in enumerate(used)}
+            # the pairs' own geometry model: one placement update and one distance call a knot
+            self.geom = pin.GeometryModel()
+            for g in used:
+                self.geom.addGeometryObject(objects[g])
+            for a, b in self.pairs:
+                self.geom.addCollisionPair(pin.CollisionPair(slot[a], slot[b]))
+            joint = [objects[g].parentJoint for g in used]
+            self.pair_joints = np.array([(joint[slot[a]], joint[slot[b]]) for a, b in self.pairs],
+                                        dtype=int).reshape(-1, 2)
+            self.joints = sorted(set(self.pair_joints.ravel().tolist()) - {0})
+            self.pin_model = state.pinocchio
+            self.nv = self.pin_model.nv
+
+        def calc(self, data, x, u=None):
+            pin.updateGeometryPlacements(self.pin_model, data.shared.pinocchio, self.geom,
+                                         data.gdata)
+            pin.computeDistances(self.geom, data.gdata)
+            data.r[:] = [res.min_distance for res in data.results]
+
+        def calcDiff(self, data, x, u=None):
+            pdata, results = data.shared.pinocchio, data.results
+            model = self.pin_model
+            J = data.J_joint  # (njoints, 6, nv), zero for the world
+            origins = data.origins
+            for j in self.joints:
+                J[j] = pin.getJointJacobian(model, pdata, j, LWA)
+                origins[j] = pdata.oMi[j].translation
+            w, ends = data.w, data.ends
+            for k, res in enumerate(results):
+                w[k, :3] = res.normal
+                ends[0, k] = res.getNearestPoint1()
+                ends[1, k] = res.getNearestPoint2()
+            n = w[:, :3]
+            rows = data.rows
+            rows[:] = 0.0
+            for side, sign in ((0, -1.0), (1, 1.0)):
+                js = self.pair_joints[:, side]
+                r = ends[side] - origins[js]
+                w[:, 3] = r[:, 1] * n[:, 2] - r[:, 2] * n[:, 1]  # r × n: n·(J_v + ω × r)
+                w[:, 4] = r[:, 2] * n[:, 0] - r[:, 0] * n[:, 2]  # = [n; r × n]·J
+                w[:, 5] = r[:, 0] * n[:, 1] - r[:, 1] * n[:, 0]
+                rows += sign * np.einsum("mi,min->mn", w, J[js])
+            if len(rows) == 1:  # (eigenpy gives a one-row matrix as a vector)
+                data.Rx[: self.nv] = rows[0]
+            else:
+                data.Rx[:, : self.nv] = rows
+
+        def createData(self, collector):
+            return ResidualDataPairDistances(self, collector)
+
+    class ResidualDataPairDistances(crocoddyl.ResidualDataAbstract):
+        """The residual's data: coal's results (witness points, normals) from calc, for
+        calcDiff, and the joints' Jacobians."""
+
+        def __init__(self, model, collector):
+            crocoddyl.ResidualDataAbstract.__init__(self, model, collector)
+            self.gdata = pin.GeometryData(model.geom)
+            for request in self.gdata.distanceRequests:
+                request.enable_signed_distance = True
+                request.gjk_tolerance = request.epa_tolerance = GJK_TOLERANCE
+            self.results = list(self.gdata.distanceResults)  # wrappers made once
+            njoints = model.pin_model.njoints
+            self.J_joint = np.zeros((njoints, 6, model.nv))
+            self.origins = np.zeros((njoints, 3))
+            m = len(model.pairs)
+            self.w = np.zeros((m, 6))  # per pair [n; r × n]
+            self.ends = np.zeros((2, m, 3))  # the witness points on a and on b [m]
+            self.rows = np.zeros((m, model.nv))
+
+    return ResidualPairDistances, ResidualDataPairDistances
