@@ -322,8 +322,9 @@ def run(scenario: Scenario, progress=None) -> tuple[RunLog, Setup]:
     return simulate_setup(setup, progress), setup
 
 
-def simulate_setup(setup: Setup, progress=None) -> RunLog:
-    """Simulate a built scenario (see :func:`build`)."""
+def simulate_setup(setup: Setup, progress=None, journal=None) -> RunLog:
+    """Simulate a built scenario (see :func:`build`); ``journal``: the runner's (its rows on
+    disk as the run goes, :mod:`stack.output.journal`)."""
     scenario = setup.scenario
     return run_users_law(setup.law.plugin, setup.law.cls, lambda: simulate(
         setup.controller,
@@ -337,6 +338,7 @@ def simulate_setup(setup: Setup, progress=None) -> RunLog:
         settings=setup.settings,
         progress=progress,
         log_every=scenario.log_every,
+        journal=journal,
     ))
 
 

@@ -31,6 +31,7 @@ from stack.collision.report import collision_lines
 from stack.errors import InvalidArgument, RunInterrupted, StackError
 from stack.output import interrupts
 from stack.output.atomic import probe_writable
+from stack.output.journal import journal_for
 from stack.output.run_files import clear_run, earlier_run
 from stack.scenario import build, simulate_setup
 
@@ -339,6 +340,7 @@ def _main(argv, prog: str, outputs: dict, early=None) -> int:
     if args.no_plot and early is not None:
         early.cancel()
     plots = None if args.no_plot else (early or plot_child.start())
+    journal = None  # a law that may abort the process: its rows on disk as it runs
     try:
         try:
             progress = Progress(not args.quiet)
@@ -346,7 +348,8 @@ def _main(argv, prog: str, outputs: dict, early=None) -> int:
                 setup = build(scenario)
                 if args.html or args.viz:  # its meshes are read now: a bad one stops us here
                     _ = setup.robot.visual_model
-                log = simulate_setup(setup, progress=progress)
+                journal = journal_for(setup, out_dir)
+                log = simulate_setup(setup, progress=progress, journal=journal)
             finally:
                 progress.close()
         except StackError as exc:
@@ -362,6 +365,8 @@ def _main(argv, prog: str, outputs: dict, early=None) -> int:
             return EXIT_USAGE
         outputs["dir"] = out_dir
     finally:
+        if journal is not None:  # the run's own files are written (or it failed in Python)
+            journal.close()
         if plots is not None:
             plots.cancel()  # stops a child with nothing left to draw (none after a render)
     if not args.quiet:

@@ -76,8 +76,13 @@ def simulate(
     settings: dict | None = None,
     progress=None,
     log_every: int = 1,
+    journal=None,
 ) -> RunLog:
     """Run the closed loop over the times ``t`` and return its log (see the module docstring).
+
+    ``journal`` (a :class:`~stack.output.journal.Journal` of these times; whole logs only):
+    the log's q, v and tau_cmd rows are written into its files as the run goes, and copied
+    into memory at the end.
 
     Raises RunInterrupted (a KeyboardInterrupt) with the log of the steps done when
     interrupted.
@@ -102,12 +107,20 @@ def simulate(
                               torque_limit=loop.limit, settings=settings,
                               task_error=task_error, limits=plant.limits,
                               joint_names=velocity_names(robot.model))
+        if journal is not None:  # the rows on disk as they are written
+            for name, array in journal.arrays.items():
+                setattr(log, name, array)
         if not loop.kinematic and loop.saturate is None:
             log.tau = log.tau_cmd  # applied = commanded: one array serves both columns
         start = time.perf_counter()
         rows, divergence, stop, q, v = loop.run(0, len(t), log.q, log.v, log.tau, log.tau_cmd,
                                                 q, v)
         log.wall_time = time.perf_counter() - start
+        if journal is not None:  # the log's own copies (the journal is removed after the save)
+            for name in journal.arrays:
+                setattr(log, name, np.array(getattr(log, name)))
+            if not loop.kinematic and loop.saturate is None:
+                log.tau = log.tau_cmd
         log.divergence = divergence
         if rows < len(t):
             log.truncate(rows)

@@ -74,6 +74,9 @@ class MPC(Controller):
     needs = ("q", "v")
     uses_limits = True
     avoids_collisions = True  # a run with collision checks gives it ``collision``
+    # crocoddyl and mim-solvers are C++: an exception thrown where it cannot be caught ends
+    # the process (docs/mpc.md), so a run of this law keeps its rows on disk as it goes
+    may_abort = True
     diagnostics_name = "solver"
 
     def __init__(self, robot, task=None, *, space: str = "task", horizon=None, knot_dt=None,
