@@ -125,6 +125,37 @@ def test_a_warm_start_is_nearer_the_solution_than_a_cold_one(ur5_reach):
             k, one_warm, one_cold, best)
 
 
+def test_a_warm_start_takes_fewer_iterations_than_a_cold_one():
+    """Where no torque sits on its bound (mpc-panda-circle at the URDF's limits): at four
+    states of the run, the problem of step k − 1 solved to convergence and shifted to step k
+    (the law's warm start) converges in fewer Box-FDDP iterations (to its 1e-9 stop) than the
+    cold start of the same problem, to the same cost (1e-6 relative)."""
+    import crocoddyl
+
+    setup = build(preset("mpc-panda-circle").replace(mpc_solver="fddp", limit_scale=1.0,
+                                                     duration=0.5))
+    log = simulate_setup(setup)
+    law, ref = setup.controller, setup.reference
+
+    def solved(k, start):
+        t, x = float(log.t[k]), np.concatenate([log.q[k], log.v[k]])
+        law.mpc.set_references(*law._ahead(t, ref.at(k)))
+        law.mpc.set_state(x)
+        solver = crocoddyl.SolverBoxFDDP(law.mpc.problem)
+        solver.solve(*(start or law.mpc.cold_start(x)), 200, False)
+        return solver
+
+    for k in (10, 50, 100, 200):
+        before = solved(k - 1, None)
+        law._plan = (float(log.t[k - 1]), np.array(before.xs), np.array(before.us),
+                     np.array(before.K))
+        warm = solved(k, law._warm_start(float(log.t[k]), np.concatenate([log.q[k],
+                                                                          log.v[k]])))
+        cold = solved(k, None)
+        assert warm.iter < cold.iter < 200, (k, warm.iter, cold.iter)
+        assert abs(warm.cost - cold.cost) <= 1e-6 * cold.cost
+
+
 def test_csqp_keeps_its_constraints_within_its_tolerance():
     """CSQP from a start beyond the velocity limits: the first knot (the measured state) is
     unconstrained, the next knots' bounds widen to the excess (so the QP stays feasible),
