@@ -1,8 +1,10 @@
 """The collision distances' benchmark figures (``scripts/bench.py --only collision``): µs per
 step of the distances on the Panda (its 44 self-collision pairs alone, and with three
 obstacles: a sphere, a box and a capsule), hulls against meshes, per pair and for all pairs;
-the 2-link arm's; the rows a law would read (d, n, J_d within 0.1 m); and each QP law's step
-on obstacle-panda-circle with its collision rows beside its free step (no obstacle)."""
+the exact d_min through the broad phase (:meth:`Collision.closest`, what the plant records);
+the 2-link arm's; the rows a law would read (d, n, J_d within 0.1 m, broad phase); and each QP
+law's step on obstacle-panda-circle with its collision rows beside its free step (no
+obstacle)."""
 
 from __future__ import annotations
 
@@ -28,9 +30,11 @@ def _best_us(f, number: int, repeats: int = 5) -> float:
 
 
 def collision_figures(number: int = 500) -> list[dict]:
-    """One row per case: µs of ``pin.computeDistances`` over all pairs (the floor), of the
-    distances as the plant reads them (``Collision.distances``), and of the rows within
-    :data:`INFLUENCE`; per pair; at a spread of configurations about home."""
+    """One row per case: µs of ``pin.computeDistances`` over all pairs (the floor), of every
+    pair's distance as :meth:`Collision.distances` reads them, of the exact d_min through the
+    broad phase (``Collision.closest``: the pairs computed in order of their bounds) and of the
+    rows within :data:`INFLUENCE` (broad phase); per pair; at a spread of configurations about
+    home; and how many pairs the broad phase computed exactly."""
     from stack.collision.distance import Collision
     from stack.collision.obstacles import obstacles_of
     from stack.model.robot import load_robot
@@ -53,17 +57,32 @@ def collision_figures(number: int = 500) -> list[dict]:
         def ours(c=c, Q=Q, at=at):
             c.distances(Q[next(at) % 16])
 
+        def closest(c=c, Q=Q, at=at):
+            c.closest(Q[next(at) % 16])
+
         def near(c=c, Q=Q, at=at):
             c.rows(Q[next(at) % 16], INFLUENCE)
 
         floor_us, ours_us = _best_us(floor, n), _best_us(ours, n)
+        exact = [_exact_pairs(c, q) for q in Q]
         rows.append({"kind": "distances", "arm": arm, "obstacles": len(obstacles), "geometry":
                      "hulls" if hulls else "meshes", "pairs": c.n_pairs,
                      "floor_us": floor_us, "ours_us": ours_us,
                      "per_pair_us": ours_us / c.n_pairs,
+                     "d_min_us": _best_us(closest, n),
+                     "d_min_exact": float(np.mean([e[0] for e in exact])),
                      "rows_us": _best_us(near, n) if hulls else float("nan"),
+                     "rows_exact": float(np.mean([e[1] for e in exact])),
                      "rows": float(np.mean([len(c.rows(q, INFLUENCE).d) for q in Q]))})
     return rows + avoidance_figures()
+
+
+def _exact_pairs(c, q) -> tuple[int, int]:
+    """How many pairs the broad phase leaves to coal at q: for d_min (bound ≤ d_min) and for
+    the rows (bound < :data:`INFLUENCE`)."""
+    d_min = c.closest(q)[0]
+    bound = c.bounds.lower_bounds(c._placements)  # at q, placed by closest
+    return int(np.count_nonzero(bound <= d_min)), int(np.count_nonzero(bound < INFLUENCE))
 
 
 AVOIDING_LAWS = ("qp-inverse-dynamics", "qp-computed-torque", "qp-resolved-rate")
@@ -101,7 +120,7 @@ def avoidance_figures(preset_name: str = "obstacle-panda-circle", duration: floa
             d_min = (log.extra or {}).get("d_min")
             out.append({"kind": "law", "law": name, "rows_on": bool(obstacles),
                         "steps": len(us), "steps_with_rows": int(np.count_nonzero(with_rows)),
-                        "us": float(us.mean()),
+                        "us": float(us.mean()), "median_us": float(np.median(us)),
                         "us_with_rows": float(us[with_rows].mean()) if with_rows.any()
                         else float("nan"),
                         "d_min": float(np.min(d_min)) if d_min is not None else float("nan"),
@@ -112,23 +131,27 @@ def avoidance_figures(preset_name: str = "obstacle-panda-circle", duration: floa
 def format_collision(rows: list[dict]) -> list[str]:
     laws = [r for r in rows if r.get("kind") == "law"]
     rows = [r for r in rows if r.get("kind") != "law"]
-    lines = ["", "collision distances [µs per step] (pin.computeDistances: the floor; ours: "
-             "the plant's d of every pair; rows: (d, n, J_d) of the pairs within "
-             f"{INFLUENCE:g} m)",
-             f"{'arm':9s} {'obst':>4s} {'geometry':8s} {'pairs':>5s} {'floor':>9s} "
-             f"{'ours':>9s} {'per pair':>8s} {'rows':>9s} {'near':>5s}"]
+    lines = ["", "collision distances [µs per step] (pin.computeDistances: the floor; all: the "
+             "d of every pair; d_min: the exact minimum through the broad phase; rows: (d, n, "
+             f"J_d) of the pairs within {INFLUENCE:g} m, broad phase; exact: the pairs coal "
+             "computed for each)",
+             f"{'arm':9s} {'obst':>4s} {'geometry':8s} {'pairs':>5s} {'floor':>8s} "
+             f"{'all':>8s} {'per pair':>8s} {'d_min':>8s} {'exact':>5s} {'rows':>8s} "
+             f"{'exact':>5s} {'near':>5s}"]
     for r in rows:
         lines.append(f"{r['arm']:9s} {r['obstacles']:4d} {r['geometry']:8s} {r['pairs']:5d} "
-                     f"{r['floor_us']:9.1f} {r['ours_us']:9.1f} {r['per_pair_us']:8.2f} "
-                     f"{r['rows_us']:9.1f} {r['rows']:5.1f}")
+                     f"{r['floor_us']:8.1f} {r['ours_us']:8.1f} {r['per_pair_us']:8.2f} "
+                     f"{r['d_min_us']:8.1f} {r['d_min_exact']:5.1f} {r['rows_us']:8.1f} "
+                     f"{r['rows_exact']:5.1f} {r['rows']:5.1f}")
     if laws:
         lines += ["", "QP laws on obstacle-panda-circle, Python body [µs per step of compute]: "
                   "with the obstacle (collision rows) and without (free)",
                   f"{'law':20s} {'rows':>5s} {'steps':>6s} {'w/ rows':>7s} {'mean':>8s} "
-                  f"{'on rows':>8s} {'d_min mm':>9s} {'rms mm':>8s}"]
+                  f"{'median':>8s} {'on rows':>8s} {'d_min mm':>9s} {'rms mm':>8s}"]
         for r in laws:
             lines.append(f"{r['law']:20s} {'on' if r['rows_on'] else 'free':>5s} "
                          f"{r['steps']:6d} {r['steps_with_rows']:7d} {r['us']:8.1f} "
+                         f"{r['median_us']:8.1f} "
                          f"{r['us_with_rows']:8.1f} {r['d_min'] * 1e3:9.2f} "
                          f"{r['task_rms'] * 1e3:8.3f}")
     return lines

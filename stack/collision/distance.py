@@ -8,10 +8,23 @@ p_b − p_a = d_k n. Its rate is the normal component of the witness points' rel
 
     ḋ_k = n · (J_b(p_b) − J_a(p_a)) v = J_d v,
 
-J_x(p) = J_v − [p − o_x]× J_ω the linear Jacobian at point p of the body of geometry x (its
-joint's Jacobian J = [J_v; J_ω] in world-aligned axes about the joint's origin o_x; zero for an
-obstacle, fixed in the world). :meth:`Collision.rows` gives (d, n, J_d) for the pairs within an
-influence distance: the rows of a velocity damper ḋ ≥ −ξ (d − d_s)/(d_i − d_s).
+J_x(p) = J_v − [p]× J_ω the linear Jacobian at point p of the body of geometry x, from its
+joint's Jacobian J = [J_v; J_ω] in the world frame about the world's origin (Pinocchio's
+``data.J`` after ``computeJointJacobians``, the columns of the joint's support; zero for an
+obstacle, fixed in the world): n · J_x(p) v = [n; p × n] · J v. :meth:`Collision.rows` gives
+(d, n, J_d) for the pairs within an influence distance: the rows of a velocity damper
+ḋ ≥ −ξ (d − d_s)/(d_i − d_s). Given v it also gives J̇_d v, the normal component of the witness
+points' relative acceleration at a = 0 with each point fixed on its body: with the spatial
+velocity V = (v_o, ω) = J v and its rate A = (a_o, α) = J̇ v (``data.dJ``) at the origin,
+ṗ = v_o + ω × p and p̈ = a_o + α × p + ω × ṗ.
+
+Only the pairs that can matter get coal's exact distance (a broad phase,
+:mod:`stack.collision.bounds`): each geometry's bounding sphere gives every pair a lower bound,
+from one forward-kinematics pass. :meth:`Collision.rows` computes the pairs whose bound is below
+the influence distance; :meth:`Collision.closest` the pairs in order of their bounds until the
+next bound exceeds the smallest distance found, so its d_min is the exact minimum over all
+pairs. :meth:`Collision.distances` computes every pair, and so do the others with fewer than
+:data:`BROAD_PHASE_PAIRS` pairs.
 """
 
 from __future__ import annotations
@@ -21,6 +34,7 @@ from dataclasses import dataclass
 import numpy as np
 import pinocchio as pin
 
+from stack.collision.bounds import SphereBounds
 from stack.collision.geometry import arm_geometry, self_pairs
 from stack.collision.obstacles import Obstacle, obstacles_of
 from stack.errors import InvalidArgument
@@ -29,25 +43,43 @@ from stack.model.robot import Robot
 DEFAULT_MARGIN = 0.01  # [m]: the safety margin a run is measured against unless given
 GJK_TOLERANCE = 1e-12  # [m]: coal's GJK/EPA stopping tolerance (its default, 1e-6, leaves
 # noise of ~1e-9 m in d; this costs no more time on the Panda, measured)
-LWA = pin.ReferenceFrame.LOCAL_WORLD_ALIGNED
+BROAD_PHASE_PAIRS = 16  # fewer pairs than this are all computed: the bounds' fixed cost
+# (~15 µs, NumPy calls) is more than coal's distances (the 2-link arm's 5 pairs: 4 µs, measured)
+_LEVI_CIVITA = np.zeros((3, 3, 3))
+_LEVI_CIVITA[0, 1, 2] = _LEVI_CIVITA[1, 2, 0] = _LEVI_CIVITA[2, 0, 1] = 1.0
+_LEVI_CIVITA[0, 2, 1] = _LEVI_CIVITA[2, 1, 0] = _LEVI_CIVITA[1, 0, 2] = -1.0
 
 
 def _cross(a: np.ndarray, b: np.ndarray) -> np.ndarray:
-    """Row-wise a × b of (m, 3) arrays (np.cross costs ~50 µs a call in this size)."""
-    return np.stack((a[:, 1] * b[:, 2] - a[:, 2] * b[:, 1], a[:, 2] * b[:, 0] - a[:, 0] * b[:, 2],
-                     a[:, 0] * b[:, 1] - a[:, 1] * b[:, 0]), axis=1)
+    """a × b over the last axis, broadcast (np.cross costs ~30 µs a call in these sizes)."""
+    return np.einsum("ijk,...j,...k->...i", _LEVI_CIVITA, a, b)
+
+
+def support_mask(model: pin.Model) -> np.ndarray:
+    """(njoints, nv): 1 in the velocity columns of the joints that move joint j (its
+    support), 0 elsewhere (all 0 for the world)."""
+    mask = np.zeros((model.njoints, model.nv))
+    for j in range(1, model.njoints):
+        for s in model.supports[j]:
+            if s > 0:
+                joint = model.joints[s]
+                mask[j, joint.idx_v: joint.idx_v + joint.nv] = 1.0
+    return mask
 
 
 @dataclass(frozen=True)
 class Rows:
     """The pairs within the influence distance at q: their ``index`` among the pairs,
     signed distances ``d`` (m,) [m], normals ``n`` (m, 3) and Jacobian rows ``J`` (m, nv)
-    [m/rad]: ḋ = J v."""
+    [m/rad]: ḋ = J v; given v, the rates ``d_dot`` (m,) [m/s] = J v and ``drift`` (m,)
+    [m/s²] = J̇ v (else None)."""
 
     index: np.ndarray
     d: np.ndarray
     n: np.ndarray
     J: np.ndarray
+    d_dot: np.ndarray | None = None
+    drift: np.ndarray | None = None
 
 
 class Collision:
@@ -94,6 +126,10 @@ class Collision:
         objs = geom.geometryObjects
         self.names = [(objs[i].name, objs[j].name) for i, j in pairs]
         self.joints = [(objs[i].parentJoint, objs[j].parentJoint) for i, j in pairs]
+        self.bounds = SphereBounds(geom, pairs)
+        joint_array = np.array(self.joints, dtype=int).reshape(-1, 2)
+        self._masks = support_mask(self.model)[joint_array.T]  # (2, n_pairs, nv): a's, b's
+        self._all = np.arange(len(pairs))
         self._fresh()
 
     def _fresh(self) -> None:
@@ -105,9 +141,7 @@ class Collision:
         # the results' Python wrappers, made once (each refers to its element in gdata): reading
         # through them costs ~0.15 µs a pair, against ~0.7 µs through gdata.distanceResults
         self._results = list(self.gdata.distanceResults)
-        self._joint_array = np.array(self.joints, dtype=int).reshape(-1, 2)
-        self._J = np.zeros((self.model.njoints, 6, self.model.nv))  # each joint's [J_v; J_ω]
-        self._origins = np.zeros((self.model.njoints, 3))  # and its origin [m]
+        self._placements = [self.data.oMi[j] for j in self.bounds.joints]  # likewise
 
     def _refuse_overlap(self, geom, fixed, j) -> None:
         """An obstacle overlapping the world-fixed geometry (the base) is refused."""
@@ -141,55 +175,113 @@ class Collision:
 
     # ------------------------------------------------------------------ distances
     def distances(self, q: np.ndarray) -> np.ndarray:
-        """The signed distance of every pair at q [m] (also leaves the witness points in
-        ``gdata`` and the kinematics in ``data``)."""
+        """The signed distance of every pair at q [m], all computed (also leaves the witness
+        points in ``gdata`` and the kinematics in ``data``)."""
         pin.computeDistances(self.model, self.data, self.geom, self.gdata, q)
         return np.array([r.min_distance for r in self._results])
 
+    def _place(self, q: np.ndarray, v: np.ndarray | None = None) -> None:
+        """Forward kinematics at q, the joints' Jacobians (with v their rate too) and the
+        geometries' placements, in ``data`` and ``gdata``."""
+        if v is None:
+            pin.computeJointJacobians(self.model, self.data, q)
+        else:
+            pin.computeJointJacobiansTimeVariation(self.model, self.data, q, v)
+        pin.updateGeometryPlacements(self.model, self.data, self.geom, self.gdata)
+
     def closest(self, q: np.ndarray) -> tuple[float, int, np.ndarray, np.ndarray]:
         """(d_min [m], its pair's index, witness point on a, on b [m]) at q; (inf, -1, NaN,
-        NaN) without pairs."""
+        NaN) without pairs. The exact minimum over the pairs, the lowest index among equals:
+        the pairs computed in order of their lower bounds until the next bound exceeds the
+        smallest distance found."""
         if not self.pairs:
             return np.inf, -1, np.full(3, np.nan), np.full(3, np.nan)
-        d = self.distances(q)
-        k = int(np.argmin(d))
-        r = self._results[k]
-        return float(d[k]), k, r.getNearestPoint1().copy(), r.getNearestPoint2().copy()
+        if self.n_pairs < BROAD_PHASE_PAIRS:
+            d = self.distances(q)
+            k = int(np.argmin(d))
+            r = self._results[k]
+            return float(d[k]), k, r.getNearestPoint1().copy(), r.getNearestPoint2().copy()
+        self._place(q)
+        bound = self.bounds.lower_bounds(self._placements)
+        order = np.argsort(bound)
+        geom, gdata = self.geom, self.gdata
+        best, k_best = np.inf, -1
+        for k, lower in zip(order.tolist(), bound[order].tolist()):
+            if lower > best:
+                break
+            d = pin.computeDistance(geom, gdata, k).min_distance
+            if d < best or (d == best and k < k_best):
+                best, k_best = d, k
+        r = self._results[k_best]
+        return float(best), k_best, r.getNearestPoint1().copy(), r.getNearestPoint2().copy()
 
     def witnesses(self, index) -> tuple[np.ndarray, np.ndarray]:
         """The witness points on a and on b [m] ((m, 3) each) of the pairs ``index``, at the
-        q of the last :meth:`distances` (or :meth:`rows`) call."""
+        q of the last :meth:`distances` (or :meth:`rows`) call that computed them."""
         results = [self._results[k] for k in np.asarray(index, dtype=int).tolist()]
         return (np.array([r.getNearestPoint1() for r in results]).reshape(-1, 3),
                 np.array([r.getNearestPoint2() for r in results]).reshape(-1, 3))
 
-    def rows(self, q: np.ndarray, influence: float) -> Rows:
-        """(d, n, J_d) of the pairs whose distance at q is below ``influence`` [m]."""
-        d = self.distances(q) if self.pairs else np.zeros(0)
-        near = np.flatnonzero(d < influence)
-        if not len(near):
-            return Rows(near, d[near], np.zeros((0, 3)), np.zeros((0, self.model.nv)))
-        pin.computeJointJacobians(self.model, self.data, q)
-        results = [self._results[k] for k in near.tolist()]
-        ends = (np.array([r.getNearestPoint1() for r in results]),
-                np.array([r.getNearestPoint2() for r in results]))
+    def rows(self, q: np.ndarray, influence: float, v: np.ndarray | None = None) -> Rows:
+        """(d, n, J_d) of the pairs whose distance at q is below ``influence`` [m] (only the
+        pairs whose lower bound is below it computed); given v [rad/s], ḋ and J̇_d v too."""
+        if self.pairs:
+            self._place(q, v)
+            candidates = (self._all if influence == np.inf or self.n_pairs < BROAD_PHASE_PAIRS
+                          else np.flatnonzero(
+                              self.bounds.lower_bounds(self._placements) < influence))
+            geom, gdata, near, d = self.geom, self.gdata, [], []
+            for k in candidates.tolist():
+                distance = pin.computeDistance(geom, gdata, k).min_distance
+                if distance < influence:
+                    near.append(k)
+                    d.append(distance)
+        if not self.pairs or not near:
+            none = None if v is None else np.zeros(0)
+            return Rows(np.zeros(0, dtype=int), np.zeros(0), np.zeros((0, 3)),
+                        np.zeros((0, self.model.nv)), none, none)
+        results = [self._results[k] for k in near]
+        near, d = np.array(near), np.array(d)
+        ends = np.array([[r.getNearestPoint1() for r in results],
+                         [r.getNearestPoint2() for r in results]])  # (2, m, 3): on a, on b
         n = np.array([r.normal for r in results])
         if not self.hulls:  # coal leaves a mesh pair's normal unset: p_b − p_a = d n
-            apart = d[near] > 1e-12
-            n[apart] = (ends[1] - ends[0])[apart] / d[near][apart, None]
-        joints = self._joint_array[near]  # (m, 2)
-        for j in set(joints.ravel().tolist()) - {0}:
-            self._J[j] = pin.getJointJacobian(self.model, self.data, j, LWA)
-            self._origins[j] = self.data.oMi[j].translation
-        J = np.zeros((len(near), self.model.nv))
-        w = np.empty((len(near), 6))
-        w[:, :3] = n
-        for side, sign in ((0, -1.0), (1, 1.0)):
-            js = joints[:, side]
-            Jj = self._J[js]  # (m, 6, nv); zero for the world (joint 0)
-            w[:, 3:] = _cross(ends[side] - self._origins[js], n)  # n·(J_v + ω×r) = [n; r×n]·J
-            J += sign * np.einsum("mi,min->mn", w, Jj)
-        return Rows(near, d[near], n, J)
+            apart = d > 1e-12
+            n[apart] = (ends[1] - ends[0])[apart] / d[apart, None]
+        W = self._wrench(ends, n)
+        mask = self._masks[:, near]
+        sides = (W @ self.data.J) * mask  # (2, m, nv): n · J_x(p_x) of a, of b
+        if v is None:
+            return Rows(near, d, n, sides[1] - sides[0])
+        d_dot, drift = self._rates(W, mask, ends, n, v)
+        return Rows(near, d, n, sides[1] - sides[0], d_dot, drift)
+
+    @staticmethod
+    def _wrench(ends: np.ndarray, n: np.ndarray) -> np.ndarray:
+        """W = [n; p × n] (2, m, 6) at each side's witness point p: n · J_x(p) v = W · J v."""
+        return np.concatenate((np.broadcast_to(n, ends.shape), _cross(ends, n)), axis=-1)
+
+    def _rates(self, W, mask, ends, n, v) -> tuple[np.ndarray, np.ndarray]:
+        """(ḋ [m/s], J̇_d v [m/s²]) from ``data.J``, ``data.dJ`` at (q, v) (the module
+        docstring); ``mask`` (2, m, nv) the sides' supports."""
+        K = np.concatenate((self.data.J, self.data.dJ)) * v  # (12, nv): columns × their rate
+        VA = mask @ K.T  # (2, m, 12): v_o, ω, a_o, α of each side's body
+        omega = VA[..., 3:6]
+        p_dot = VA[..., :3] + _cross(omega, ends)
+        # W · (v_o, ω) = n · ṗ and W · (a_o, α) = n · a_o + α · (p × n), per side
+        dots = np.einsum("smi,smki->ksm", W, VA.reshape(VA.shape[:2] + (2, 6)))
+        acc = dots[1] + np.einsum("smi,smi->sm", omega, _cross(p_dot, n))  # + ω · (ṗ × n)
+        return dots[0, 1] - dots[0, 0], acc[1] - acc[0]
+
+    def drift(self, q: np.ndarray, v: np.ndarray, index, n: np.ndarray) -> np.ndarray:
+        """J̇_d v [m/s²] of the pairs ``index`` (normals ``n``) at (q, v), from the witness
+        points of the last distances computed, at this q (:meth:`rows` gives it with v)."""
+        index = np.asarray(index, dtype=int)
+        if not len(index):
+            return np.zeros(0)
+        self._place(q, v)
+        ends = np.array(self.witnesses(index))
+        return self._rates(self._wrench(ends, n), self._masks[:, index], ends, n, v)[1]
 
     def jacobian(self, q: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """(d, J_d) of every pair at q: ḋ = J_d v [m/s]."""

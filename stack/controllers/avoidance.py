@@ -33,10 +33,11 @@ That bound is d̈_lo(d, ḋ). With d̈ = J_d a + J̇_d v, the row is
 
 J̇_d v is the normal component of the witness points' relative acceleration at a = 0. Each
 witness point is taken as a point fixed on its body, and its classical acceleration comes from
-Pinocchio (``forwardKinematics(q, v, 0)``, then a_p = a_o + α × r + ω × (ω × r) about its
-joint's origin o). This leaves out the terms from the normal turning and the witness points
-sliding over the surfaces. Take a point approaching a sphere: the dropped term is
-|ṗ_⊥|²/|p − c| ≥ 0, so the row is conservative there.
+Pinocchio's joint Jacobians and their rate (``computeJointJacobiansTimeVariation``: the body's
+spatial velocity (v_o, ω) = J v and its rate (a_o, α) = J̇ v at the world's origin, then
+p̈ = a_o + α × p + ω × (v_o + ω × p); :mod:`stack.collision.distance`). This leaves out the
+terms from the normal turning and the witness points sliding over the surfaces. Take a point
+approaching a sphere: the dropped term is |ṗ_⊥|²/|p − c| ≥ 0, so the row is conservative there.
 
 The laws keep their structure (:mod:`stack.controllers.qp`). The rows join the QP's
 inequality rows, l ≤ C x ≤ u, with u = +inf. Where the cost's minimiser already meets them,
@@ -53,23 +54,16 @@ Where the rows conflict with the other constraints, each law has a fallback:
 
 from __future__ import annotations
 
+import math
 import time
 
 import numpy as np
-import pinocchio as pin
 
 from stack.controllers.qp_problem import Problem, active_count, is_solved
 
 INFLUENCE = 0.05  # [m]: d_i − d_s, how far beyond the safety margin a pair gets a row
 XI = 0.25  # [m/s]: the velocity damper's approach speed at d_i (ξ/(d_i − d_s) = 5 1/s)
 A_BRAKE = 1.0  # [m/s²]: the approach deceleration the braking term assumes
-LWA = pin.ReferenceFrame.LOCAL_WORLD_ALIGNED
-
-
-def _cross(a: np.ndarray, b: np.ndarray) -> np.ndarray:
-    """Row-wise a × b of (m, 3) arrays."""
-    return np.stack((a[:, 1] * b[:, 2] - a[:, 2] * b[:, 1], a[:, 2] * b[:, 0] - a[:, 0] * b[:, 2],
-                     a[:, 0] * b[:, 1] - a[:, 1] * b[:, 0]), axis=1)
 
 
 class Avoidance:
@@ -89,10 +83,6 @@ class Avoidance:
         self.margin = float(collision.margin)
         self.influence, self.xi, self.a_brake = float(influence), float(xi), float(a_brake)
         self.d_i = self.margin + self.influence
-        self._joints = np.array(collision.joints, dtype=int).reshape(-1, 2)
-        model = collision.model
-        self._zero = np.zeros(model.nv)
-        self._kin = np.zeros((model.njoints, 4, 3))  # per joint: o, a_o, α, ω (world axes)
         self.counts: list[int] = []  # the rows of each step
 
     def reset(self) -> None:
@@ -108,8 +98,8 @@ class Avoidance:
         return {**self.settings(), "steps_with_rows": int(np.count_nonzero(counts)),
                 "max_rows": int(counts.max()) if len(counts) else 0}
 
-    def _rows(self, q: np.ndarray):
-        rows = self.collision.rows(q, self.d_i)
+    def _rows(self, q: np.ndarray, v: np.ndarray | None = None):
+        rows = self.collision.rows(q, self.d_i, v)
         self.counts.append(len(rows.d))
         return rows if len(rows.d) else None
 
@@ -123,38 +113,19 @@ class Avoidance:
     def acceleration_rows(self, q: np.ndarray, v: np.ndarray, dt: float
                           ) -> tuple[np.ndarray, np.ndarray] | None:
         """(C, l) of the acceleration form, C a ≥ l [m/s²]; None with no pair within d_i."""
-        rows = self._rows(q)
+        rows = self._rows(q, v)
         if rows is None:
             return None
-        lo = distance_bound(rows.d, rows.J @ v, dt, self.margin, self.a_brake)
-        return rows.J, lo - self.drift(q, v, rows.index, rows.n)
+        lo = distance_bound(rows.d, rows.d_dot, dt, self.margin, self.a_brake)
+        return rows.J, lo - rows.drift
 
     def drift(self, q: np.ndarray, v: np.ndarray, index: np.ndarray, n: np.ndarray
               ) -> np.ndarray:
         """J̇_d v [m/s²] of the pairs ``index`` (normals ``n``) at (q, v): n · (a_b − a_a) of
-        the witness points fixed on their bodies, at a = 0 (the module docstring). Reads the
-        witness points of the collision's last distances, at this q."""
-        c = self.collision
-        model, data = c.model, c.data
-        ends = c.witnesses(index)
-        pin.forwardKinematics(model, data, q, v, self._zero)
-        joints = self._joints[index]
-        kin = self._kin
-        for j in set(joints.ravel().tolist()) - {0}:
-            kin[j, 0] = data.oMi[j].translation
-            kin[j, 1] = pin.getClassicalAcceleration(model, data, j, LWA).linear
-            kin[j, 2] = pin.getAcceleration(model, data, j, LWA).angular
-            kin[j, 3] = pin.getVelocity(model, data, j, LWA).angular
-        out = np.zeros(len(index))
-        for side, sign in ((0, -1.0), (1, 1.0)):
-            o, a_o, alpha, omega = np.moveaxis(kin[joints[:, side]], 1, 0)  # zero: the world
-            r = ends[side] - o
-            # n · (a_o + α × r + ω × (ω × r)) = n·a_o + α·(r × n) + (ω·r)(ω·n) − |ω|² (r·n)
-            dot = np.einsum
-            out += sign * (dot("mi,mi->m", n, a_o) + dot("mi,mi->m", alpha, _cross(r, n))
-                           + dot("mi,mi->m", omega, r) * dot("mi,mi->m", omega, n)
-                           - dot("mi,mi->m", omega, omega) * dot("mi,mi->m", r, n))
-        return out
+        the witness points fixed on their bodies, at a = 0 (the module docstring;
+        :meth:`~stack.collision.distance.Collision.drift`). Reads the witness points of the
+        collision's last distances, at this q."""
+        return self.collision.drift(q, v, index, n)
 
 
 def distance_bound(d: np.ndarray, d_dot: np.ndarray, dt: float, margin: float, a_brake: float
@@ -166,17 +137,23 @@ def distance_bound(d: np.ndarray, d_dot: np.ndarray, dt: float, margin: float, a
     and the braking (viability) bound, the latter capped at stopping within the period. Its
     terms only (``tests/test_avoidance.py`` holds it to that function)."""
     dt2 = dt * dt
-    with np.errstate(invalid="ignore", divide="ignore", over="ignore"):
-        stop = -d_dot / dt
-        room = d - margin
-        lo_end = -2.0 * (room + dt * d_dot) / dt2
-        turn = np.where(room > 0, d_dot * d_dot / (2.0 * room), 0.0)
-        position = np.where((d_dot < 0) & (lo_end >= stop), np.maximum(turn, stop), lo_end)
-        b = 2.0 * dt * d_dot - a_brake * dt2
-        c = d_dot * d_dot - 2.0 * a_brake * (room + dt * d_dot)
+    out = []
+    # a loop over the rows: a step has a few, and NumPy's per-call cost is more than the
+    # arithmetic (~35 calls; ~10 µs for 5 rows this way against ~40 µs, measured)
+    for x, s in zip(np.asarray(d, dtype=float).tolist(), np.asarray(d_dot, dtype=float).tolist()):
+        stop = -s / dt
+        room = x - margin
+        lo_end = -2.0 * (room + dt * s) / dt2
+        if s < 0 and lo_end >= stop:  # the turn within the period: its lowest point at d_s
+            position = max(s * s / (2.0 * room) if room > 0 else 0.0, stop)
+        else:
+            position = lo_end
+        b = 2.0 * dt * s - a_brake * dt2
+        c = s * s - 2.0 * a_brake * (room + dt * s)
         disc = b * b - 4.0 * dt2 * c
-        braking = np.where(disc >= 0, (-b - np.sqrt(np.maximum(disc, 0.0))) / (2.0 * dt2), stop)
-    return np.maximum(position, np.minimum(braking, stop))
+        braking = (-b - math.sqrt(disc)) / (2.0 * dt2) if disc >= 0 else stop
+        out.append(max(position, min(braking, stop)))
+    return np.array(out)
 
 
 def stack_rows(M, l, u, C, lower):
