@@ -215,26 +215,28 @@ class MPC(Controller):
         t_plan, xs, us, _ = self._plan
         mpc, model = self.mpc, self.model
         nq, n = model.nq, self.horizon
-        xs_new, us_new = [x.copy()], []
-        for i, tau in enumerate(mpc.times):  # the old plan at the new knots' times
-            s = t - t_plan + tau
-            if s >= mpc.times[-1]:  # past the plan's end: its last knot, its last control
-                j, f = n, 0.0
-            else:
-                j, f = mpc.locate(s)
-            if i > 0:
-                if f <= 1e-9 or j >= n:
-                    xs_new.append(xs[j].copy())
-                else:
-                    a, b = xs[j], xs[j + 1]
-                    qi = pin.interpolate(model, a[:nq], b[:nq], f)
-                    xs_new.append(np.concatenate([qi, a[nq:] * (1 - f) + b[nq:] * f]))
-            if i < n:  # the controls interpolated too (piecewise constant, a fractional
-                # shift of a period would hold u₀ for ever)
-                k = min(j, n - 1)
-                us_new.append(us[k] * (1 - f) + us[k + 1] * f if f > 1e-9 and k + 1 < n
-                              else us[k].copy())
-        return xs_new, us_new
+        times = mpc.times
+        s = t - t_plan + times  # the new knots' times on the old plan's clock [s]
+        j = np.clip(np.searchsorted(times, s + 1e-12, side="right") - 1, 0, n - 1)
+        f = np.clip((s - times[j]) / (times[j + 1] - times[j]), 0.0, 1.0)
+        past = s >= times[-1]  # past the plan's end: its last knot, its last control
+        j, f = np.where(past, n, j), np.where(past, 0.0, f)
+        exact = (f <= 1e-9) | (j >= n)
+        hi = np.minimum(j + 1, n)
+        if nq == model.nv:  # a vector configuration space: q interpolates linearly
+            w = np.where(exact, 0.0, f)[:, None]
+            xs_new = xs[j] * (1.0 - w) + xs[hi] * w
+        else:
+            xs_new = np.array([xs[a] if e else np.concatenate([
+                pin.interpolate(model, xs[a][:nq], xs[a + 1][:nq], g),
+                xs[a][nq:] * (1 - g) + xs[a + 1][nq:] * g]) for a, g, e in zip(j, f, exact)])
+        xs_new[0] = x
+        # the controls interpolated too (piecewise constant, a fractional shift of a period
+        # would hold u₀ for ever)
+        k = np.minimum(j[:n], n - 1)
+        w = np.where((f[:n] > 1e-9) & (k + 1 < n), f[:n], 0.0)[:, None]
+        us_new = us[k] * (1.0 - w) + us[np.minimum(k + 1, n - 1)] * w
+        return list(xs_new), list(us_new)
 
     def _solve(self, t: float, x: np.ndarray, ref: Reference) -> np.ndarray:
         self._constrain_pairs(x[: self.model.nq])
@@ -259,12 +261,14 @@ class MPC(Controller):
         if speed > STATE_BOUND:
             raise ControlFailed(t, f"the {self.solver_name} solve of mpc diverged: its plan's "
                                    f"joint speed reaches {speed:.3g} rad/s")
-        K = np.array(solver.K)
-        self._plan = (t, xs, us, K)
+        self._plan = (t, xs, us, solver.K if self.every > 1 else None)  # K read when used
         return us[0].copy()
 
     def _feedback(self, t: float, x: np.ndarray) -> np.ndarray:
         t_plan, xs, us, K = self._plan
+        if not isinstance(K, np.ndarray):  # the Riccati gains, converted at the first use
+            K = np.array(K)
+            self._plan = (t_plan, xs, us, K)
         tau = t - t_plan
         i, f = self.mpc.locate(tau)
         nq = self.model.nq

@@ -91,6 +91,7 @@ class MPCProblem:
         terminal = self._knot(self.horizon, 0.0)
         x0 = np.concatenate([robot.home, np.zeros(self.nv)])
         self.models = running + [terminal]
+        self._residual_cache: dict[str, list] = {}
         self.problem = crocoddyl.ShootingProblem(x0, running, terminal)
         # one thread: the wheels' OpenMP default spins several per solve, which on a loaded
         # 2-core machine made a 25-knot solve 15 ms instead of 0.3 ms
@@ -212,23 +213,33 @@ class MPCProblem:
         """The references of knots 0…N: joint rows q_d (N+1, nq), v_d (N+1, nv), and in task
         space the task rows x_d (N+1, m) and the frame's current translation for a planar
         task's out-of-plane coordinate (taken from q_d's first row)."""
-        for i, knot in enumerate(self.models):
-            costs = knot.differential.costs.costs
-            x_ref = np.concatenate([q_d[i], v_d[i]])
-            if self.task is None:
-                costs["track"].cost.residual.reference = x_ref
-                continue
-            costs["posture"].cost.residual.reference = x_ref
-            costs["track"].cost.residual.reference = self._frame_target(x_d[i])
+        x_refs = np.concatenate([q_d, v_d], axis=1)
+        if self.task is None:
+            for residual, x_ref in zip(self._residuals("track"), x_refs):
+                residual.reference = x_ref
+            return
+        for residual, x_ref in zip(self._residuals("posture"), x_refs):
+            residual.reference = x_ref
+        for residual, x in zip(self._residuals("track"), self._frame_targets(x_d)):
+            residual.reference = x
 
-    def _frame_target(self, x):
+    def _residuals(self, name: str) -> list:
+        """The residual models of cost ``name`` at knots 0…N (looked up once)."""
+        found = self._residual_cache.get(name)
+        if found is None:
+            found = self._residual_cache[name] = [
+                knot.differential.costs.costs[name].cost.residual for knot in self.models]
+        return found
+
+    def _frame_targets(self, x_d: np.ndarray):
+        """The tracked frame's targets at the knots from the task rows x_d (N+1, m)."""
         task = self.task
         if task.kind == "pose":
-            return pin.SE3(pin.exp3(x[3:]), x[:3])
+            return [pin.SE3(pin.exp3(x[3:]), x[:3]) for x in x_d]
         if task.kind == "position":
-            return np.asarray(x, dtype=float)
+            return np.asarray(x_d, dtype=float)
         S = task.S  # planar: in-plane from x, out-of-plane where the plane lies
-        return S.T @ x + (np.eye(3) - S.T @ S) @ self.plane_offset
+        return x_d @ S + (np.eye(3) - S.T @ S) @ self.plane_offset
 
     plane_offset = np.zeros(3)  # a planar task's frame position (out-of-plane part used)
 
