@@ -34,6 +34,7 @@ import numpy as np
 import pinocchio as pin
 
 SELECT = 0.1  # [m]: a pair is constrained where the reference's path brings it this near
+FAR = 0.1  # [m]: beyond the margin + this, a constrained pair's row of R_x is left zero
 GJK_TOLERANCE = 1e-9  # [m]: coal's GJK/EPA tolerance for the constraint's distance
 LWA = pin.ReferenceFrame.LOCAL_WORLD_ALIGNED
 
@@ -65,9 +66,13 @@ def _make_classes():
     class ResidualPairDistances(crocoddyl.ResidualModelAbstract):
         """r_k = d_k(q) [m], one row per pair (a, b) of ``geom``'s objects in ``pairs``
         (see the module docstring): one residual for all of a knot's pairs, so that a knot
-        costs one call into Python and one Jacobian per joint however many pairs share it."""
+        costs one call into Python and one Jacobian per joint however many pairs share it.
+        A pair farther than ``far`` [m] has a zero row in R_x: its constraint is far from
+        active, and a step of the plan cannot close that much (one iteration moves the arm by
+        millimetres); its distance is still exact in r, so the next knot evaluation sees it
+        come nearer."""
 
-        def __init__(self, state, nu: int, geom, pairs):
+        def __init__(self, state, nu: int, geom, pairs, far: float = np.inf):
             crocoddyl.ResidualModelAbstract.__init__(self, state, len(pairs), nu, True, False,
                                                      False)
             objects = geom.geometryObjects
@@ -86,6 +91,7 @@ def _make_classes():
             self.joints = sorted(set(self.pair_joints.ravel().tolist()) - {0})
             self.pin_model = state.pinocchio
             self.nv = self.pin_model.nv
+            self.far = float(far)
 
         def calc(self, data, x, u=None):
             pin.updateGeometryPlacements(self.pin_model, data.shared.pinocchio, self.geom,
@@ -96,26 +102,31 @@ def _make_classes():
         def calcDiff(self, data, x, u=None):
             pdata, results = data.shared.pinocchio, data.results
             model = self.pin_model
-            J = data.J_joint  # (njoints, 6, nv), zero for the world
-            origins = data.origins
-            for j in self.joints:
-                J[j] = pin.getJointJacobian(model, pdata, j, LWA)
-                origins[j] = pdata.oMi[j].translation
-            w, ends = data.w, data.ends
-            for k, res in enumerate(results):
-                w[k, :3] = res.normal
-                ends[0, k] = res.getNearestPoint1()
-                ends[1, k] = res.getNearestPoint2()
-            n = w[:, :3]
             rows = data.rows
             rows[:] = 0.0
-            for side, sign in ((0, -1.0), (1, 1.0)):
-                js = self.pair_joints[:, side]
-                r = ends[side] - origins[js]
-                w[:, 3] = r[:, 1] * n[:, 2] - r[:, 2] * n[:, 1]  # r × n: n·(J_v + ω × r)
-                w[:, 4] = r[:, 2] * n[:, 0] - r[:, 0] * n[:, 2]  # = [n; r × n]·J
-                w[:, 5] = r[:, 0] * n[:, 1] - r[:, 1] * n[:, 0]
-                rows += sign * np.einsum("mi,min->mn", w, J[js])
+            near = np.flatnonzero(np.asarray(data.r) < self.far)
+            if len(near):
+                J = data.J_joint  # (njoints, 6, nv), zero for the world
+                origins = data.origins
+                pair_joints = self.pair_joints[near]
+                for j in set(pair_joints.ravel().tolist()) - {0}:
+                    J[j] = pin.getJointJacobian(model, pdata, j, LWA)
+                    origins[j] = pdata.oMi[j].translation
+                m = len(near)
+                w, ends = data.w[:m], data.ends[:, :m]
+                for i, k in enumerate(near.tolist()):
+                    res = results[k]
+                    w[i, :3] = res.normal
+                    ends[0, i] = res.getNearestPoint1()
+                    ends[1, i] = res.getNearestPoint2()
+                n = w[:, :3]
+                for side, sign in ((0, -1.0), (1, 1.0)):
+                    js = pair_joints[:, side]
+                    r = ends[side] - origins[js]
+                    w[:, 3] = r[:, 1] * n[:, 2] - r[:, 2] * n[:, 1]  # r × n: n·(J_v + ω × r)
+                    w[:, 4] = r[:, 2] * n[:, 0] - r[:, 0] * n[:, 2]  # = [n; r × n]·J
+                    w[:, 5] = r[:, 0] * n[:, 1] - r[:, 1] * n[:, 0]
+                    rows[near] += sign * np.einsum("mi,min->mn", w, J[js])
             if len(rows) == 1:  # (eigenpy gives a one-row matrix as a vector)
                 data.Rx[: self.nv] = rows[0]
             else:

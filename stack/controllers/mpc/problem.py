@@ -158,10 +158,10 @@ class MPCProblem:
                                                                     np.zeros(nv)]), nv)
             manager.addConstraint("state", cr.ConstraintModelResidual(state, residual, lo, hi))
         if i > 0 and self.distance is not None:
-            from stack.controllers.mpc.distance import residual_class
+            from stack.controllers.mpc.distance import FAR, residual_class
 
             geom, pairs, margin = self.distance
-            residual = residual_class()(state, nv, geom, pairs)
+            residual = residual_class()(state, nv, geom, pairs, far=margin + FAR)
             manager.addConstraint("distance", cr.ConstraintModelResidual(
                 state, residual, np.full(len(pairs), margin), np.full(len(pairs), BIG)))
         return manager
