@@ -36,7 +36,9 @@ class Figure:
 
     ``source`` is the file the command writes in its ``--out`` folder (a plot), ``"html"`` for a
     screenshot of the ``--html`` page it writes, or ``"interactive"`` for one of the page it
-    serves; ``size`` the browser's viewport [px] for a screenshot."""
+    serves; ``size`` the browser's viewport [px] for a screenshot. An ``--html`` page can be
+    shot at the animation time ``at`` [s] (paused there) from ``camera``, a (position, target)
+    pair of world points [m]; without them it plays for :data:`SETTLE_S` in its own view."""
 
     name: str
     script: str
@@ -44,6 +46,8 @@ class Figure:
     source: str
     size: tuple[int, int] = (900, 600)
     runs: tuple[tuple[str, tuple[str, ...]], ...] = ()  # source "compare": (label, extra args)
+    at: float | None = None
+    camera: tuple[tuple[float, float, float], tuple[float, float, float]] | None = None
 
     def command(self) -> str:
         if self.source == "compare":  # one run per law: the shared arguments, then its own
@@ -76,6 +80,10 @@ FIGURES = (
         ("mpc (CSQP), every limit kept", ()),
         ("qp-inverse-dynamics", ("--controller", "qp-inverse-dynamics")),
         ("operational space, torques clipped", ("--controller", "operational-space")))),
+    # the Panda's circle past the sphere, paused at its closest approach (9.8 mm at 2.4 s)
+    Figure("obstacle_panda.png", "track.py", (
+        "--preset", "obstacle-panda-circle", "--controller", "qp-inverse-dynamics", "--no-plot",
+        "--html", "page.html"), "html", at=2.4, camera=((0.72, 0.31, 0.56), (0.3, 0.1, 0.43))),
 )
 BY_NAME = {f.name: f for f in FIGURES}
 
@@ -90,10 +98,27 @@ def _browser(size: tuple[int, int]):
     return pw, browser, page
 
 
-def _screenshot(url: str, size: tuple[int, int], dest: Path) -> None:
+def _three(p) -> list[float]:
+    """A world point (x, y, z) [m] in three.js's y-up frame: (x, z, −y)."""
+    return [float(p[0]), float(p[2]), float(-p[1])]
+
+
+def _screenshot(url: str, size: tuple[int, int], dest: Path, figure: Figure | None = None
+                ) -> None:
     pw, browser, page = _browser(size)
     try:
         page.goto(url)
+        if figure is not None and (figure.at is not None or figure.camera is not None):
+            page.wait_for_function("window.meshcat_commands_loaded > 0", timeout=120_000)
+            js = []
+            if figure.at is not None:
+                js.append(f"viewer.animator.pause(); viewer.animator.seek({figure.at!r});")
+            if figure.camera is not None:
+                (px, py, pz), (cx, cy, cz) = (_three(p) for p in figure.camera)
+                js.append(f"viewer.controls.target.set({cx!r}, {cy!r}, {cz!r}); "
+                          f"viewer.camera.position.set({px!r}, {py!r}, {pz!r}); "
+                          "viewer.controls.update();")
+            page.evaluate("() => { " + " ".join(js) + " viewer.set_dirty(); }")
         time.sleep(SETTLE_S)
         page.screenshot(path=str(dest), timeout=120_000)  # software WebGL: a frame can be slow
     finally:
@@ -161,7 +186,7 @@ def make(figure: Figure, dest_dir: Path) -> Path:
         if figure.source == "compare":
             return _compare(figure, out, dest)
         if figure.source == "html":
-            _screenshot((out / "page.html").as_uri(), figure.size, dest)
+            _screenshot((out / "page.html").as_uri(), figure.size, dest, figure)
         else:
             shutil.copyfile(out / figure.source, dest)
     return dest

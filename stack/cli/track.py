@@ -257,7 +257,8 @@ def _browser(args, log, setup, out_dir: Path) -> None:
 
     if args.html:
         html = html_path(args.html, out_dir)
-        html_replay(setup.robot, setup.task, log, html)
+        html_replay(setup.robot, setup.task, log, html,
+                    collision=getattr(setup.plant, "collision", None))
         if not args.quiet:
             print(f"html replay: {html}")
     if args.viz:
@@ -270,6 +271,7 @@ def _browser(args, log, setup, out_dir: Path) -> None:
             host=args.viz_host or "127.0.0.1",
             port=args.viz_port,
             out=(lambda *a: None) if args.quiet else print,
+            collision=getattr(setup.plant, "collision", None),
         )
 
 

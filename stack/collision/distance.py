@@ -16,7 +16,7 @@ influence distance: the rows of a velocity damper ḋ ≥ −ξ (d − d_s)/(d_i
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import numpy as np
 import pinocchio as pin
@@ -134,6 +134,44 @@ class Collision:
         other.__dict__.update(self.__dict__)
         other._fresh()
         return other
+
+    def detached(self) -> Collision:
+        """A copy with its own geometry model too: moving its obstacles (a replay of a run's
+        obstacle motion) moves nobody else's."""
+        other = self.copy()
+        other.geom, other.obstacles = self.geom.copy(), list(self.obstacles)
+        other._fresh()
+        return other
+
+    def move_obstacle(self, index: int, position) -> None:
+        """Put obstacle ``index`` (of ``obstacles``) at ``position`` [m, world], its
+        orientation kept. Its placement is held in one place, the geometry model, which the
+        law's :meth:`copy` shares: the plant's report and the law's rows both use the new
+        position from their next distances. Raises InvalidArgument (and leaves it where it
+        was) when it would overlap the arm's base, or ``position`` is not 3 finite numbers."""
+        p = np.asarray(position, dtype=float).reshape(-1)
+        ob = self.obstacles[index]
+        if p.shape != (3,) or not np.all(np.isfinite(p)):
+            raise InvalidArgument(f"obstacle {ob.name!r}: a position is 3 finite numbers [m], "
+                                  f"got {np.asarray(position).tolist()}")
+        j = self.geom.getGeometryId(ob.name)
+        obj = self.geom.geometryObjects[j]
+        before = obj.placement.copy()
+        obj.placement = pin.SE3(before.rotation, p)
+        n_arm = self.geom.ngeoms - len(self.obstacles)
+        fixed = [i for i in range(n_arm) if self.geom.geometryObjects[i].parentJoint == 0]
+        try:
+            self._refuse_overlap(self.geom, fixed, j)
+        except InvalidArgument:
+            obj.placement = before
+            raise
+        self.obstacles[index] = replace(ob, position=tuple(float(x) for x in p))
+
+    def obstacle_positions(self) -> np.ndarray:
+        """Every obstacle's centre where the geometry model holds it now, (n, 3) [m, world]."""
+        objs = self.geom.geometryObjects
+        return np.array([objs[self.geom.getGeometryId(o.name)].placement.translation
+                         for o in self.obstacles]).reshape(-1, 3)
 
     @property
     def n_pairs(self) -> int:

@@ -38,7 +38,7 @@ with warnings.catch_warnings():  # meshcat 0.3.2 imports zmq.eventloop.ioloop (d
 
 from stack.errors import InvalidArgument, ViewerError
 from stack.viz.confined import ConfinedVisualizer
-from stack.viz.frames import _check_points, _check_run, animation_frames
+from stack.viz.frames import SetAnimation, _check_points, _check_run, animation_frames
 from stack.viz.server import MeshcatServer
 from stack.viz.window import close_viewer, connect
 
@@ -47,35 +47,12 @@ __all__ = ["ArmView", "default_camera", "framing", "scene_scale"]
 SCENE_ROOT_ROTATION = np.array(  # three.js world ← meshcat world: Rx(-pi/2)
     [[1.0, 0.0, 0.0, 0.0], [0.0, 0.0, 1.0, 0.0], [0.0, -1.0, 0.0, 0.0], [0.0, 0.0, 0.0, 1.0]]
 )
-_LOOP_ONCE = 2200  # THREE.LoopOnce
-_LOOP_REPEAT = 2201  # THREE.LoopRepeat
 
 
 def _three(point) -> list[float]:
     """A world point (x, y, z) [m] in three.js's y-up frame: (x, z, −y)."""
     p = np.asarray(point, dtype=float).reshape(3)
     return [float(p[0]), float(p[2]), float(-p[1])]
-
-
-class _SetAnimation:
-    """meshcat's SetAnimation with three.js's loop mode and clamping exposed."""
-
-    def __init__(self, animation: Animation, play: bool, repetitions: int):
-        self.animation, self.play, self.repetitions = animation, play, repetitions
-
-    def lower(self) -> dict:
-        once = self.repetitions == 1
-        return {
-            "type": "set_animation",
-            "animations": self.animation.lower(),
-            "options": {
-                "play": bool(self.play),
-                "repetitions": int(self.repetitions),
-                "loopMode": _LOOP_ONCE if once else _LOOP_REPEAT,
-                "clampWhenFinished": True,
-            },
-            "path": "",
-        }
 
 
 # ===================================================================== the arm
@@ -248,12 +225,16 @@ class ArmView:
 
     def _line(self, name: str, points: np.ndarray, color: int) -> None:
         """A polyline, and its points as dots a hundredth of the arm's size across (WebGL
-        draws every line one pixel wide, too thin to see beside a large arm)."""
+        draws every line one pixel wide, too thin to see beside a large arm), in ``color``."""
         pts = points if len(points) > 1 else np.vstack([points, points])
         geometry = mg.PointsGeometry(np.ascontiguousarray(pts.T, dtype=np.float32))
         self.viewer[name].set_object(mg.Line(geometry, mg.LineBasicMaterial(color=color)))
+        # meshcat's PointsMaterial always takes its colours from the vertices: give them
+        rgb = np.array([(color >> 16) & 255, (color >> 8) & 255, color & 255]) / 255.0
+        colored = mg.PointsGeometry(geometry.position, np.repeat(
+            rgb[:, None], pts.shape[0], axis=1).astype(np.float32))
         dots = mg.PointsMaterial(size=0.01 * self.scale, color=color)
-        self.viewer[f"{name}_dots"].set_object(mg.Points(geometry, dots))
+        self.viewer[f"{name}_dots"].set_object(mg.Points(colored, dots))
 
     def set_desired_path(self, points, color: int = 0x2CA02C) -> None:
         """Draw the desired end-effector path: a polyline through world points (K, 3) [m]."""
@@ -349,6 +330,7 @@ class ArmView:
         max_rate: float = 60.0,
         max_trace_points: int = 2000,
         progress=None,
+        on_frame=None,
     ) -> float:
         """Show the run ``q(t)`` at ``speed`` × real time, sleeping to the wall clock.
 
@@ -364,6 +346,7 @@ class ArmView:
         max_trace_points : the trace is thinned to at most this many points.
         progress : called as ``progress(shown, total)`` [s of run time] about four times a
             wall-clock second and once at the end (None: nothing is told).
+        on_frame : called as ``on_frame(i)`` after sample ``i`` is shown (e.g. to draw more).
 
         Returns
         -------
@@ -387,6 +370,8 @@ class ArmView:
                 if trace:
                     keep = np.linspace(0, i, min(i + 1, max(2, max_trace_points)))
                     self.set_trace(ee[np.unique(np.round(keep).astype(int))])
+                if on_frame is not None:
+                    on_frame(i)
                 shown, last_sent = i, time.monotonic()
                 if progress is not None and (last_sent - last_told >= 0.25 or i == t.size - 1):
                     progress(float(run[i]), float(run[-1]))
@@ -401,7 +386,8 @@ class ArmView:
         return time.monotonic() - start
 
     def record_animation(
-        self, t, q, fps: float = 30.0, *, play: bool = True, repetitions: int = 1
+        self, t, q, fps: float = 30.0, *, play: bool = True, repetitions: int = 1,
+        decorate=None,
     ) -> Animation:
         """Send the run to the browser as a ``meshcat.animation.Animation`` of the node transforms.
 
@@ -417,6 +403,8 @@ class ArmView:
         play : start playing as soon as it is loaded (with False, meshcat's time scrubber
             acts only once "play" was pressed).
         repetitions : how many times it plays.
+        decorate : called as ``decorate(frame, k, time_k, q_k)`` in each frame, to key more
+            nodes in the same clip (e.g. :meth:`stack.viz.obstacle_view.ObstacleView.key`).
 
         Returns
         -------
@@ -424,7 +412,7 @@ class ArmView:
         """
         if not isinstance(repetitions, (int, np.integer)) or repetitions < 1:
             raise InvalidArgument(f"repetitions must be a positive integer, got {repetitions!r}")
-        _, qs = animation_frames(self.robot, t, q, fps)
+        times, qs = animation_frames(self.robot, t, q, fps)
         anim = Animation(default_framerate=fps)
         previous: dict[str, np.ndarray] = {}
         for k, qk in enumerate(qs):
@@ -442,6 +430,8 @@ class ArmView:
                     node.set_property("quaternion", "quaternion", [float(x) for x in quat])
                     if k in (0, len(qs) - 1) and not np.allclose(g.meshScale, 1.0):
                         node.set_property("scale", "vector3", [float(x) for x in g.meshScale])
-        self.viewer.window.send(_SetAnimation(anim, play, int(repetitions)))
+                if decorate is not None:
+                    decorate(frame, k, float(times[k]), qk)
+        self.viewer.window.send(SetAnimation(anim, play, int(repetitions)))
         return anim
 

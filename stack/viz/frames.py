@@ -3,8 +3,8 @@
 A run is its times ``t`` (K,) [s], non-decreasing, and configurations ``q`` (K, nq) [rad] of a
 :class:`stack.Robot`; world points are (K, 3) [m]. :func:`animation_frames` resamples a run at a
 fixed frame rate on the configuration manifold (``pin.interpolate``), ending exactly on
-``q[-1]``: the frames :meth:`stack.viz.arm_view.ArmView.record_animation` sends to a browser.
-Nothing here needs meshcat.
+``q[-1]``: the frames :meth:`stack.viz.arm_view.ArmView.record_animation` sends to a browser,
+in one :class:`SetAnimation` command. Nothing here imports meshcat.
 """
 
 from __future__ import annotations
@@ -14,7 +14,31 @@ import pinocchio as pin
 
 from stack.errors import InvalidArgument
 
-__all__ = ["animation_frames"]
+__all__ = ["SetAnimation", "animation_frames"]
+
+_LOOP_ONCE = 2200  # THREE.LoopOnce
+_LOOP_REPEAT = 2201  # THREE.LoopRepeat
+
+
+class SetAnimation:
+    """meshcat's SetAnimation with three.js's loop mode and clamping exposed."""
+
+    def __init__(self, animation, play: bool, repetitions: int):
+        self.animation, self.play, self.repetitions = animation, play, repetitions
+
+    def lower(self) -> dict:
+        once = self.repetitions == 1
+        return {
+            "type": "set_animation",
+            "animations": self.animation.lower(),
+            "options": {
+                "play": bool(self.play),
+                "repetitions": int(self.repetitions),
+                "loopMode": _LOOP_ONCE if once else _LOOP_REPEAT,
+                "clampWhenFinished": True,
+            },
+            "path": "",
+        }
 
 
 def _check_run(robot, t, q) -> tuple[np.ndarray, np.ndarray]:

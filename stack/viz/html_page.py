@@ -188,6 +188,8 @@ def write_html(
     fps: float = 30.0,
     title: str | None = None,
     camera=None,
+    collision=None,
+    obstacle_positions=None,
 ) -> Path:
     """Write one self-contained HTML file that replays the run in any browser, offline.
 
@@ -207,7 +209,12 @@ def write_html(
     fps : animation frames per second [Hz].
     title : the page title (default: ``"<robot name> run"``).
     camera : the camera's world position [m] (see :meth:`ArmView.set_camera`), or None to
-        frame the arm, its path and its trace (:meth:`ArmView.frame`).
+        frame the arm, its path, its trace and its obstacles (:meth:`ArmView.frame`).
+    collision : the run's :class:`~stack.collision.distance.Collision`, or None: its
+        obstacles are drawn and the closest pair's witness segment is keyed at every frame
+        (:mod:`stack.viz.obstacle_view`).
+    obstacle_positions : (K, 3 n) the obstacles' centres at each sample [m] (an interactive
+        run's ``obstacle_position``), or None: they stay where ``collision`` holds them.
 
     Returns
     -------
@@ -218,14 +225,22 @@ def write_html(
     view = ArmView(robot, meshcat.Visualizer(window=window))
     view.display(q[0])
     trace = view.ee_positions(q) if trace_world is None else trace_world
+    decorate = None
+    if collision is not None:
+        from stack.viz.obstacle_view import draw_obstacles
+
+        _, decorate = draw_obstacles(view, collision, t, q, fps, obstacle_positions)
     if camera is not None:
         view.set_camera(camera)
-    else:  # the arm, its path and its trace in view
-        view.frame(trace if x_ref_world is None else np.vstack([x_ref_world, trace]))
+    else:  # the arm, its path, its trace and its obstacles in view
+        shown = [trace] if x_ref_world is None else [x_ref_world, trace]
+        if collision is not None and collision.obstacles:
+            shown.append(collision.obstacle_positions())
+        view.frame(np.vstack(shown))
     if x_ref_world is not None:
         view.set_desired_path(x_ref_world)
     view.set_trace(trace)
-    view.record_animation(t, q, fps=fps, play=True)
+    view.record_animation(t, q, fps=fps, play=True, decorate=decorate)
     text = window.static_html(title or f"{robot.name} run")
     bad = remote_urls(text)
     if bad:

@@ -24,8 +24,10 @@ def world_points(task, x: np.ndarray | None) -> np.ndarray | None:
 
 def live_view(robot, task, log: RunLog, *, speed: float = 1.0, zmq_url: str | None = None,
               host: str = "127.0.0.1", port: int | None = None, interactive: bool | None = None,
-              out=print) -> None:
-    """Show the run in a Meshcat page: the arm, the desired path and the end effector's trace.
+              out=print, collision=None) -> None:
+    """Show the run in a Meshcat page: the arm, the desired path and the end effector's trace,
+    and with ``collision`` (the run's) its obstacles and the closest pair's witness segment
+    (:mod:`stack.viz.obstacle_view`), in the playback and in the recorded replay alike.
 
     Starts a server listening on ``host`` (loopback by default; or connects to ``zmq_url``),
     prints the URL to open, plays the motion at ``speed`` × real time, then records the replay
@@ -50,16 +52,26 @@ def live_view(robot, task, log: RunLog, *, speed: float = 1.0, zmq_url: str | No
             view.set_desired_path(ref)
         view.frame(ref)
         view.display(log.q[0])
+        on_frame, decorate = None, None
+        if collision is not None:
+            from stack.viz.obstacle_view import draw_obstacles
+
+            shown, decorate = draw_obstacles(view, collision, log.t, log.q)
+            own = collision.detached()
+
+            def on_frame(i):
+                d, _, pa, pb = own.closest(log.q[i])
+                shown.show_closest(pa, pb, d)
         if interactive:
             view.wait_for_browser(timeout=60.0)
         duration = float(log.t[-1] - log.t[0])
         out(f"meshcat: playing {duration:g} s of run at {speed:g}× real time "
             f"({duration / speed:.3g} s)")
         bar = ProgressLine() if sys.stderr.isatty() else None
-        view.play(log.t, log.q, speed=speed, progress=bar)
+        view.play(log.t, log.q, speed=speed, progress=bar, on_frame=on_frame)
         if bar is not None:
             bar.close()
-        view.record_animation(log.t, log.q)
+        view.record_animation(log.t, log.q, decorate=decorate)
         if interactive:
             out("meshcat: the replay is in the page's Animations controls; Ctrl-C to stop")
             try:
@@ -84,9 +96,13 @@ class ProgressLine:
         sys.stderr.flush()
 
 
-def html_replay(robot, task, log: RunLog, path) -> None:
-    """Write the run as one self-contained HTML file (no server, no network)."""
+def html_replay(robot, task, log: RunLog, path, collision=None) -> None:
+    """Write the run as one self-contained HTML file (no server, no network); with
+    ``collision`` its obstacles (where the log's ``obstacle_position`` put them, if it has
+    them) and the closest pair's witness segment."""
     from stack.viz.html_page import write_html
 
+    positions = (log.extra or {}).get("obstacle_position") if collision is not None else None
     write_html(robot, log.t, log.q, path, x_ref_world=world_points(task, log.x_ref),
-               trace_world=world_points(task, log.x))
+               trace_world=world_points(task, log.x), collision=collision,
+               obstacle_positions=positions)
