@@ -375,6 +375,41 @@ def test_html_of_a_meshed_arm_shows_its_meshes(browser, tmp_path):
         page.close()
 
 
+def test_html_obstacles_and_segment_sit_where_pinocchio_puts_them(browser, two_link, tmp_path):
+    """Each obstacle node's matrixWorld is Rx(-pi/2) @ its placement (three.js's y-up root);
+    seeking frame k puts the shown segment's axis ends on Collision's witness points."""
+    from stack.collision.distance import Collision
+    from stack.collision.obstacles import parse_obstacle
+    from stack.viz.obstacle_view import segment_matrix
+
+    obstacles = [parse_obstacle("sphere:0.7,0,0.4,0.05", 1),
+                 parse_obstacle("box:0.2,0.15,0.7,0.1,0.05,0.2,0.3,-0.2,0.5", 2),
+                 parse_obstacle("capsule:-0.3,-0.1,0.5,0.04,0.2,1.0,0.4,-0.7", 3)]
+    collision = Collision(two_link, obstacles)
+    t = np.linspace(0.0, 1.0, 101)
+    q = np.column_stack([0.2 + 0.8 * t, -0.4 - 0.6 * t])
+    path = write_html(two_link, t, q, tmp_path / "run.html", fps=30, collision=collision)
+    page, _, _ = open_html(browser, path)
+    Rx = pin.SE3(pin.rpy.rpyToMatrix(-np.pi / 2, 0.0, 0.0), np.zeros(3)).homogeneous
+    try:
+        paths = [f"/meshcat/obstacles/{o.name}" for o in obstacles]
+        nodes = page.evaluate(JS_NODES, paths)
+        for ob, p in zip(obstacles, paths):
+            assert nodes[p]["vertices"] > 0, p
+            M = np.array(nodes[p]["matrix"]).reshape(4, 4).T
+            np.testing.assert_allclose(M, Rx @ ob.placement.homogeneous, atol=TOL)
+        times, qs = animation_frames(two_link, t, q, 30)
+        for k in (0, 12, 30):
+            page.evaluate(f"() => {{ viewer.animator.pause(); viewer.animator.seek({k / 30!r}); }}")
+            d, _, pa, pb = collision.closest(qs[k])
+            kind = "below" if d < collision.margin else "clear"
+            p = f"/meshcat/arm_closest/{kind}"
+            M = np.array(page.evaluate(JS_NODES, [p])[p]["matrix"]).reshape(4, 4).T
+            np.testing.assert_allclose(M, Rx @ segment_matrix(pa, pb), atol=TOL)
+    finally:
+        page.close()
+
+
 # ----------------------------------------------------------------- clean-up
 def test_stopping_the_live_server_leaves_nothing(live):
     server, _, _ = live

@@ -3,8 +3,10 @@
 Each view frame (``fps`` per wall-clock second): fetch the page's commands and apply them
 (:class:`~stack.live.page.Panel`), step the session up to the simulated time the clock asks
 for (``speed`` × the wall time spent running, pauses left out), send the arm's configuration,
-the end-effector and target markers, the trace (every few frames) and the readouts as one
-request (the window's ``batch``), then sleep to the next frame.
+the end-effector and target markers, the trace (every few frames), the obstacles (after a
+move) and the closest pair's witness segment at the shown q
+(:class:`~stack.viz.obstacle_view.ObstacleView`), and the readouts as one request (the
+window's ``batch``), then sleep to the next frame.
 
 Honest timing (the record :func:`drive` returns, saved as ``summary.json``'s
 ``interactive``): ``real_time_factor`` = simulated time advanced / wall time spent running;
@@ -57,6 +59,7 @@ def drive(session, view, *, speed: float = 1.0, fps: float = 30.0, duration: flo
     ee_marker = view.marker("ee", 0xD62728, 0.015)
     target_marker = view.marker("target", 0x2CA02C, 0.045, opacity=0.5)
     trace = _Trace()
+    scene = None if session.obstacles is None else _Obstacles(view, session.obstacles)
     period = 1.0 / fps
     dt = session.dt
     record = {"speed": speed, "fps": fps, "frames": 0, "late_frames": 0, "late_periods": 0,
@@ -99,6 +102,8 @@ def drive(session, view, *, speed: float = 1.0, fps: float = 30.0, duration: flo
                 record["late_periods"] += int(np.count_nonzero(late > period + dt / speed))
             with window.batch():  # the frame: one request
                 _show(view, session, ee_marker, target_marker, trace, record["frames"])
+                if scene is not None:
+                    scene.show(session.q)
                 if record["frames"] % READOUT_EVERY == 0:
                     running = now - start - _paused(paused_total, paused_since, now)
                     panel.refresh(_rtf(session.t, running))
@@ -173,6 +178,25 @@ def _show(view, session, ee_marker, target_marker, trace, frame: int) -> None:
     target_marker.place(session.target_world)
     trace.add(ee)
     trace.send(view, frame)
+
+
+class _Obstacles:
+    """The live obstacles in the view: moved when the session moved them, and the witness
+    segment of the closest pair at the shown q."""
+
+    def __init__(self, view, obstacles):
+        from stack.viz.obstacle_view import ObstacleView
+
+        c = obstacles.collision
+        self.obstacles, self.version = obstacles, obstacles.version
+        self.view = ObstacleView(view.viewer, c.obstacles, c.margin, view.scale, view.root)
+
+    def show(self, q) -> None:
+        if self.obstacles.version != self.version:
+            self.version = self.obstacles.version
+            self.view.place(self.obstacles.positions)
+        d, _, pa, pb = self.obstacles.closest(q)
+        self.view.show_closest(pa, pb, d)
 
 
 class _Trace:

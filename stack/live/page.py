@@ -6,10 +6,13 @@ launcher queues (:mod:`stack.viz.meshcat_server`) and :meth:`Panel.poll` fetches
 fire while they are dragged; every value is a command.
 
 Controls: one slider per target coordinate (task: ``target x [m]``...; joint: ``<joint>
-[rad]``), one per gain (``kp``, ``kd``, ``ki``... a value for every axis), the buttons
-``push``, ``pause / resume`` and ``reset``; readouts (number boxes the page shows and the run
-updates): ``error [mm]`` (task) or ``error [mrad]`` (joint), ``saturated joints`` (how many
-commands beyond their torque limit), ``real-time factor`` and ``time [s]``.
+[rad]``), one per gain (``kp``, ``kd``, ``ki``... a value for every axis), three per world
+obstacle (``<name> x [m]``, ``y``, ``z``: its centre, ± 0.3 × the arm's size about its start;
+a refused move puts them back), the buttons ``push``, ``pause / resume`` and ``reset``;
+readouts (number boxes the page shows and the run updates): ``error [mm]`` (task) or
+``error [mrad]`` (joint), ``saturated joints`` (how many commands beyond their torque limit),
+``real-time factor`` and ``time [s]``, and with collision checks ``closest [mm]`` (the
+smallest signed distance over the pairs).
 """
 
 from __future__ import annotations
@@ -21,6 +24,7 @@ import numpy as np
 __all__ = ["Panel", "button", "readout", "slider"]
 
 PUSH, PAUSE, RESET = "push", "pause / resume", "reset"
+CLOSEST = "closest [mm]"
 TASK_AXES = {"planar": ("X", "Y"), "position": ("x", "y", "z")}
 
 
@@ -80,6 +84,11 @@ def _step(lo: float, hi: float) -> float:
     return float(raw)
 
 
+def position_of(session, index: int, axis: int) -> float:
+    """Obstacle ``index``'s centre coordinate ``axis`` now [m]."""
+    return float(session.obstacles.positions[index, axis])
+
+
 class Panel:
     """The controls of one :class:`~stack.live.session.LiveSession` in a page.
 
@@ -92,12 +101,14 @@ class Panel:
     ----------
     targets : slider name → the target coordinate it moves (index).
     gains : slider name → gain name.
+    obstacles : slider name → (obstacle index, axis 0..2) it moves.
     """
 
     def __init__(self, session, window):
         self.session, self.window = session, window
         self.targets: dict[str, int] = {}
         self.gains: dict[str, str] = {}
+        self.obstacles: dict[str, tuple[int, int]] = {}
         self.error_name = "error [mm]" if session.space == "task" else "error [mrad]"
         self.error_scale = 1e3
         self._shown: dict[str, float] = {}
@@ -122,12 +133,22 @@ class Panel:
                 continue  # (a zero gain has no scale to slide over)
             self.gains[gain] = gain
             send(slider(gain, value, value / 20.0, value * 5.0, _step(value / 20.0, value * 5)))
+        if s.obstacles is not None:
+            for i, ob in enumerate(s.obstacles.names):
+                lo, hi = s.obstacles.slider_range(i)
+                for axis, a in enumerate("xyz"):
+                    name = f"{ob} {a} [m]"
+                    self.obstacles[name] = (i, axis)
+                    send(slider(name, s.obstacles.positions[i, axis], lo[axis], hi[axis],
+                                _step(lo[axis], hi[axis])))
         if not s.kinematic:
             send(button(PUSH))
         send(button(PAUSE, open_panel=True))
         send(button(RESET))
         for name in (self.error_name, "saturated joints", "real-time factor", "time [s]"):
             send(readout(name, 0.0))
+        if s.obstacles is not None:
+            send(readout(CLOSEST, 0.0, 0.1))
 
     def poll(self) -> list:
         """Apply the page's commands since the last poll; returns (event, received) pairs
@@ -142,6 +163,8 @@ class Panel:
         done = []
         pending: dict[int, float] = {}  # target coordinate → its latest value this poll
         merged: list = []  # the target messages of ``pending``: (slider name, value, received)
+        moves: dict[int, dict[int, float]] = {}  # obstacle → axis → its latest value
+        moved: dict[int, list] = {}  # obstacle → its messages, as ``merged``
         for message in self.window.events():
             if not isinstance(message, dict):
                 continue  # (the server queues only objects)
@@ -151,12 +174,17 @@ class Panel:
                 done.append((self._refused("control", name, value, "no control of this name"),
                              received))
                 continue
-            if name in self.targets or name in self.gains:
+            if name in self.targets or name in self.gains or name in self.obstacles:
                 number = _number(value)
                 if number is None:
-                    done.append((self._refused("target" if name in self.targets else "gain",
-                                               name, value, "a slider takes a number"),
+                    kind = ("target" if name in self.targets else
+                            "gain" if name in self.gains else "obstacle")
+                    done.append((self._refused(kind, name, value, "a slider takes a number"),
                                  received))
+                elif name in self.obstacles:
+                    i, axis = self.obstacles[name]
+                    moves.setdefault(i, {})[axis] = number
+                    moved.setdefault(i, []).append((name, number, received))
                 elif name in self.targets:
                     pending[self.targets[name]] = number
                     merged.append((name, number, received))
@@ -169,7 +197,11 @@ class Panel:
                 done.append((s.resume() if s.paused else s.pause(), received))
             elif name == RESET:
                 done.extend(self._superseded(merged, "by a reset"))
+                for messages in moved.values():
+                    done.extend(self._superseded(messages, "by a reset", "obstacle"))
                 pending.clear()
+                moves.clear()
+                moved.clear()
                 done.append((self.session.reset(), received))
                 self._show_targets()
         if merged:
@@ -178,10 +210,23 @@ class Panel:
             for i, number in pending.items():
                 target[i] = number
             done.append((self.session.set_target(target), merged[-1][2]))
+        for i, axes in moves.items():
+            messages = moved[i]
+            done.extend(self._superseded(messages[:-1], "by a later one in the same frame",
+                                         "obstacle"))
+            position = self.session.obstacles.positions[i].copy()
+            for axis, number in axes.items():
+                position[axis] = number
+            event = self.session.set_obstacle(i, position)
+            done.append((event, messages[-1][2]))
+            if not event.accepted:  # the sliders back where the obstacle stayed
+                for name, (j, axis) in self.obstacles.items():
+                    if j == i:
+                        self.window.send_control(show(name, position_of(self.session, i, axis)))
         return done
 
     def _names(self) -> set:
-        return {*self.targets, *self.gains, PUSH, PAUSE, RESET}
+        return {*self.targets, *self.gains, *self.obstacles, PUSH, PAUSE, RESET}
 
     def _refused(self, kind: str, name, value, note: str):
         """A refused event for a message the panel cannot apply (what it held, shortened)."""
@@ -189,8 +234,8 @@ class Panel:
         return self.session._event(kind, repr(name)[:80] if not isinstance(name, str)
                                    else name[:80], shown, False, note)
 
-    def _superseded(self, messages: list, why: str) -> list:
-        out = [(self._refused("target", name, number, f"superseded {why}"), received)
+    def _superseded(self, messages: list, why: str, kind: str = "target") -> list:
+        out = [(self._refused(kind, name, number, f"superseded {why}"), received)
                for name, number, received in messages]
         messages.clear()
         return out
@@ -198,6 +243,8 @@ class Panel:
     def _show_targets(self) -> None:
         for name, i in self.targets.items():
             self.window.send_control(show(name, self.session.target[i]))
+        for name, (i, axis) in self.obstacles.items():  # (a reset puts them back too)
+            self.window.send_control(show(name, position_of(self.session, i, axis)))
 
     def refresh(self, real_time_factor: float) -> None:
         """Update the readouts (only those whose shown value changed)."""
@@ -208,6 +255,8 @@ class Panel:
             "real-time factor": round(real_time_factor, 3),
             "time [s]": round(s.t, 2),
         }
+        if s.obstacles is not None:
+            values[CLOSEST] = round(s.obstacles.closest(s.q)[0] * 1e3, 1)
         for name, value in values.items():
             if self._shown.get(name) != value:
                 self.window.send_control(show(name, value))

@@ -19,12 +19,18 @@ the plant and the integrator of ``track.py``. It steps the loop one control peri
 * :meth:`push` — the external force ``push_force`` [N] (world frame) at the end-effector frame
   for ``push_duration`` [s]: the plant gets τ_ext = J_lin(q)ᵀ f (the frame's world-aligned
   linear Jacobian at the start of each step, held over it); the controller does not know it.
+* :meth:`set_obstacle` — a world obstacle's new centre [m] (:mod:`stack.live.obstacles`: the
+  plant's distance report and a QP law's collision rows use it from the next step); refused
+  when it would overlap the arm's base.
 * :meth:`pause` / :meth:`resume` (the caller stops stepping) and :meth:`reset` (back to the
-  start state and the home target, the law's internal state cleared; the time goes on).
+  start state, the home target and the obstacles' start positions, the law's internal state
+  cleared; the time goes on).
 
 Every step is kept (the log of :meth:`log`: ``track.py``'s columns plus ``target1..m``, each
-gain's diagonal ``kp1..kpn``, and ``f_ext1..3`` [N]), and every command is an event (time,
-kind, name, value, accepted, note) in ``summary.json``'s ``interactive`` record.
+gain's diagonal ``kp1..kpn``, and ``f_ext1..3`` [N]; in a run with collision checks also
+``d_min``, ``d_min_pair``, ``d_witness1..6`` and ``obstacle_position1..3n``, and
+``metrics.collision``), and every command is an event (time, kind, name, value, accepted,
+note) in ``summary.json``'s ``interactive`` record.
 """
 
 from __future__ import annotations
@@ -36,6 +42,7 @@ import pinocchio as pin
 
 from stack.errors import ControlFailed, InvalidArgument, NotConverged, Unreachable
 from stack.kinematics import ik_dls, reach
+from stack.live.obstacles import LiveObstacles
 from stack.output.log import RunLog
 from stack.reference import Reference
 from stack.sim.integrators import step_kinematic, step_of
@@ -58,7 +65,7 @@ class Event:
     """One command of the page: when [s of simulated time], what, and whether it was taken."""
 
     t: float
-    kind: str  # "target", "gain", "push", "pause", "resume", "reset"
+    kind: str  # "target", "gain", "push", "obstacle", "pause", "resume", "reset"
     name: str
     value: object
     accepted: bool = True
@@ -138,6 +145,8 @@ class LiveSession:
         self.k = 0
         self.paused = False
         self.divergence: dict | None = None
+        collision = getattr(self.plant, "collision", None)
+        self.obstacles = None if collision is None else LiveObstacles(collision, self.robot)
         self._start_state()
 
     # ------------------------------------------------------------- state
@@ -153,6 +162,8 @@ class LiveSession:
         self._set_target(self.home_target(), self.robot.home)
         self._push_until = -np.inf
         self._gains_row()
+        if self.obstacles is not None:
+            self.obstacles.reset()
 
     def home_target(self) -> np.ndarray:
         """The home pose's end-effector task coordinates [m], or the home joints [rad]."""
@@ -258,6 +269,15 @@ class LiveSession:
         self._push_until = self.t + self.push_duration - 1e-12
         return self._event("push", "push", self.push_force.tolist())
 
+    def set_obstacle(self, index: int, position) -> Event:
+        """Move obstacle ``index`` to ``position`` [m, world]; refused when it would overlap
+        the arm's base (it then stays)."""
+        if self.obstacles is None or not 0 <= index < len(self.obstacles.names):
+            return self._event("obstacle", str(index), None, False, "no such obstacle")
+        value = np.asarray(position, dtype=float).reshape(-1).tolist()
+        note = self.obstacles.move(index, position)
+        return self._event("obstacle", self.obstacles.names[index], value, not note, note)
+
     def pause(self) -> Event:
         self.paused = True
         return self._event("pause", "pause", None)
@@ -293,6 +313,8 @@ class LiveSession:
             return
         force = self.push_force if t < self._push_until else np.zeros(3)
         gains = self._gains
+        if self.obstacles is not None:
+            self.obstacles.record(q)  # the plant's report at this row's q
         x = self.task.position_of(self.robot.model, self._data, q) if self.task else None
         if self.kinematic:
             tau = None
@@ -376,6 +398,10 @@ class LiveSession:
             extra[name] = gains[:, at:at + n]
             at += n
         extra["f_ext"] = np.array(col[9])
+        if self.obstacles is not None:
+            columns = self.obstacles.columns(len(rows))
+            extra.update(columns)
+            log.collision = self.obstacles.metrics(log.t, columns, self.dt)
         log.extra = extra
         log.extra_summary = {"interactive": dict(record or {}, space=self.space,
                                                  push_force=self.push_force.tolist(),
