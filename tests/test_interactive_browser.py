@@ -280,3 +280,44 @@ def test_closing_the_page_ends_the_session(browser, tmp_path):  # noqa: F811
     assert session.summary()["interactive"]["stopped_by"] == "page closed"
     assert wait_until(lambda: left_behind(session) == ([], []), timeout=5.0), \
         left_behind(session)
+
+
+JS_NODE = """(name) => {
+  viewer.scene.updateMatrixWorld(true);
+  let n = viewer.scene_tree;
+  for (const part of name.split('/')) n = n && n.children[part];
+  return n ? Array.from(n.object.matrixWorld.elements) : null;
+}"""
+
+
+def test_an_obstacle_slider_moves_it_in_the_page_and_the_run(browser, tmp_path):  # noqa: F811
+    """obstacle-2dof: the sphere's z slider moves its node (three.js (x, z, −y)) and the run's
+    logged obstacle_position and d_min from the command's step; the segment is drawn."""
+    session = Session(tmp_path / "run", "--preset", "obstacle-2dof")
+    page, _ = open_page(browser, session.url)
+    try:
+        ball = "meshcat/obstacles/sphere_1"
+        start = np.array(page.evaluate(JS_NODE, ball)).reshape(4, 4).T
+        assert np.allclose(start[:3, 3], [0.7, 0.4, 0.0], atol=1e-12)  # world (0.7, 0, 0.4)
+        assert page.evaluate("() => viewer.gui_controllers['closest [mm]'] !== undefined")
+        page.evaluate("() => viewer.gui_controllers['sphere_1 z [m]'].setValue(0.6)")
+        # (10 s: a cold software-rendered page can take seconds over its first frames)
+        moved = wait_until(lambda: abs(np.array(page.evaluate(JS_NODE, ball))[13] - 0.6) < 1e-9,
+                           timeout=10.0)
+        assert moved, f"the sphere's node is at {page.evaluate(JS_NODE, ball)[12:15]}"
+        segments = [page.evaluate(JS_NODE, f"meshcat/arm_closest/{k}") for k in ("clear",
+                                                                                "below")]
+        lengths = [np.linalg.norm(np.array(m).reshape(4, 4).T[:3, 1]) for m in segments]
+        assert max(lengths) > 1e-3 and min(lengths) < 1e-5  # one shown, the other shrunk
+    finally:
+        page.close()
+        assert session.stop(signal.SIGINT) == 0
+    summary, log = session.summary(), session.log()
+    (event,) = [e for e in summary["interactive"]["events"] if e["kind"] == "obstacle"]
+    assert event["accepted"] and event["value"] == [0.7, 0.0, 0.6]
+    k = int(np.searchsorted(log["t"], event["t"] - 1e-9))
+    assert np.all(log["obstacle_position"][:k] == [0.7, 0.0, 0.4])
+    assert np.all(log["obstacle_position"][k:] == [0.7, 0.0, 0.6])
+    assert summary["metrics"]["collision"]["pairs"] > 0
+    alive, ports = left_behind(session)
+    assert not alive and not ports, (alive, ports)
