@@ -266,3 +266,34 @@ def test_the_live_view_follows_the_move_and_draws_the_segment(panda_session):
     ends = segment_ends(transform(window, f"/meshcat/arm_closest/{kind}"))
     np.testing.assert_allclose(ends[0], pa, atol=TOL)
     np.testing.assert_allclose(ends[1], pb, atol=TOL)
+
+
+def test_the_viz_playback_ends_with_the_segment_of_the_last_sample():
+    """``--viz``: live_view on a server draws the obstacle and, at every sample shown, the
+    segment; the server keeps the last one, on Collision's witness points at q[-1]."""
+    from stack.scenario import run
+    from stack.viz.replay import live_view
+    from stack.viz.server import start_server
+    from stack.viz.window import close_viewer, connect
+
+    log, setup = run(preset("obstacle-2dof").replace(duration=0.3))
+    collision = setup.plant.collision
+    with start_server() as server:
+        live_view(setup.robot, setup.task, log, speed=4.0, zmq_url=server.zmq_url,
+                  interactive=False, out=lambda *a: None, collision=collision)
+        viewer = connect(server.zmq_url)
+        try:
+            html = viewer.static_html()
+        finally:
+            close_viewer(viewer)
+    kept = {}
+    for blob in re.findall(r'fetch\("data:application/octet-binary;base64,([^"]+)"\)', html):
+        cmd = umsgpack.unpackb(base64.b64decode(blob))
+        if cmd.get("type") == "set_transform":
+            kept[cmd["path"]] = np.array(cmd["matrix"]).reshape(4, 4).T
+    np.testing.assert_array_equal(kept["/meshcat/obstacles/sphere_1"][:3, 3], [0.7, 0.0, 0.4])
+    d, _, pa, pb = collision.closest(log.q[-1])
+    kind = "below" if d < collision.margin else "clear"
+    ends = segment_ends(kept[f"/meshcat/arm_closest/{kind}"])
+    np.testing.assert_allclose(ends[0], pa, atol=TOL)
+    np.testing.assert_allclose(ends[1], pb, atol=TOL)
