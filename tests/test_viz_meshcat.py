@@ -392,6 +392,21 @@ def test_html_is_offline_and_holds_the_two_link_geometry(two_link, tmp_path):
         np.testing.assert_allclose(R, T[:3, :3], atol=1e-12)
 
 
+def test_path_dots_carry_the_paths_colour(two_link):
+    """meshcat's PointsMaterial reads its colours from the vertices (vertexColors is always
+    on): each dot of the trace and the desired path gets the line's colour, not black."""
+    view, window = offline_view(two_link)
+    points = np.array([[0.5, 0.0, 0.4], [0.6, 0.0, 0.45], [0.7, 0.0, 0.5]])
+    view.set_desired_path(points)
+    view.set_trace(points, color=0x123456)
+    for name, color in (("arm_desired_path_dots", 0x2CA02C), ("arm_ee_trace_dots", 0x123456)):
+        obj = umsgpack.unpackb(window.tree["meshcat"][name].object)["object"]
+        (geometry,) = obj["geometries"]
+        rgb = np.frombuffer(geometry["data"]["attributes"]["color"]["array"].data, np.float32)
+        expected = [(color >> 16 & 255) / 255, (color >> 8 & 255) / 255, (color & 255) / 255]
+        np.testing.assert_allclose(rgb.reshape(-1, 3), np.tile(expected, (3, 1)), atol=1e-7)
+
+
 def test_html_embeds_the_ur5_meshes(tmp_path):
     robot = ur5()
     t = np.linspace(0.0, 0.5, 6)
