@@ -148,3 +148,27 @@ def test_box_fddp_keeps_clear_by_its_filter_alone():
     assert setup.controller.diagnostics_summary()["collision"]["plan_constrains"] == []
     assert setup.controller.filter.avoidance is not None
     assert build(scenario.replace(obstacles=())).controller.collision is None
+
+
+def test_the_plan_sees_an_obstacle_moved_in_the_runs_geometry(panda):
+    """An obstacle moved in the run's geometry model (an --interactive slider,
+    Collision.move_obstacle) is where the plan's distance constraints see it from the next
+    solve: every knot's residual equals Collision's distances at the planned q, to 1e-9 m."""
+    scenario = preset("obstacle-panda-circle").replace(controller="mpc", mpc_solver="csqp",
+                                                      duration=0.05)
+    setup = build(scenario)
+    law, c = setup.controller, setup.plant.collision
+    law.reset(setup.scenario.dt)
+    law.compute(0.0, setup.q0, setup.v0, setup.reference.at(0))
+    law.collision.move_obstacle(0, [0.35, 0.12, 0.40])  # the law's copy shares the geometry
+    law.compute(0.01, setup.q0, setup.v0, setup.reference.at(1))
+    xs, us = list(law.solver.xs), list(law.solver.us)
+    law.mpc.problem.calc(xs, us)
+    worst = 0.0
+    for i in range(1, law.horizon):
+        r = law.mpc.problem.runningDatas[i].differential.constraints.constraints[
+            "distance"].residual.r
+        worst = max(worst, float(np.abs(r - c.distances(np.array(xs[i])[:7])[
+            law.constrained]).max()))
+    assert worst < 1e-9
+    assert np.allclose(c.obstacle_positions()[0], [0.35, 0.12, 0.40])

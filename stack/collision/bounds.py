@@ -47,6 +47,14 @@ class SphereBounds:
     """
 
     def __init__(self, geom: pin.GeometryModel, pairs: list[tuple[int, int]]):
+        self.pairs = list(pairs)
+        self.update(geom)
+
+    def update(self, geom: pin.GeometryModel) -> None:
+        """(Re)take the geometries' spheres and the world-fixed ones' centres from ``geom``:
+        after an obstacle moved (:meth:`~stack.collision.distance.Collision.move_obstacle`),
+        whose centre the bounds hold."""
+        pairs = self.pairs
         objs = geom.geometryObjects
         # the moving joints that carry a geometry; the world's (joint 0) never moves
         self.joints = sorted({int(o.parentJoint) for o in objs} - {0})

@@ -174,6 +174,7 @@ class Collision:
         obstacle motion) moves nobody else's."""
         other = self.copy()
         other.geom, other.obstacles = self.geom.copy(), list(self.obstacles)
+        other.bounds = SphereBounds(other.geom, other.pairs)  # (its obstacles' centres its own)
         other._fresh()
         return other
 
@@ -199,6 +200,7 @@ class Collision:
         except InvalidArgument:
             obj.placement = before
             raise
+        self.bounds.update(self.geom)  # (shared with the copies, as the geometry model is)
         self.obstacles[index] = replace(ob, position=tuple(float(x) for x in p))
 
     def obstacle_positions(self) -> np.ndarray:

@@ -86,12 +86,22 @@ def _make_classes():
             for a, b in self.pairs:
                 self.geom.addCollisionPair(pin.CollisionPair(slot[a], slot[b]))
             joint = [objects[g].parentJoint for g in used]
+            # the world-fixed geometries (obstacles): their placements follow ``geom``'s
+            # (an --interactive slider moves them there) at each :meth:`refresh`
+            self.source = geom
+            self.fixed = [(slot[g], g) for g in used if objects[g].parentJoint == 0]
             self.pair_joints = np.array([(joint[slot[a]], joint[slot[b]]) for a, b in self.pairs],
                                         dtype=int).reshape(-1, 2)
             self.joints = sorted(set(self.pair_joints.ravel().tolist()) - {0})
             self.pin_model = state.pinocchio
             self.nv = self.pin_model.nv
             self.far = float(far)
+
+        def refresh(self) -> None:
+            """The obstacles' placements taken again from the run's geometry model."""
+            mine, theirs = self.geom.geometryObjects, self.source.geometryObjects
+            for slot, g in self.fixed:
+                mine[slot].placement = theirs[g].placement
 
         def calc(self, data, x, u=None):
             pin.updateGeometryPlacements(self.pin_model, data.shared.pinocchio, self.geom,

@@ -78,6 +78,7 @@ class MPCProblem:
 
         self.crocoddyl = crocoddyl
         self.distance = distance if solver == "csqp" else None
+        self.distance_residual = None  # the knots' distance residual (with ``distance``)
         self.robot, self.task, self.limits = robot, task, limits
         self.horizon, self.knot_dt, self.solver_name = int(horizon), float(knot_dt), solver
         model = robot.model
@@ -161,7 +162,10 @@ class MPCProblem:
             from stack.controllers.mpc.distance import FAR, residual_class
 
             geom, pairs, margin = self.distance
-            residual = residual_class()(state, nv, geom, pairs, far=margin + FAR)
+            if self.distance_residual is None:  # one model for every knot (each its data)
+                self.distance_residual = residual_class()(state, nv, geom, pairs,
+                                                          far=margin + FAR)
+            residual = self.distance_residual
             manager.addConstraint("distance", cr.ConstraintModelResidual(
                 state, residual, np.full(len(pairs), margin), np.full(len(pairs), BIG)))
         return manager
@@ -199,8 +203,11 @@ class MPCProblem:
 
     # ------------------------------------------------------------------ each solve
     def set_state(self, x0: np.ndarray) -> None:
-        """The measured state as the problem's x0, and with CSQP the first knots' bounds."""
+        """The measured state as the problem's x0, and with CSQP the first knots' bounds (and
+        the obstacles where the run's geometry holds them now)."""
         self.problem.x0 = x0
+        if self.distance_residual is not None:
+            self.distance_residual.refresh()
         if self.solver_name == "csqp":
             for i in range(1, min(RELAX, self.horizon) + 1):
                 lo, hi = self.state_bounds(i, x0)
