@@ -65,7 +65,9 @@ def test_a_signal_mid_run_saves_the_steps_done(tmp_path, signum, status, name):
     assert summary["interrupted"] is True
     reached = summary["interruption"]["time"]
     assert summary["interruption"] == {"time": reached, "duration": 100000.0, "signal": name}
-    assert 0.5 <= reached < 100000.0
+    # the mark is made inside the step at t = 0.5 s: a signal that lands in that same step
+    # stops the run before its row, so the last whole row can be the one at 0.49 s
+    assert 0.49 - 1e-9 <= reached < 100000.0
     assert f"at t = {reached:.6g} s" in lines[0]
     # the CSV is whole: one row per step up to the time reached, every value finite
     table = np.loadtxt(out / "log.csv", delimiter=",", skiprows=1)
