@@ -30,6 +30,19 @@ if(NOT CMAKE_CXX_COMPILER)
 endif()
 enable_language(CXX)
 
+# A kernel kept by an earlier full build (below) and valid for these sources: the build backend
+# (build_backend/stack_backend.py, by the rule in build_backend/kernel_cache.py) passes it, and
+# then has not installed Pinocchio, ProxQP or NumPy into the build environment, so it is
+# installed before anything looks for them. Read once and dropped from CMake's cache, so a later
+# configure that is not given it compiles.
+set(CACHED_KERNEL "${STACK_CACHED_KERNEL}")
+unset(STACK_CACHED_KERNEL CACHE)
+if(CACHED_KERNEL)
+  message(STATUS "pin-urdf-stack: compiled kernels unchanged since the last build: reused ${CACHED_KERNEL}")
+  install(FILES "${CACHED_KERNEL}" DESTINATION stack/controllers/kernels)
+  return()
+endif()
+
 find_package(Python REQUIRED COMPONENTS Interpreter Development.Module NumPy)
 
 # Pinocchio's wheel (and cmeel-eigen's) install their CMake packages under cmeel.prefix.
@@ -52,31 +65,41 @@ find_package(Boost REQUIRED COMPONENTS python${PY_XY})
 
 # One build per source and toolchain: a reinstall (each in a fresh isolated environment, so
 # CMake's own build tree cannot be reused) takes the kernel built last time when nothing it
-# depends on has changed. The key covers every kernel source and header (each file's name and
-# hash, so an added or removed file counts too), this file, the Python ABI, the compiler, its
-# flags and the versions of Pinocchio, ProxQP, Eigen and Boost.
+# depends on has changed. The key covers the kernel sources and this file (their digest, by
+# build_backend/kernel_cache.py: each file's name and hash, so an added or removed file counts
+# too), the Python ABI, the compiler, its flags and the versions of Pinocchio, ProxQP, Eigen and
+# Boost.
 set(KERNEL_DIR "${CMAKE_SOURCE_DIR}/stack/controllers/kernels")
 # (the longest to compile first: Ninja starts them in this order)
 set(KERNEL_SOURCES qp.cpp consistency.cpp task.cpp cascade.cpp law.cpp adaptive.cpp qp_laws.cpp
     module.cpp joint.cpp)
 list(TRANSFORM KERNEL_SOURCES PREPEND "${KERNEL_DIR}/")
-file(GLOB KERNEL_FILES "${KERNEL_DIR}/*.cpp" "${KERNEL_DIR}/*.hpp")
-list(SORT KERNEL_FILES)
-set(SOURCE_HASHES "")
-foreach(f IN LISTS KERNEL_FILES)
-  file(SHA256 "${f}" h)
-  get_filename_component(n "${f}" NAME)
-  list(APPEND SOURCE_HASHES "${n}=${h}")
-endforeach()
-file(SHA256 "${CMAKE_SOURCE_DIR}/CMakeLists.txt" CMAKELISTS_HASH)
+execute_process(
+  COMMAND "${Python_EXECUTABLE}" "${CMAKE_SOURCE_DIR}/build_backend/kernel_cache.py" digest
+          "${CMAKE_SOURCE_DIR}"
+  OUTPUT_VARIABLE SOURCES_DIGEST OUTPUT_STRIP_TRAILING_WHITESPACE COMMAND_ERROR_IS_FATAL ANY)
 string(TOUPPER "${CMAKE_BUILD_TYPE}" BUILD_TYPE_UPPER)
-string(SHA256 KERNEL_KEY "${SOURCE_HASHES};${CMAKELISTS_HASH};${Python_SOABI};${CMAKE_CXX_COMPILER_ID};${CMAKE_CXX_COMPILER_VERSION};${pinocchio_VERSION};${PROXSUITE_VERSION_LINE};${Eigen3_VERSION};${Boost_VERSION};${CMAKE_BUILD_TYPE};${CMAKE_CXX_FLAGS};${CMAKE_CXX_FLAGS_${BUILD_TYPE_UPPER}}")
+string(SHA256 KERNEL_KEY "${SOURCES_DIGEST};${Python_SOABI};${CMAKE_CXX_COMPILER_ID};${CMAKE_CXX_COMPILER_VERSION};${pinocchio_VERSION};${PROXSUITE_VERSION_LINE};${Eigen3_VERSION};${Boost_VERSION};${CMAKE_BUILD_TYPE};${CMAKE_CXX_FLAGS};${CMAKE_CXX_FLAGS_${BUILD_TYPE_UPPER}}")
 string(SUBSTRING "${KERNEL_KEY}" 0 16 KERNEL_KEY)
 set(KERNEL_CACHE "${CMAKE_SOURCE_DIR}/build/kernel-cache/${KERNEL_KEY}" CACHE INTERNAL "")
 set(KERNEL_FILE "_laws.${Python_SOABI}${CMAKE_SHARED_MODULE_SUFFIX}")
 
-if(EXISTS "${KERNEL_CACHE}/${KERNEL_FILE}")
+# what the kept kernel's manifest says (build_backend/kernel_cache.py reads it)
+string(REGEX REPLACE ".*\"([^\"]+)\".*" "\\1" PROXSUITE_VERSION "${PROXSUITE_VERSION_LINE}")
+string(CONCAT MANIFEST_JSON "{\n"
+       "  \"sources\": \"${SOURCES_DIGEST}\",\n"
+       "  \"file\": \"${KERNEL_FILE}\",\n"
+       "  \"pinocchio\": \"${pinocchio_VERSION}\",\n"
+       "  \"proxsuite\": \"${PROXSUITE_VERSION}\",\n"
+       "  \"eigen\": \"${Eigen3_VERSION}\",\n"
+       "  \"boost\": \"${Boost_VERSION}\",\n"
+       "  \"compiler\": \"${CMAKE_CXX_COMPILER_ID} ${CMAKE_CXX_COMPILER_VERSION}\"\n"
+       "}\n")
+file(WRITE "${CMAKE_BINARY_DIR}/kernel-manifest.json" "${MANIFEST_JSON}")
+
+if(EXISTS "${KERNEL_CACHE}/${KERNEL_FILE}")  # the same full key: kept by a build before manifests
   message(STATUS "pin-urdf-stack: compiled kernels unchanged since the last build: reused from ${KERNEL_CACHE}")
+  file(WRITE "${KERNEL_CACHE}/manifest.json" "${MANIFEST_JSON}")
   install(FILES "${KERNEL_CACHE}/${KERNEL_FILE}" DESTINATION stack/controllers/kernels)
   return()
 endif()
@@ -107,11 +130,16 @@ set_target_properties(_laws PROPERTIES JOB_POOL_COMPILE stack_kernels)
 set_target_properties(_laws PROPERTIES INSTALL_RPATH "$ORIGIN/../../../cmeel.prefix/lib")
 install(TARGETS _laws DESTINATION stack/controllers/kernels)
 # keep the file as installed (its rpath set, stripped as scikit-build-core installs it) for the
-# next build: written under another name, then renamed, so a kept file is always whole
+# next build, with its manifest (what kernel_cache.py checks: the sources' digest, the file's
+# name, the versions it was built with): each written under another name, then renamed, the
+# manifest last, so a kept file is always whole and a manifest always names a whole file
 set(INSTALLED "\$ENV{DESTDIR}\${CMAKE_INSTALL_PREFIX}/stack/controllers/kernels/${KERNEL_FILE}")
 install(CODE "
   file(MAKE_DIRECTORY \"${KERNEL_CACHE}\")
   execute_process(COMMAND \"${CMAKE_COMMAND}\" -E copy \"${INSTALLED}\" \"${KERNEL_CACHE}/${KERNEL_FILE}.part\"
                   COMMAND_ERROR_IS_FATAL ANY)
   file(RENAME \"${KERNEL_CACHE}/${KERNEL_FILE}.part\" \"${KERNEL_CACHE}/${KERNEL_FILE}\")
+  execute_process(COMMAND \"${CMAKE_COMMAND}\" -E copy \"${CMAKE_BINARY_DIR}/kernel-manifest.json\" \"${KERNEL_CACHE}/manifest.json.part\"
+                  COMMAND_ERROR_IS_FATAL ANY)
+  file(RENAME \"${KERNEL_CACHE}/manifest.json.part\" \"${KERNEL_CACHE}/manifest.json\")
 ")
