@@ -7,10 +7,12 @@ job's log equals this checkout's (compiled) run. The build runs without isolatio
 build requirement, scikit-build-core, is in the test extra), so no download is needed.
 """
 
+import json
 import os
 import subprocess
 import sys
 import zipfile
+from importlib.metadata import version
 from pathlib import Path
 
 import numpy as np
@@ -150,3 +152,102 @@ def test_the_installed_kernels_are_the_build_cache_s():
     installed = Path(kernels.EXTENSION.__file__)
     kept = list((ROOT / "build" / "kernel-cache").glob(f"*/{installed.name}"))
     assert any(k.read_bytes() == installed.read_bytes() for k in kept), (installed, kept)
+
+
+# the build backend (build_backend/): the kernels' build requirements only when they compile
+sys.path.insert(0, str(ROOT / "build_backend"))
+import kernel_cache  # noqa: E402
+
+
+def _source_tree(tmp: Path) -> Path:
+    """A copy of what the rule reads: the kernel sources, CMakeLists.txt, pyproject.toml."""
+    kernels = tmp / kernel_cache.KERNEL_DIR
+    kernels.mkdir(parents=True)
+    for f in [*(ROOT / kernel_cache.KERNEL_DIR).glob("*.?pp")]:
+        (kernels / f.name).write_bytes(f.read_bytes())
+    for name in ("CMakeLists.txt", "pyproject.toml"):
+        (tmp / name).write_bytes((ROOT / name).read_bytes())
+    return tmp
+
+
+def _keep(root: Path, key: str, **manifest) -> Path:
+    """A kept kernel (its file and manifest) as CMakeLists.txt writes them at a full build."""
+    folder = root / kernel_cache.CACHE_DIR / key
+    folder.mkdir(parents=True)
+    kernel = folder / kernel_cache.kernel_file_name()
+    kernel.write_bytes(b"\x7fELF kept")
+    manifest = {"sources": kernel_cache.sources_digest(root), "file": kernel.name,
+                "pinocchio": version("pin"), "proxsuite": version("proxsuite"), **manifest}
+    (folder / kernel_cache.MANIFEST).write_text(json.dumps(manifest))
+    return kernel
+
+
+def test_a_kept_kernel_is_valid_for_exactly_the_sources_it_was_built_from(tmp_path):
+    root = _source_tree(tmp_path)
+    assert kernel_cache.valid_cached_kernel(root) is None  # nothing kept
+    kernel = _keep(root, "a")
+    assert kernel_cache.valid_cached_kernel(root) == kernel
+    # another source digest, another Python's file, another Pinocchio or ProxQP in the build
+    # environment: not this one
+    _keep(root, "b", sources="0" * 64)
+    _keep(root, "c", file="_laws.cpython-39-x86_64-linux-gnu.so")
+    _keep(root, "d", pinocchio="3.9.0")
+    _keep(root, "e", proxsuite="0.1.0")
+    assert kernel_cache.valid_cached_kernel(root) == kernel
+    # a changed, an added or a removed source, or a changed CMakeLists.txt: none is valid
+    for change in ("edit", "add", "remove", "cmake"):
+        tree = _source_tree(tmp_path / change)
+        _keep(tree, "a")
+        kernels = tree / kernel_cache.KERNEL_DIR
+        if change == "edit":
+            (kernels / "joint.cpp").write_text((kernels / "joint.cpp").read_text() + "\n")
+        elif change == "add":
+            (kernels / "extra.hpp").write_text("#pragma once\n")
+        elif change == "remove":
+            (kernels / "projection.hpp").unlink()
+        else:
+            (tree / "CMakeLists.txt").write_text((tree / "CMakeLists.txt").read_text() + "\n")
+        assert kernel_cache.valid_cached_kernel(tree) is None, change
+    # a kept file without its manifest (or a manifest without its file) is not used
+    (kernel.parent / kernel_cache.MANIFEST).unlink()
+    assert kernel_cache.valid_cached_kernel(root) is None
+
+
+def test_the_backend_asks_for_the_kernel_requirements_only_when_they_compile(tmp_path,
+                                                                          monkeypatch):
+    import stack_backend
+
+    root = _source_tree(tmp_path)
+    heavy = stack_backend.tomllib.loads((ROOT / "pyproject.toml").read_text())["tool"]["stack"][
+        "kernel-build-requires"]
+    assert any(r.startswith("pin") for r in heavy)
+    monkeypatch.chdir(root)
+    monkeypatch.setattr(stack_backend, "ROOT", root)
+    monkeypatch.delenv("STACK_KERNELS", raising=False)
+    for hook in (stack_backend.get_requires_for_build_wheel,
+                 stack_backend.get_requires_for_build_editable):
+        assert set(heavy) <= set(hook())  # nothing kept: they compile
+        monkeypatch.setenv("STACK_KERNELS", "0")
+        assert not set(heavy) & set(hook())
+        monkeypatch.delenv("STACK_KERNELS")
+    kernel = _keep(root, "a")
+    assert not set(heavy) & set(stack_backend.get_requires_for_build_editable())
+    assert stack_backend._with_cached_kernel({"x": "1"}) == {
+        "x": "1", "cmake.define.STACK_CACHED_KERNEL": str(kernel)}
+    monkeypatch.setenv("STACK_KERNELS", "off")
+    assert stack_backend._with_cached_kernel(None) is None
+
+
+def test_the_kept_kernel_s_manifest_names_these_sources():
+    # the digest CMake wrote (by running kernel_cache.py) is the one the backend computes
+    from stack.controllers import kernels
+
+    if kernels.EXTENSION is None:
+        return
+    installed = Path(kernels.EXTENSION.__file__)
+    kept = [k for k in (ROOT / "build" / "kernel-cache").glob(f"*/{installed.name}")
+            if k.read_bytes() == installed.read_bytes()]
+    manifests = [json.loads((k.parent / kernel_cache.MANIFEST).read_text()) for k in kept]
+    assert {m["sources"] for m in manifests} == {kernel_cache.sources_digest(ROOT)}
+    assert {m["pinocchio"] for m in manifests} == {kernels.EXTENSION.PINOCCHIO_VERSION}
+    assert kernel_cache.valid_cached_kernel(ROOT) in kept

@@ -55,7 +55,8 @@ def _load():
     try:
         from stack.controllers.kernels import _laws
     except ImportError as exc:
-        return None, f"the compiled kernels do not load ({exc}); reinstall: pip install -e ."
+        return None, (f"the compiled kernels do not load ({exc}); rebuild them, without the "
+                      "kept build: rm -rf build/kernel-cache && pip install -e .")
     if _laws.PINOCCHIO_VERSION != pin.__version__:
         return None, (
             f"the compiled kernels were built for Pinocchio {_laws.PINOCCHIO_VERSION} but "
