@@ -96,7 +96,8 @@ class MPCProblem:
         self.problem = crocoddyl.ShootingProblem(x0, running, terminal)
         # one thread: the wheels' OpenMP default spins several per solve, which on a loaded
         # 2-core machine made a 25-knot solve 15 ms instead of 0.3 ms
-        self.problem.nthreads = 1
+        if self.distance is None:  # (a problem with the Python distance residual runs on
+            self.problem.nthreads = 1  # one thread already, and setting it prints a warning)
         if solver == "csqp":
             import mim_solvers
 
