@@ -10,7 +10,7 @@ import pytest
 from stack.collision.distance import Collision
 from stack.collision.obstacles import obstacles_of
 from stack.controllers.avoidance import INFLUENCE
-from stack.controllers.mpc.distance import SELECT, constrained_pairs, residual_class
+from stack.controllers.mpc.distance import FAR, SELECT, constrained_pairs, residual_class
 from stack.model.robot import load_robot
 from stack.presets import preset
 from stack.scenario import build, run
@@ -94,22 +94,31 @@ def csqp_run():
 
 def test_inside_the_solved_problem_each_knot_has_its_own_distances(csqp_run):
     """On the last plan (the problem evaluated there), each constrained knot's residual equals
-    Collision's distances at that knot's planned q (the residual reads the knot's own
-    kinematics), to 1e-9 m."""
+    Collision's distances at that knot's planned q, and its R_x Collision's Jacobian rows for
+    the pairs within the margin + FAR (zero for the others): the residual reads the knot's own
+    kinematics, running knots and the terminal one, to 1e-9."""
     _, _, setup = csqp_run
     law = setup.controller
     c = setup.plant.collision
     xs, us = list(law.solver.xs), list(law.solver.us)
     law.mpc.problem.calc(xs, us)
+    law.mpc.problem.calcDiff(xs, us)
     xs = np.array(xs)
-    worst = 0.0
+    worst, worst_J, rows = 0.0, 0.0, 0
     for i in range(1, law.horizon + 1):
         data = law.mpc.problem.terminalData if i == law.horizon else \
             law.mpc.problem.runningDatas[i]
-        r = data.differential.constraints.constraints["distance"].residual.r
-        d = c.distances(xs[i, : setup.robot.nq])[law.constrained]
-        worst = max(worst, float(np.abs(r - d).max()))
+        residual = data.differential.constraints.constraints["distance"].residual
+        q = xs[i, : setup.robot.nq]
+        d, J = c.jacobian(q)
+        worst = max(worst, float(np.abs(residual.r - d[law.constrained]).max()))
+        near = d[law.constrained] < c.margin + FAR  # the rows the residual fills
+        Rx = np.asarray(residual.Rx)[:, : setup.robot.nv]
+        expected = np.where(near[:, None], J[law.constrained], 0.0)
+        worst_J = max(worst_J, float(np.abs(Rx - expected).max()))
+        rows += int(near.sum())
     assert worst < 1e-9
+    assert worst_J < 1e-9 and rows > 0  # the knot's own Jacobian (running and terminal)
 
 
 def test_mpc_keeps_clear_of_the_sphere_and_tracks_past_it(csqp_run):

@@ -67,6 +67,14 @@ def support_mask(model: pin.Model) -> np.ndarray:
     return mask
 
 
+def witness_wrenches(ends: np.ndarray, n: np.ndarray) -> np.ndarray:
+    """W = [n; p × n] (2, m, 6) at each side's witness point p (``ends`` (2, m, 3) [m], world
+    frame; normals ``n`` (m, 3)): n · J_x(p) v = W · J v with J Pinocchio's world-frame joint
+    Jacobian (``data.J``) masked to side x's support (:func:`support_mask`), so that a pair's
+    row is J_d = (W_b · J) ∘ mask_b − (W_a · J) ∘ mask_a."""
+    return np.concatenate((np.broadcast_to(n, ends.shape), _cross(ends, n)), axis=-1)
+
+
 @dataclass(frozen=True)
 class Rows:
     """The pairs within the influence distance at q: their ``index`` among the pairs,
@@ -288,18 +296,13 @@ class Collision:
         if not self.hulls:  # coal leaves a mesh pair's normal unset: p_b − p_a = d n
             apart = d > 1e-12
             n[apart] = (ends[1] - ends[0])[apart] / d[apart, None]
-        W = self._wrench(ends, n)
+        W = witness_wrenches(ends, n)
         mask = self._masks[:, near]
         sides = (W @ self.data.J) * mask  # (2, m, nv): n · J_x(p_x) of a, of b
         if v is None:
             return Rows(near, d, n, sides[1] - sides[0])
         d_dot, drift = self._rates(W, mask, ends, n, v)
         return Rows(near, d, n, sides[1] - sides[0], d_dot, drift)
-
-    @staticmethod
-    def _wrench(ends: np.ndarray, n: np.ndarray) -> np.ndarray:
-        """W = [n; p × n] (2, m, 6) at each side's witness point p: n · J_x(p) v = W · J v."""
-        return np.concatenate((np.broadcast_to(n, ends.shape), _cross(ends, n)), axis=-1)
 
     def _rates(self, W, mask, ends, n, v) -> tuple[np.ndarray, np.ndarray]:
         """(ḋ [m/s], J̇_d v [m/s²]) from ``data.J``, ``data.dJ`` at (q, v) (the module
@@ -321,7 +324,7 @@ class Collision:
             return np.zeros(0)
         self._place(q, v)
         ends = np.array(self.witnesses(index))
-        return self._rates(self._wrench(ends, n), self._masks[:, index], ends, n, v)[1]
+        return self._rates(witness_wrenches(ends, n), self._masks[:, index], ends, n, v)[1]
 
     def jacobian(self, q: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """(d, J_d) of every pair at q: ḋ = J_d v [m/s]."""

@@ -14,13 +14,14 @@ body, or fixed in the world): coal's signed distance of the two shapes at the kn
 placements (the arm's meshes as their convex hulls, :mod:`stack.collision.geometry`), and
 its derivative in q,
 
-    ∂d/∂q = n · (J_b(p_b) − J_a(p_a)) = Σ_x ±[n; r_x × n] · J_x,
+    ∂d/∂q = n · (J_b(p_b) − J_a(p_a)) = (W_b · J) ∘ mask_b − (W_a · J) ∘ mask_a,
 
-n the unit normal from a to b, p the witness points, J_x the 6×nv Jacobian of x's joint in
-world-aligned axes about its origin o_x and r_x = p_x − o_x (zero for the world), as
-:meth:`stack.collision.distance.Collision.rows` has it. The kinematics are the knot's own:
-the differential model's ``calc`` has placed the joints (``data.shared.pinocchio.oMi``) and
-its ``calcDiff`` has their Jacobians (``data.J``).
+n the unit normal from a to b, p the witness points, W = [n; p × n], J Pinocchio's world-frame
+joint Jacobian and mask a side's support (zero for the world), as
+:meth:`stack.collision.distance.Collision.rows` has it (:func:`~stack.collision.distance.
+witness_wrenches`). The kinematics are the knot's own: the differential model's ``calc`` has
+placed the joints (``data.shared.pinocchio.oMi``) and its ``calcDiff`` has their Jacobian
+(``data.J``).
 
 Which pairs (:func:`constrained_pairs`): each knot evaluates every constrained pair in
 Python, so only the pairs that come within :data:`SELECT` [m] of the margin somewhere on the
@@ -33,10 +34,11 @@ from __future__ import annotations
 import numpy as np
 import pinocchio as pin
 
+from stack.collision.distance import support_mask, witness_wrenches
+
 SELECT = 0.1  # [m]: a pair is constrained where the reference's path brings it this near
 FAR = 0.1  # [m]: beyond the margin + this, a constrained pair's row of R_x is left zero
 GJK_TOLERANCE = 1e-9  # [m]: coal's GJK/EPA tolerance for the constraint's distance
-LWA = pin.ReferenceFrame.LOCAL_WORLD_ALIGNED
 
 
 def constrained_pairs(collision, q_rows: np.ndarray, margin: float) -> list[int]:
@@ -92,8 +94,8 @@ def _make_classes():
             self.fixed = [(slot[g], g) for g in used if objects[g].parentJoint == 0]
             self.pair_joints = np.array([(joint[slot[a]], joint[slot[b]]) for a, b in self.pairs],
                                         dtype=int).reshape(-1, 2)
-            self.joints = sorted(set(self.pair_joints.ravel().tolist()) - {0})
             self.pin_model = state.pinocchio
+            self.masks = support_mask(self.pin_model)[self.pair_joints.T]  # (2, m, nv)
             self.nv = self.pin_model.nv
             self.far = float(far)
 
@@ -110,33 +112,18 @@ def _make_classes():
             data.r[:] = [res.min_distance for res in data.results]
 
         def calcDiff(self, data, x, u=None):
-            pdata, results = data.shared.pinocchio, data.results
-            model = self.pin_model
             rows = data.rows
             rows[:] = 0.0
             near = np.flatnonzero(np.asarray(data.r) < self.far)
             if len(near):
-                J = data.J_joint  # (njoints, 6, nv), zero for the world
-                origins = data.origins
-                pair_joints = self.pair_joints[near]
-                for j in set(pair_joints.ravel().tolist()) - {0}:
-                    J[j] = pin.getJointJacobian(model, pdata, j, LWA)
-                    origins[j] = pdata.oMi[j].translation
-                m = len(near)
-                w, ends = data.w[:m], data.ends[:, :m]
-                for i, k in enumerate(near.tolist()):
-                    res = results[k]
-                    w[i, :3] = res.normal
-                    ends[0, i] = res.getNearestPoint1()
-                    ends[1, i] = res.getNearestPoint2()
-                n = w[:, :3]
-                for side, sign in ((0, -1.0), (1, 1.0)):
-                    js = pair_joints[:, side]
-                    r = ends[side] - origins[js]
-                    w[:, 3] = r[:, 1] * n[:, 2] - r[:, 2] * n[:, 1]  # r × n: n·(J_v + ω × r)
-                    w[:, 4] = r[:, 2] * n[:, 0] - r[:, 0] * n[:, 2]  # = [n; r × n]·J
-                    w[:, 5] = r[:, 0] * n[:, 1] - r[:, 1] * n[:, 0]
-                    rows[near] += sign * np.einsum("mi,min->mn", w, J[js])
+                results = [data.results[k] for k in near.tolist()]
+                ends = np.array([[res.getNearestPoint1() for res in results],
+                                 [res.getNearestPoint2() for res in results]])  # (2, m, 3)
+                n = np.array([res.normal for res in results])
+                # the knot's world-frame joint Jacobian, as Collision.rows takes the plant's
+                sides = (witness_wrenches(ends, n) @ data.shared.pinocchio.J) * \
+                    self.masks[:, near]
+                rows[near] = sides[1] - sides[0]
             if len(rows) == 1:  # (eigenpy gives a one-row matrix as a vector)
                 data.Rx[: self.nv] = rows[0]
             else:
@@ -156,12 +143,6 @@ def _make_classes():
                 request.enable_signed_distance = True
                 request.gjk_tolerance = request.epa_tolerance = GJK_TOLERANCE
             self.results = list(self.gdata.distanceResults)  # wrappers made once
-            njoints = model.pin_model.njoints
-            self.J_joint = np.zeros((njoints, 6, model.nv))
-            self.origins = np.zeros((njoints, 3))
-            m = len(model.pairs)
-            self.w = np.zeros((m, 6))  # per pair [n; r × n]
-            self.ends = np.zeros((2, m, 3))  # the witness points on a and on b [m]
-            self.rows = np.zeros((m, model.nv))
+            self.rows = np.zeros((len(model.pairs), model.nv))
 
     return ResidualPairDistances, ResidualDataPairDistances
