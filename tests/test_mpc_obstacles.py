@@ -3,6 +3,7 @@ distance residual against coal and finite differences for every pair type, insid
 problem at every knot, the pairs chosen, and obstacle-panda-circle kept clear (distances
 recomputed with coal on its own from the logged q) with tracking resumed past the sphere."""
 
+import crocoddyl
 import numpy as np
 import pinocchio as pin
 import pytest
@@ -16,8 +17,6 @@ from stack.presets import preset
 from stack.scenario import build, run
 from tests.test_avoidance import _free_rms
 from tests.test_collision import OBSTACLES_PANDA, _coal_min_distances, _tight
-
-crocoddyl = pytest.importorskip("crocoddyl")
 
 
 @pytest.fixture(scope="module")
