@@ -79,7 +79,34 @@ def mpc_figures(number: int = 200, loop_duration: float = 1.0) -> dict:
     loop = dict(arm="panda", preset="mpc-panda-circle", solver="fddp", dt=0.001,
                 simulated_s=float(log.t[-1] + 0.001), wall_s=wall,
                 real_time_factor=float(log.t[-1] + 0.001) / wall)
-    return {"steps": steps, "loop": loop}
+    return {"steps": steps, "loop": loop, "obstacle_loop": obstacle_loop()}
+
+
+def obstacle_loop(duration: float | None = None) -> dict:
+    """The whole closed-loop run of obstacle-panda-circle by mpc with CSQP (its sphere's pairs
+    constrained at every knot, issue 29): the law's own solves and steps over the run, from
+    its record (``mpc_solve_us``, ``mpc_step_us``): medians, 90th percentiles and the share
+    within 5 ms, and the loop's rate, steps over the simulation's wall time [Hz]."""
+    from stack.presets import preset
+    from stack.scenario import build, simulate_setup
+
+    scenario = preset("obstacle-panda-circle").replace(controller="mpc", mpc_solver="csqp")
+    if duration is not None:
+        scenario = scenario.replace(duration=duration)
+    setup = build(scenario)
+    start = time.perf_counter()
+    log = simulate_setup(setup)
+    wall = time.perf_counter() - start
+    out = dict(preset="obstacle-panda-circle", solver="csqp", dt=setup.scenario.dt,
+               steps=len(log.t), pairs=len(setup.controller.constrained or ()),
+               rate_hz=len(log.t) / wall)
+    solved = np.asarray(log.diagnostics["mpc_solved"]) > 0
+    for key in ("solve", "step"):
+        us = np.asarray(log.diagnostics[f"mpc_{key}_us"], dtype=float)[solved]
+        out[f"{key}_median_us"] = float(np.median(us))
+        out[f"{key}_p90_us"] = float(np.percentile(us, 90))
+        out[f"{key}_within_5ms"] = float(np.mean(us <= 5000.0))
+    return out
 
 
 def format_mpc(results: dict) -> list[str]:
@@ -95,4 +122,12 @@ def format_mpc(results: dict) -> list[str]:
     lines.append(f"closed loop, Panda at 1 kHz, mpc (fddp): {loop['simulated_s']:.2f} s "
                  f"simulated in {loop['wall_s']:.2f} s: real-time factor "
                  f"{loop['real_time_factor']:.2f}")
+    o = results.get("obstacle_loop")
+    if o:
+        lines.append(f"closed loop, {o['preset']} by mpc ({o['solver']}, {o['pairs']} pairs), "
+                     f"{o['steps']} steps: solve median {o['solve_median_us']:.0f} µs (p90 "
+                     f"{o['solve_p90_us']:.0f}, {100 * o['solve_within_5ms']:.1f} % ≤ 5 ms), "
+                     f"step median {o['step_median_us']:.0f} µs (p90 {o['step_p90_us']:.0f}, "
+                     f"{100 * o['step_within_5ms']:.1f} % ≤ 5 ms); the loop with its plant "
+                     f"{o['rate_hz']:.0f} Hz")
     return lines

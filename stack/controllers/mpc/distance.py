@@ -34,10 +34,14 @@ from __future__ import annotations
 import numpy as np
 import pinocchio as pin
 
-from stack.collision.distance import support_mask, witness_wrenches
+from stack.collision.distance import support_mask
+from stack.controllers.avoidance import INFLUENCE
 
 SELECT = 0.1  # [m]: a pair is constrained where the reference's path brings it this near
-FAR = 0.1  # [m]: beyond the margin + this, a constrained pair's row of R_x is left zero
+FAR = INFLUENCE  # [m]: beyond the margin + this, a constrained pair's row of R_x is left
+# zero: the QP laws' influence distance, within which a pair gets its row at a control step
+# (0.1 m computed 3-5 rows a knot on obstacle-panda-circle for the same path, and its solves
+# took 1.5x as long: 3.2 against 2.2 ms, medians over the run)
 GJK_TOLERANCE = 1e-9  # [m]: coal's GJK/EPA tolerance for the constraint's distance
 
 
@@ -96,6 +100,7 @@ def _make_classes():
                                         dtype=int).reshape(-1, 2)
             self.pin_model = state.pinocchio
             self.masks = support_mask(self.pin_model)[self.pair_joints.T]  # (2, m, nv)
+            self.moving = self.pair_joints > 0  # (m, 2): the sides on a body (not the world)
             self.nv = self.pin_model.nv
             self.far = float(far)
 
@@ -112,18 +117,21 @@ def _make_classes():
             data.r[:] = [res.min_distance for res in data.results]
 
         def calcDiff(self, data, x, u=None):
-            rows = data.rows
+            rows, r = data.rows, data.r
             rows[:] = 0.0
-            near = np.flatnonzero(np.asarray(data.r) < self.far)
-            if len(near):
-                results = [data.results[k] for k in near.tolist()]
-                ends = np.array([[res.getNearestPoint1() for res in results],
-                                 [res.getNearestPoint2() for res in results]])  # (2, m, 3)
-                n = np.array([res.normal for res in results])
-                # the knot's world-frame joint Jacobian, as Collision.rows takes the plant's
-                sides = (witness_wrenches(ends, n) @ data.shared.pinocchio.J) * \
-                    self.masks[:, near]
-                rows[near] = sides[1] - sides[0]
+            J = data.shared.pinocchio.J  # the knot's world-frame joint Jacobian (6, nv)
+            for k in np.flatnonzero(np.asarray(r) < self.far).tolist():
+                res = data.results[k]
+                n = res.normal
+                # n · J_x(p) = [n; p × n] · J on each moving side's support, with p its
+                # witness point (witness_wrenches, written out: one row costs fewer NumPy
+                # calls so)
+                for side, sign in ((1, 1.0), (0, -1.0)):  # b, then a
+                    if self.moving[k, side]:
+                        p = res.getNearestPoint2() if side else res.getNearestPoint1()
+                        w = np.array([n[0], n[1], n[2], p[1] * n[2] - p[2] * n[1],
+                                      p[2] * n[0] - p[0] * n[2], p[0] * n[1] - p[1] * n[0]])
+                        rows[k] += sign * (w @ J) * self.masks[side, k]
             if len(rows) == 1:  # (eigenpy gives a one-row matrix as a vector)
                 data.Rx[: self.nv] = rows[0]
             else:
