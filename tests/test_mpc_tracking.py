@@ -74,3 +74,18 @@ def test_on_the_fast_circle_torque_bounds_only_mpc_beats_clipping(fast_circle):
     assert _excess(clipped, clipped_setup)["velocity"] > 1.0  # [rad/s]: what clipping breaks
     assert _rms(log) < 0.25 * _rms(clipped), (_rms(log), _rms(clipped))  # 2.2 against 16.6 mm
     assert _rms(fast_circle["mpc"][0]) < _rms(clipped)  # and, keeping every limit, 9.7 mm
+
+
+def test_at_1_khz_a_solve_every_10_periods_keeps_every_limit_and_beats_the_qp_law():
+    """The 10 s of mpc-panda-circle at a 1 kHz control rate with a CSQP solve every 10th
+    period (the knots' 10 ms) and the plan's Riccati feedback in between (the run docs/mpc.md
+    times faster than real time): every limit kept at every step, one solve in ten steps, and
+    the task RMS below qp-inverse-dynamics' 5.73 mm at 500 Hz (measured 4.19 mm; 3.28 mm
+    with a solve at every period)."""
+    log, setup = run(preset("mpc-panda-circle").replace(dt=0.001, mpc_every=10))
+    assert log.divergence is None and log.t[-1] >= 10.0 - 2e-3  # the whole run
+    for name, excess in _excess(log, setup).items():
+        assert excess <= 1e-9, (name, excess)
+    solved = np.asarray(setup.controller.diagnostics()["mpc_solved"])
+    assert solved.sum() == int(np.ceil(len(solved) / 10))  # steps 0, 10, 20, …
+    assert _rms(log) < 5.73e-3 and _rms(log) <= 4.5e-3, _rms(log)

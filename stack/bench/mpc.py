@@ -56,11 +56,11 @@ CASES = (("two_link_report", "mpc-e6", "fddp"), ("ur5", "mpc-ur5-reach", "fddp")
 
 def mpc_figures(number: int = 200, loop_duration: float = 1.0) -> dict:
     """``scripts/bench.py --only mpc``: µs per MPC step (one solve, one iteration) at each
-    preset's start state beside the bare crocoddyl solve of the same problem, and the
-    Panda's closed loop at 1 kHz (Box-FDDP, ``loop_duration`` [s] of mpc-panda-circle):
-    its real-time factor, simulated time over wall time."""
+    preset's start state beside the bare crocoddyl solve of the same problem; the Panda's
+    closed loop at 1 kHz (``loop_duration`` [s] of mpc-panda-circle, :data:`LOOPS`): its
+    real-time factor; and obstacle-panda-circle's whole run (:func:`obstacle_loop`)."""
     from stack.presets import preset
-    from stack.scenario import build, simulate_setup
+    from stack.scenario import build
 
     steps = []
     for arm, name, solver in CASES:
@@ -71,15 +71,49 @@ def mpc_figures(number: int = 200, loop_duration: float = 1.0) -> dict:
         row = mpc_step(c, setup.q0, setup.v0, ref, number=number)
         steps.append(dict(arm=arm, preset=name, solver=solver, horizon=c.horizon,
                           knot_dt=c.knot_dt, pairs=len(c.constrained or ()), **row))
-    setup = build(preset("mpc-panda-circle").replace(mpc_solver="fddp", dt=0.001,
-                                                     duration=loop_duration))
+    loops = [panda_loop(solver, every, loop_duration) for solver, every in LOOPS]
+    return {"calibration_us": calibration_us(), "steps": steps, "loops": loops,
+            "obstacle_loop": obstacle_loop()}
+
+
+def calibration_us(number: int = 5000) -> float:
+    """µs of one ``pin.computeABADerivatives`` on the Panda at home (the median of 5 means of
+    ``number`` calls): the machine's speed at the time of the block's figures, the work that
+    dominates a solve (this 2-core machine's host varies it by 40 % from minute to minute)."""
+    import pinocchio as pin
+
+    from stack.model.robot import load_robot
+
+    robot = load_robot("panda")
+    data, zero = robot.model.createData(), np.zeros(robot.nv)
+    means = []
+    for _ in range(5):
+        start = time.perf_counter()
+        for _ in range(number):
+            pin.computeABADerivatives(robot.model, data, robot.home, zero, zero)
+        means.append((time.perf_counter() - start) / number * 1e6)
+    return float(np.median(means))
+
+
+# (solver, every): the Panda's 1 kHz loop solving at every control period, and at every 10th
+# (the knots' 10 ms) with the Riccati feedback between
+LOOPS = (("fddp", 1), ("csqp", 1), ("fddp", 10), ("csqp", 10))
+
+
+def panda_loop(solver: str, every: int, duration: float) -> dict:
+    """``duration`` [s] of mpc-panda-circle at 1 kHz by mpc (``solver``, a solve every
+    ``every`` control periods): its real-time factor, simulated time over wall time."""
+    from stack.presets import preset
+    from stack.scenario import build, simulate_setup
+
+    setup = build(preset("mpc-panda-circle").replace(mpc_solver=solver, dt=0.001,
+                                                     duration=duration, mpc_every=every))
     start = time.perf_counter()
     log = simulate_setup(setup)
     wall = time.perf_counter() - start
-    loop = dict(arm="panda", preset="mpc-panda-circle", solver="fddp", dt=0.001,
-                simulated_s=float(log.t[-1] + 0.001), wall_s=wall,
-                real_time_factor=float(log.t[-1] + 0.001) / wall)
-    return {"steps": steps, "loop": loop, "obstacle_loop": obstacle_loop()}
+    simulated = float(log.t[-1] + 0.001)
+    return dict(arm="panda", preset="mpc-panda-circle", solver=solver, every=every, dt=0.001,
+                simulated_s=simulated, wall_s=wall, real_time_factor=simulated / wall)
 
 
 def obstacle_loop(duration: float | None = None) -> dict:
@@ -112,16 +146,17 @@ def obstacle_loop(duration: float | None = None) -> dict:
 def format_mpc(results: dict) -> list[str]:
     """The mpc block's text table."""
     lines = ["", "mpc: µs per step (one solve of one iteration) against the bare crocoddyl "
-             "solve of the same problem (medians)"]
+             "solve of the same problem (medians); the machine's speed: Panda ABA derivatives "
+             f"{results['calibration_us']:.2f} µs"]
     for r in results["steps"]:
         pairs = f" + {r['pairs']} pairs" if r.get("pairs") else ""
         lines.append(f"{r['arm']:16s} {r['preset']:21s} {r['solver']:5s}{pairs} N "
                      f"{r['horizon']:3d} × {r['knot_dt'] * 1e3:4.0f} ms  ours "
                      f"{r['ours_us']:9.1f}  floor {r['floor_us']:9.1f}  ratio {r['ratio']:5.2f}")
-    loop = results["loop"]
-    lines.append(f"closed loop, Panda at 1 kHz, mpc (fddp): {loop['simulated_s']:.2f} s "
-                 f"simulated in {loop['wall_s']:.2f} s: real-time factor "
-                 f"{loop['real_time_factor']:.2f}")
+    for loop in results["loops"]:
+        lines.append(f"closed loop, Panda at 1 kHz, mpc ({loop['solver']}, a solve every "
+                     f"{loop['every']:2d} periods): {loop['simulated_s']:.2f} s simulated in "
+                     f"{loop['wall_s']:.2f} s: real-time factor {loop['real_time_factor']:.2f}")
     o = results.get("obstacle_loop")
     if o:
         lines.append(f"closed loop, {o['preset']} by mpc ({o['solver']}, {o['pairs']} pairs), "
