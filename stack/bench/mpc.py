@@ -72,27 +72,7 @@ def mpc_figures(number: int = 200, loop_duration: float = 1.0) -> dict:
         steps.append(dict(arm=arm, preset=name, solver=solver, horizon=c.horizon,
                           knot_dt=c.knot_dt, pairs=len(c.constrained or ()), **row))
     loops = [panda_loop(solver, every, loop_duration) for solver, every in LOOPS]
-    return {"calibration_us": calibration_us(), "steps": steps, "loops": loops,
-            "obstacle_loop": obstacle_loop()}
-
-
-def calibration_us(number: int = 5000) -> float:
-    """µs of one ``pin.computeABADerivatives`` on the Panda at home (the median of 5 means of
-    ``number`` calls): the machine's speed at the time of the block's figures, the work that
-    dominates a solve (this 2-core machine's host varies it by 40 % from minute to minute)."""
-    import pinocchio as pin
-
-    from stack.model.robot import load_robot
-
-    robot = load_robot("panda")
-    data, zero = robot.model.createData(), np.zeros(robot.nv)
-    means = []
-    for _ in range(5):
-        start = time.perf_counter()
-        for _ in range(number):
-            pin.computeABADerivatives(robot.model, data, robot.home, zero, zero)
-        means.append((time.perf_counter() - start) / number * 1e6)
-    return float(np.median(means))
+    return {"steps": steps, "loops": loops, "obstacle_loop": obstacle_loop()}
 
 
 # (solver, every): the Panda's 1 kHz loop solving at every control period, and at every 10th
@@ -146,8 +126,7 @@ def obstacle_loop(duration: float | None = None) -> dict:
 def format_mpc(results: dict) -> list[str]:
     """The mpc block's text table."""
     lines = ["", "mpc: µs per step (one solve of one iteration) against the bare crocoddyl "
-             "solve of the same problem (medians); the machine's speed: Panda ABA derivatives "
-             f"{results['calibration_us']:.2f} µs"]
+             "solve of the same problem (medians)"]
     for r in results["steps"]:
         pairs = f" + {r['pairs']} pairs" if r.get("pairs") else ""
         lines.append(f"{r['arm']:16s} {r['preset']:21s} {r['solver']:5s}{pairs} N "
