@@ -11,7 +11,7 @@ import numpy as np
 import pinocchio as pin
 import pytest
 
-from stack.collision.distance import Collision
+from stack.collision.distance import Collision, witness_wrench, witness_wrenches
 from stack.collision.geometry import arm_geometry, srdf_path
 from stack.collision.obstacles import load_scene, obstacles_of, parse_obstacle
 from stack.errors import InvalidArgument
@@ -312,3 +312,16 @@ def test_runs_without_collision_flags_check_nothing():
     log, setup = run(Scenario(duration=0.5))
     assert setup.plant.collision is None and setup.settings["collision"] is None
     assert "collision" not in log.metrics() and not (log.extra or {})
+
+
+def test_one_witness_wrench_is_the_vectorised_ones_row():
+    """witness_wrench (one point, scalars: the mpc residual's rows) equals witness_wrenches
+    (many points: Collision.rows) and [n; p × n] by NumPy's cross, to rounding."""
+    rng = np.random.default_rng(7)
+    ends, n = rng.normal(size=(2, 5, 3)), rng.normal(size=(5, 3))
+    many = witness_wrenches(ends, n)
+    for side in range(2):
+        for k in range(5):
+            one = witness_wrench(ends[side, k], n[k])
+            assert np.abs(one - many[side, k]).max() < 1e-15
+            assert np.abs(one[3:] - np.cross(ends[side, k], n[k])).max() < 1e-15

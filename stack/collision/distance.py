@@ -75,6 +75,15 @@ def witness_wrenches(ends: np.ndarray, n: np.ndarray) -> np.ndarray:
     return np.concatenate((np.broadcast_to(n, ends.shape), _cross(ends, n)), axis=-1)
 
 
+def witness_wrench(p, n) -> np.ndarray:
+    """W = [n; p × n] (6,) at one witness point p [m] with normal n (each a 3-vector): what
+    :func:`witness_wrenches` gives for many, written with scalars (at one point NumPy's
+    array calls cost more than the arithmetic: the mpc law's distance residual takes its
+    rows one by one, :mod:`stack.controllers.mpc.distance`)."""
+    return np.array([n[0], n[1], n[2], p[1] * n[2] - p[2] * n[1], p[2] * n[0] - p[0] * n[2],
+                     p[0] * n[1] - p[1] * n[0]])
+
+
 @dataclass(frozen=True)
 class Rows:
     """The pairs within the influence distance at q: their ``index`` among the pairs,

@@ -19,9 +19,9 @@ its derivative in q,
 n the unit normal from a to b, p the witness points, W = [n; p × n], J Pinocchio's world-frame
 joint Jacobian and mask a side's support (zero for the world), as
 :meth:`stack.collision.distance.Collision.rows` has it (:func:`~stack.collision.distance.
-witness_wrenches`). The kinematics are the knot's own: the differential model's ``calc`` has
-placed the joints (``data.shared.pinocchio.oMi``) and its ``calcDiff`` has their Jacobian
-(``data.J``).
+witness_wrenches`; here one row at a time, :func:`~stack.collision.distance.witness_wrench`).
+The kinematics are the knot's own: the differential model's ``calc`` has placed the joints
+(``data.shared.pinocchio.oMi``) and its ``calcDiff`` has their Jacobian (``data.J``).
 
 Which pairs (:func:`constrained_pairs`): each knot evaluates every constrained pair in
 Python, so only the pairs that come within :data:`SELECT` [m] of the margin somewhere on the
@@ -34,7 +34,7 @@ from __future__ import annotations
 import numpy as np
 import pinocchio as pin
 
-from stack.collision.distance import support_mask
+from stack.collision.distance import support_mask, witness_wrench
 from stack.controllers.avoidance import INFLUENCE
 
 SELECT = 0.1  # [m]: a pair is constrained where the reference's path brings it this near
@@ -122,15 +122,11 @@ def _make_classes():
             J = data.shared.pinocchio.J  # the knot's world-frame joint Jacobian (6, nv)
             for k in np.flatnonzero(np.asarray(r) < self.far).tolist():
                 res = data.results[k]
-                n = res.normal
-                # n · J_x(p) = [n; p × n] · J on each moving side's support, with p its
-                # witness point (witness_wrenches, written out: one row costs fewer NumPy
-                # calls so)
+                # n · J_x(p) = W(p) · J on each moving side's support, p its witness point
                 for side, sign in ((1, 1.0), (0, -1.0)):  # b, then a
                     if self.moving[k, side]:
                         p = res.getNearestPoint2() if side else res.getNearestPoint1()
-                        w = np.array([n[0], n[1], n[2], p[1] * n[2] - p[2] * n[1],
-                                      p[2] * n[0] - p[0] * n[2], p[0] * n[1] - p[1] * n[0]])
+                        w = witness_wrench(p, res.normal)
                         rows[k] += sign * (w @ J) * self.masks[side, k]
             if len(rows) == 1:  # (eigenpy gives a one-row matrix as a vector)
                 data.Rx[: self.nv] = rows[0]
