@@ -4,7 +4,8 @@
 of the same crocoddyl solver on the law's own problem (its references and x0 as the law
 set them), from the plan the law holds, called directly (no reference preview, no warm-start
 shift, no record). :func:`mpc_step` measures µs per step of the law and of that floor at a
-state, for docs/mpc.md's figures.
+state, for docs/mpc.md's figures; :func:`loop_floor` measures them along the 1 kHz closed
+loop, each step beside the bare solve of the very problem it solved.
 """
 
 from __future__ import annotations
@@ -14,16 +15,23 @@ import time
 import numpy as np
 
 
+def bare_solver(controller):
+    """A second solver of ``controller``'s class on its own problem, with CSQP's settings as
+    the law's (the floor's solver: its solves are the bare crocoddyl or mim-solvers calls)."""
+    solver = type(controller.mpc.solver)(controller.mpc.problem)
+    for name in ("max_qp_iters", "termination_tolerance"):  # CSQP's settings, as the law's
+        if hasattr(solver, name):
+            setattr(solver, name, getattr(controller.mpc.solver, name))
+    return solver
+
+
 def mpc_floor(controller, q, v, ref):
     """A callable: the bare solve of ``controller``'s problem (see the module docstring);
     None for a law that is not the mpc law."""
     if not hasattr(controller, "mpc"):
         return None
     controller.compute(0.0, q, v, ref)  # (the first solve: the problem set up, a plan held)
-    solver = type(controller.mpc.solver)(controller.mpc.problem)
-    for name in ("max_qp_iters", "termination_tolerance"):  # CSQP's settings, as the law's
-        if hasattr(solver, name):
-            setattr(solver, name, getattr(controller.mpc.solver, name))
+    solver = bare_solver(controller)
     xs = [x.copy() for x in controller.mpc.solver.xs]
     us = [u.copy() for u in controller.mpc.solver.us]
     return lambda: solver.solve(xs, us, controller.iters, False)
@@ -58,7 +66,9 @@ def mpc_figures(number: int = 200, loop_duration: float = 1.0) -> dict:
     """``scripts/bench.py --only mpc``: µs per MPC step (one solve, one iteration) at each
     preset's start state beside the bare crocoddyl solve of the same problem; the Panda's
     closed loop at 1 kHz (``loop_duration`` [s] of mpc-panda-circle, :data:`LOOPS`): its
-    real-time factor; and obstacle-panda-circle's whole run (:func:`obstacle_loop`)."""
+    real-time factor; its steps in that loop against the bare solve of each step's own
+    problem (:func:`loop_floor`); and obstacle-panda-circle's whole run
+    (:func:`obstacle_loop`)."""
     from stack.presets import preset
     from stack.scenario import build
 
@@ -72,7 +82,10 @@ def mpc_figures(number: int = 200, loop_duration: float = 1.0) -> dict:
         steps.append(dict(arm=arm, preset=name, solver=solver, horizon=c.horizon,
                           knot_dt=c.knot_dt, pairs=len(c.constrained or ()), **row))
     loops = [panda_loop(solver, every, loop_duration) for solver, every in LOOPS]
-    return {"steps": steps, "loops": loops, "obstacle_loop": obstacle_loop()}
+    floors = [loop_floor(solver, loop_duration, filter) for solver in ("fddp", "csqp")
+              for filter in ("qp", "none")]
+    return {"steps": steps, "loops": loops, "loop_floors": floors,
+            "obstacle_loop": obstacle_loop()}
 
 
 # (solver, every): the Panda's 1 kHz loop solving at every control period, and at every 10th
@@ -94,6 +107,69 @@ def panda_loop(solver: str, every: int, duration: float) -> dict:
     simulated = float(log.t[-1] + 0.001)
     return dict(arm="panda", preset="mpc-panda-circle", solver=solver, every=every, dt=0.001,
                 simulated_s=simulated, wall_s=wall, real_time_factor=simulated / wall)
+
+
+class _Held:
+    """The law's solver, forwarding every call, that keeps the arguments of its last solve
+    (copies of the initial guess) for the bare solve of the same problem after the step."""
+
+    def __init__(self, solver):
+        self._solver, self.args = solver, None
+
+    def __getattr__(self, name):
+        return getattr(self._solver, name)
+
+    def solve(self, xs, us, iters, feasible):
+        self.args = ([x.copy() for x in xs], [u.copy() for u in us], iters, feasible)
+        return self._solver.solve(xs, us, iters, feasible)
+
+
+def loop_floor(solver: str, duration: float, filter: str = "qp") -> dict:
+    """``duration`` [s] of mpc-panda-circle at 1 kHz, a solve every period: each real-time
+    step of the law (from its record, ``mpc_step_us``; the first, cold solve left out) beside
+    the bare solve of the very problem that step solved, called directly after it: the same
+    x0, references and initial guess (the law's shifted plan), one iteration, a second solver
+    of the same class (:func:`bare_solver`). Medians [µs] and the step's ratio to the floor,
+    and ``floor_apart``: the largest difference of the floor's controls from the law's [N·m]
+    (the same problem solved twice: 0 up to rounding);
+    ``filter="none"``: the law without its limit filter (the plan's command as it is).
+    (The start-state rows of :func:`mpc_step` re-solve one held plan; this is the floor of
+    the steps the law takes in its loop.)"""
+    from stack.presets import preset
+    from stack.scenario import build, simulate_setup
+
+    setup = build(preset("mpc-panda-circle").replace(mpc_solver=solver, dt=0.001,
+                                                     duration=duration, mpc_every=1,
+                                                     mpc_filter=filter))
+    law = setup.controller
+    held = law.solver = _Held(law.solver)
+    twin = bare_solver(law)
+    compute, floor_us, apart = law.compute, [], [0.0]
+
+    def step(t, q, v, ref):
+        u = compute(t, q, v, ref)
+        if held.args is not None:  # every solve, the first too: CSQP's ADMM carries its
+            start = time.perf_counter()  # duals from one solve to the next
+            twin.solve(*held.args)
+            if held.args[2] == law.iters:  # (the first, cold solve not timed)
+                floor_us.append((time.perf_counter() - start) * 1e6)
+            plan = np.array(held._solver.us)  # the law's plan, its solver's still
+            apart[0] = max(apart[0], float(np.abs(np.array(twin.us) - plan).max()))
+        held.args = None
+        return u
+
+    law.compute = step
+    simulate_setup(setup)
+    if law.solver is not held:
+        raise RuntimeError("the mpc law replaced its solver during the run: no floor measured")
+    step_us = np.asarray(law.record.arrays()["mpc_step_us"], dtype=float)[1:]
+    solve_us = np.asarray(law.record.arrays()["mpc_solve_us"], dtype=float)[1:]
+    out = dict(arm="panda", preset="mpc-panda-circle", solver=solver, filter=filter,
+               dt=0.001, steps=len(step_us), step_us=float(np.median(step_us)),
+               solve_us=float(np.median(solve_us)), floor_us=float(np.median(floor_us)),
+               floor_apart=apart[0])
+    out["ratio"] = out["step_us"] / out["floor_us"]
+    return out
 
 
 def obstacle_loop(duration: float | None = None) -> dict:
@@ -136,6 +212,13 @@ def format_mpc(results: dict) -> list[str]:
         lines.append(f"closed loop, Panda at 1 kHz, mpc ({loop['solver']}, a solve every "
                      f"{loop['every']:2d} periods): {loop['simulated_s']:.2f} s simulated in "
                      f"{loop['wall_s']:.2f} s: real-time factor {loop['real_time_factor']:.2f}")
+    for f in results.get("loop_floors", ()):
+        lines.append(f"closed loop, Panda at 1 kHz, mpc ({f['solver']}, a solve every period, "
+                     f"filter {f['filter']}), "
+                     f"{f['steps']} steps: step {f['step_us']:.0f} µs, its solve "
+                     f"{f['solve_us']:.0f}, the bare solve of the same problem "
+                     f"{f['floor_us']:.0f}: ratio {f['ratio']:.2f} (medians; its controls "
+                     f"{f['floor_apart']:.1e} N·m from the law's)")
     o = results.get("obstacle_loop")
     if o:
         lines.append(f"closed loop, {o['preset']} by mpc ({o['solver']}, {o['pairs']} pairs), "
