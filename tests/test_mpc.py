@@ -236,9 +236,15 @@ def test_the_record_reaches_the_run_files(tmp_path, ur5_reach):
     setup, log = ur5_reach
     log.save(tmp_path)
     with np.load(tmp_path / "log.npz") as npz:
-        for name in ("mpc_solve_us", "mpc_iterations", "mpc_cost", "mpc_stop", "mpc_violation"):
+        for name in ("mpc_solve_us", "mpc_iterations", "mpc_cost", "mpc_stop", "mpc_violation",
+                     "mpc_step_length"):
             assert len(npz[name]) == len(log.t)
+        # each solve's last step length is one of Box-FDDP's trials, 2⁻ᵏ for k = 0…9
+        k = -np.log2(npz["mpc_step_length"])
+        assert np.all(k == np.round(k)) and k.min() >= 0 and k.max() <= 9
+        full = float(np.mean(npz["mpc_step_length"] == 1.0))
     block = json.loads((tmp_path / "summary.json").read_text())["solver"]
+    assert block["full_steps"] == full
     assert block["solves"] == len(log.t) and block["horizon"] == 10
     assert block["iterations"]["max"] == FIRST_ITERS or block["iterations"]["max"] >= 1
 

@@ -4,9 +4,11 @@ Per step (log.npz): ``mpc_solved`` (1 a solve, 0 the plan's feedback), ``mpc_ste
 (the whole step), and of the step's solve (NaN, or 0 iterations, on a feedback step):
 ``mpc_solve_us`` [µs] (the solver's ``solve`` call), ``mpc_iterations``, ``mpc_cost`` (the
 plan's cost), ``mpc_stop`` (the solver's stopping criterion: Box-FDDP's expected
-improvement, CSQP's KKT residual) and ``mpc_violation``: the plan's largest breach of a
+improvement, CSQP's KKT residual), ``mpc_violation``: the plan's largest breach of a
 constraint (CSQP: its constraint norm; Box-FDDP: how far its controls leave ±τ_max [N·m],
-0 by construction).
+0 by construction), and ``mpc_step_length`` [-]: the step its last iteration's line search
+ended at (the solver's ``stepLength``: 1 the full step, Box-FDDP's smallest 2⁻⁹; a search
+that takes none of its trials also ends at its last).
 """
 
 from __future__ import annotations
@@ -16,7 +18,7 @@ import numpy as np
 NAMES = {"fddp": "Box-FDDP (crocoddyl)", "ddp": "Box-DDP (crocoddyl)",
          "csqp": "CSQP (mim-solvers)"}
 COLUMNS = ("mpc_solved", "mpc_step_us", "mpc_solve_us", "mpc_iterations", "mpc_cost",
-           "mpc_stop", "mpc_violation")
+           "mpc_stop", "mpc_violation", "mpc_step_length")
 
 
 class SolverRecord:
@@ -36,12 +38,14 @@ class SolverRecord:
             excess = np.abs(us) - tau_max
             violation = float(max(0.0, excess.max())) if us.size else 0.0
             stop = float(solver.stop)
-        self._pending = [solve_us, float(solver.iter), float(solver.cost), stop, violation]
+        self._pending = [solve_us, float(solver.iter), float(solver.cost), stop, violation,
+                         float(solver.stepLength)]
 
     def step_us(self, solved: bool, step_us: float) -> None:
-        pending = self._pending if solved else [np.nan, 0.0, np.nan, np.nan, np.nan]
+        none = [np.nan, 0.0, np.nan, np.nan, np.nan, np.nan]  # a feedback step's solve columns
+        pending = self._pending if solved else none
         if pending is None:  # (a solve that raised: its row is kept by solve())
-            pending = [np.nan, 0.0, np.nan, np.nan, np.nan]
+            pending = none
         self.rows.append([float(solved), step_us, *pending])
         self._pending = None
 
@@ -78,5 +82,6 @@ class SolverRecord:
             "cost": stats(d["mpc_cost"][solved]),
             "stop": stats(d["mpc_stop"][solved]),
             "violation_max": float(np.nanmax(d["mpc_violation"][solved])),
+            "full_steps": float(np.mean(d["mpc_step_length"][solved] == 1.0)),
         })
         return out
