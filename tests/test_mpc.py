@@ -89,7 +89,6 @@ def test_a_solve_is_crocoddyls_solution_of_the_same_problem():
     assert np.max(np.abs(np.array(solver.us) - plan_us)) <= 1e-8
 
 
-
 @pytest.mark.parametrize("solver", ["fddp", "csqp"])
 def test_the_benchs_loop_floor_solves_the_very_problem_of_each_step(solver):
     """The bench's closed-loop floor (bare solves beside the law's along 1 kHz): it solves
@@ -101,6 +100,7 @@ def test_the_benchs_loop_floor_solves_the_very_problem_of_each_step(solver):
     assert row["steps"] == 20  # 21 steps (t = 0 … 20 ms), the first (cold) one not timed
     assert row["floor_apart"] <= 1e-12
     assert row["floor_us"] > 0 and row["step_us"] > 0
+
 
 def test_a_warm_start_is_nearer_the_solution_than_a_cold_one(ur5_reach):
     """At states of the run where the torques bind: the problem of step k − 1 solved to
