@@ -99,8 +99,13 @@ def open_page(context, url):
     page.on("request", lambda r: requests.append(r.url))
     page.goto(url)
     page.wait_for_function("() => window.viewer && viewer.gui_controllers && "
-                           "viewer.gui_controllers['time [s]']", timeout=20_000)
+                           "viewer.gui_controllers['time [s]']", timeout=60_000)
     return page, requests
+
+
+def clock_of(page) -> float:
+    """The page's readout of the run's simulated time [s] (to 0.01 s)."""
+    return page.evaluate("() => viewer.gui_controllers['time [s]'].getValue()")
 
 
 def ee_of(page) -> np.ndarray:
@@ -197,13 +202,16 @@ def test_a_gain_slider_and_the_push_button(live):
     page.evaluate("() => viewer.gui_controllers['kp'].setValue(9)")
     time.sleep(0.5)
     page.evaluate("() => viewer.gui_controllers['push'].fire()")
+    # (the waits are generous: a slow host draws the software-rendered page late, and they
+    # end as soon as the page shows it)
     moved = wait_until(lambda: np.linalg.norm(ee_of(page)[:2] - marks["target"]) > 5 * MM,
-                       timeout=2.0)
+                       timeout=10.0)
     assert moved, "the push did not move the end effector"
     back = wait_until(lambda: np.linalg.norm(ee_of(page)[:2] - marks["target"]) < MM,
-                      timeout=8.0)
+                      timeout=20.0)
     assert back, f"the arm did not return to the target: {ee_of(page)}"
-    time.sleep(1.0)  # at rest on the target (checked in the log below)
+    rest = clock_of(page) + 1.0  # at rest on the target for 1 s of the run (the log's check)
+    assert wait_until(lambda: clock_of(page) >= rest, timeout=20.0)
 
 
 def test_pause_holds_the_configuration(live):
@@ -211,14 +219,23 @@ def test_pause_holds_the_configuration(live):
     page.evaluate("() => viewer.gui_controllers['target Y [m]'].setValue(-0.15)")
     time.sleep(0.3)  # moving now
     page.evaluate("() => viewer.gui_controllers['pause / resume'].fire()")
-    time.sleep(0.3)  # the pause reached the run and the last frame was drawn
-    first = np.array(page.evaluate(JS_ARM))
+
+    def clock_still() -> bool:  # the run's time, shown with its frames, stopped for 0.3 s
+        before = clock_of(page)
+        time.sleep(0.3)
+        return clock_of(page) == before
+
+    # the pause reached the run and its last frame was drawn (at once on a quick host; the
+    # clock never stops if the pause does not work)
+    assert wait_until(clock_still, timeout=10.0), "the run's time did not stop"
+    first, t_first = np.array(page.evaluate(JS_ARM)), clock_of(page)
     time.sleep(1.0)
     second = np.array(page.evaluate(JS_ARM))
-    assert np.array_equal(first, second), "the arm moved while paused"
+    assert np.array_equal(first, second) and clock_of(page) == t_first, \
+        "the arm moved while paused"
     page.evaluate("() => viewer.gui_controllers['pause / resume'].fire()")
     moving = wait_until(lambda: not np.array_equal(np.array(page.evaluate(JS_ARM)), second),
-                        timeout=2.0)
+                        timeout=10.0)
     assert moving, "the arm did not move again after resume"
     marks["paused"] = True
 
