@@ -162,8 +162,9 @@ def loop_floor(solver: str, duration: float, filter: str = "qp") -> dict:
     simulate_setup(setup)
     if law.solver is not held:
         raise RuntimeError("the mpc law replaced its solver during the run: no floor measured")
-    step_us = np.asarray(law.record.arrays()["mpc_step_us"], dtype=float)[1:]
-    solve_us = np.asarray(law.record.arrays()["mpc_solve_us"], dtype=float)[1:]
+    record = law.record.arrays()
+    step_us = np.asarray(record["mpc_step_us"], dtype=float)[1:]
+    solve_us = np.asarray(record["mpc_solve_us"], dtype=float)[1:]
     out = dict(arm="panda", preset="mpc-panda-circle", solver=solver, filter=filter,
                dt=0.001, steps=len(step_us), step_us=float(np.median(step_us)),
                solve_us=float(np.median(solve_us)), floor_us=float(np.median(floor_us)),

@@ -19,6 +19,8 @@ NAMES = {"fddp": "Box-FDDP (crocoddyl)", "ddp": "Box-DDP (crocoddyl)",
          "csqp": "CSQP (mim-solvers)"}
 COLUMNS = ("mpc_solved", "mpc_step_us", "mpc_solve_us", "mpc_iterations", "mpc_cost",
            "mpc_stop", "mpc_violation", "mpc_step_length")
+# a step without a solve (the plan's feedback): its solve columns, 0 iterations, the rest NaN
+NO_SOLVE = (np.nan, 0.0, *([np.nan] * (len(COLUMNS) - 4)))
 
 
 class SolverRecord:
@@ -42,10 +44,9 @@ class SolverRecord:
                          float(solver.stepLength)]
 
     def step_us(self, solved: bool, step_us: float) -> None:
-        none = [np.nan, 0.0, np.nan, np.nan, np.nan, np.nan]  # a feedback step's solve columns
-        pending = self._pending if solved else none
+        pending = self._pending if solved else NO_SOLVE
         if pending is None:  # (a solve that raised: its row is kept by solve())
-            pending = none
+            pending = NO_SOLVE
         self.rows.append([float(solved), step_us, *pending])
         self._pending = None
 
