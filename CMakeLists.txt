@@ -62,24 +62,37 @@ file(STRINGS "${PROXSUITE_INCLUDE_DIR}/proxsuite/config.hpp" PROXSUITE_VERSION_L
      REGEX "#define PROXSUITE_VERSION \"")
 string(REPLACE "." "" PY_XY "${Python_VERSION_MAJOR}.${Python_VERSION_MINOR}")
 find_package(Boost REQUIRED COMPONENTS python${PY_XY})
+# crocoddyl's wheel (a runtime dependency, and a kernel build requirement) for the mpc law's
+# solve (mpc.cpp); without it the kernels build without that one, and the law runs in Python
+find_package(crocoddyl QUIET)
+if(crocoddyl_FOUND)
+  set(CROCODDYL_KEY "${crocoddyl_VERSION}")
+else()
+  message(STATUS "pin-urdf-stack: crocoddyl's CMake package not found: the mpc law's solve "
+          "is not compiled (it runs in Python)")
+  set(CROCODDYL_KEY "none")
+endif()
 
 # One build per source and toolchain: a reinstall (each in a fresh isolated environment, so
 # CMake's own build tree cannot be reused) takes the kernel built last time when nothing it
 # depends on has changed. The key covers the kernel sources and this file (their digest, by
 # build_backend/kernel_cache.py: each file's name and hash, so an added or removed file counts
-# too), the Python ABI, the compiler, its flags and the versions of Pinocchio, ProxQP, Eigen and
-# Boost.
+# too), the Python ABI, the compiler, its flags and the versions of Pinocchio, ProxQP, Eigen,
+# Boost and crocoddyl.
 set(KERNEL_DIR "${CMAKE_SOURCE_DIR}/stack/controllers/kernels")
 # (the longest to compile first: Ninja starts them in this order)
 set(KERNEL_SOURCES qp.cpp consistency.cpp task.cpp cascade.cpp law.cpp adaptive.cpp qp_laws.cpp
     module.cpp joint.cpp)
+if(crocoddyl_FOUND)
+  list(INSERT KERNEL_SOURCES 1 mpc.cpp)
+endif()
 list(TRANSFORM KERNEL_SOURCES PREPEND "${KERNEL_DIR}/")
 execute_process(
   COMMAND "${Python_EXECUTABLE}" "${CMAKE_SOURCE_DIR}/build_backend/kernel_cache.py" digest
           "${CMAKE_SOURCE_DIR}"
   OUTPUT_VARIABLE SOURCES_DIGEST OUTPUT_STRIP_TRAILING_WHITESPACE COMMAND_ERROR_IS_FATAL ANY)
 string(TOUPPER "${CMAKE_BUILD_TYPE}" BUILD_TYPE_UPPER)
-string(SHA256 KERNEL_KEY "${SOURCES_DIGEST};${Python_SOABI};${CMAKE_CXX_COMPILER_ID};${CMAKE_CXX_COMPILER_VERSION};${pinocchio_VERSION};${PROXSUITE_VERSION_LINE};${Eigen3_VERSION};${Boost_VERSION};${CMAKE_BUILD_TYPE};${CMAKE_CXX_FLAGS};${CMAKE_CXX_FLAGS_${BUILD_TYPE_UPPER}}")
+string(SHA256 KERNEL_KEY "${SOURCES_DIGEST};${Python_SOABI};${CMAKE_CXX_COMPILER_ID};${CMAKE_CXX_COMPILER_VERSION};${pinocchio_VERSION};${PROXSUITE_VERSION_LINE};${Eigen3_VERSION};${Boost_VERSION};${CROCODDYL_KEY};${CMAKE_BUILD_TYPE};${CMAKE_CXX_FLAGS};${CMAKE_CXX_FLAGS_${BUILD_TYPE_UPPER}}")
 string(SUBSTRING "${KERNEL_KEY}" 0 16 KERNEL_KEY)
 set(KERNEL_CACHE "${CMAKE_SOURCE_DIR}/build/kernel-cache/${KERNEL_KEY}" CACHE INTERNAL "")
 set(KERNEL_FILE "_laws.${Python_SOABI}${CMAKE_SHARED_MODULE_SUFFIX}")
@@ -93,6 +106,7 @@ string(CONCAT MANIFEST_JSON "{\n"
        "  \"proxsuite\": \"${PROXSUITE_VERSION}\",\n"
        "  \"eigen\": \"${Eigen3_VERSION}\",\n"
        "  \"boost\": \"${Boost_VERSION}\",\n"
+       "  \"crocoddyl\": \"${CROCODDYL_KEY}\",\n"
        "  \"compiler\": \"${CMAKE_CXX_COMPILER_ID} ${CMAKE_CXX_COMPILER_VERSION}\"\n"
        "}\n")
 file(WRITE "${CMAKE_BINARY_DIR}/kernel-manifest.json" "${MANIFEST_JSON}")
@@ -112,6 +126,10 @@ python_add_library(_laws MODULE WITH_SOABI ${KERNEL_SOURCES})
 target_compile_features(_laws PRIVATE cxx_std_17)
 target_include_directories(_laws PRIVATE "${PROXSUITE_INCLUDE_DIR}")
 target_link_libraries(_laws PRIVATE pinocchio::pinocchio_default Boost::python${PY_XY} Python::NumPy)
+if(crocoddyl_FOUND)
+  target_compile_definitions(_laws PRIVATE STACK_WITH_CROCODDYL)
+  target_link_libraries(_laws PRIVATE crocoddyl::crocoddyl)
+endif()
 set(KERNEL_JOB_MB 1500)
 cmake_host_system_information(RESULT CORES QUERY NUMBER_OF_LOGICAL_CORES)
 cmake_host_system_information(RESULT FREE_MB QUERY AVAILABLE_PHYSICAL_MEMORY)

@@ -8,11 +8,11 @@ the file's name and the versions it was built with. A kept kernel is valid for a
 - its manifest's digest is the digest of the sources being built (every kernel .cpp/.hpp by
   name and content, so an added or removed file counts, and CMakeLists.txt),
 - it is built for this Python (the file name carries the ABI tag), and
-- each of Pinocchio and ProxQP that the manifest names is either absent from the build
+- each of Pinocchio, ProxQP and crocoddyl that the manifest names is either absent from the build
   environment or there at the same version (a rebuild against a newer one with
   ``--no-build-isolation`` then compiles).
 
-The Pinocchio and ProxQP that will run it are not known at this point in an isolated build;
+The Pinocchio, ProxQP and crocoddyl that will run it are not known at this point in an isolated build;
 the kernels' import check (stack/controllers/kernels/__init__.py) refuses a kernel built
 against another version and the law runs its Python body with a note. Standard library only:
 the build backend (stack_backend.py) imports it before any build requirement is installed.
@@ -31,7 +31,7 @@ KERNEL_DIR = Path("stack", "controllers", "kernels")
 CACHE_DIR = Path("build", "kernel-cache")
 MANIFEST = "manifest.json"
 #: the manifest's version fields a build environment's package must match where installed
-CHECKED_VERSIONS = {"pinocchio": "pin", "proxsuite": "proxsuite"}
+CHECKED_VERSIONS = {"pinocchio": "pin", "proxsuite": "proxsuite", "crocoddyl": "crocoddyl"}
 
 
 def sources_digest(root: Path) -> str:

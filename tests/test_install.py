@@ -177,7 +177,8 @@ def _keep(root: Path, key: str, **manifest) -> Path:
     kernel = folder / kernel_cache.kernel_file_name()
     kernel.write_bytes(b"\x7fELF kept")
     manifest = {"sources": kernel_cache.sources_digest(root), "file": kernel.name,
-                "pinocchio": version("pin"), "proxsuite": version("proxsuite"), **manifest}
+                "pinocchio": version("pin"), "proxsuite": version("proxsuite"),
+                "crocoddyl": version("crocoddyl"), **manifest}
     (folder / kernel_cache.MANIFEST).write_text(json.dumps(manifest))
     return kernel
 
@@ -187,12 +188,13 @@ def test_a_kept_kernel_is_valid_for_exactly_the_sources_it_was_built_from(tmp_pa
     assert kernel_cache.valid_cached_kernel(root) is None  # nothing kept
     kernel = _keep(root, "a")
     assert kernel_cache.valid_cached_kernel(root) == kernel
-    # another source digest, another Python's file, another Pinocchio or ProxQP in the build
-    # environment: not this one
+    # another source digest, another Python's file, another Pinocchio, ProxQP or crocoddyl in
+    # the build environment: not this one
     _keep(root, "b", sources="0" * 64)
     _keep(root, "c", file="_laws.cpython-39-x86_64-linux-gnu.so")
     _keep(root, "d", pinocchio="3.9.0")
     _keep(root, "e", proxsuite="0.1.0")
+    _keep(root, "f", crocoddyl="3.0.0")
     assert kernel_cache.valid_cached_kernel(root) == kernel
     # a changed, an added or a removed source, or a changed CMakeLists.txt: none is valid
     for change in ("edit", "add", "remove", "cmake"):

@@ -314,3 +314,139 @@ def test_stability_probe_restores_the_kernel_s_lyapunov():
     assert before > 1.0
     linearise(setup, samples=2)
     assert c.last_lyapunov == before
+
+
+@pytest.mark.parametrize("arm", ["two_link_continuous", "ur5", "panda"])
+def test_the_mpc_filter_kernel_is_its_python_body(arms, arm, rng):
+    # the mpc law's limit filter (LimitFilter.filter, a part with a kernel: PARTS): the same
+    # torque and the same record (status, iterations, active) as its Python body, on commands
+    # it returns as they are, ones its QP cuts and ones whose limits conflict (relaxed)
+    from stack.controllers.mpc.filter import LimitFilter
+    from stack.model.limits import JointLimits
+
+    robot = arms[arm]
+    assert "mpc-filter" in kernels.EXTENSION.PARTS
+    assert "mpc-filter" not in kernels.EXTENSION.NAMES  # (not a registry law)
+    limits = JointLimits.of(robot, scale=0.3)
+    fast, slow = LimitFilter(robot, limits), LimitFilter(robot, limits)
+    slow.kernel = None
+    assert fast.backend == "compiled" and slow.backend == "python"
+    for f in (fast, slow):
+        f.reset(2e-3)
+    model, data = robot.model, robot.model.createData()
+    for k in range(60):
+        q = pin.integrate(model, robot.home, rng.normal(0.0, 0.3, robot.nv))
+        v = rng.uniform(-1.1, 1.1, robot.nv) * limits.v_max
+        n = pin.nonLinearEffects(model, data, q, v)
+        spread = (0.0, 0.5, 5.0)[k % 3]  # the gravity torque; near it; far beyond the box
+        u = n + rng.uniform(-1, 1, robot.nv) * spread * limits.tau_max
+        tau_fast = fast.filter(0.0, q, v, u)
+        tau_slow = slow.filter(0.0, q, v, u)
+        np.testing.assert_allclose(tau_fast, tau_slow, rtol=0,
+                                   atol=RTOL * max(1, np.abs(tau_slow).max()))
+    record_fast, record_slow = fast.diagnostics(), slow.diagnostics()
+    np.testing.assert_array_equal(record_fast["qp_status"], record_slow["qp_status"])
+    # ProxQP stops at a tolerance, and counts a multiplier above ACTIVE_TOL as active: its H
+    # and g rounded apart (1e-16) can move the stop (by one iteration mostly, 26 once on an
+    # ill-conditioned QP, the torque the same to 1e-10) and a multiplier at the threshold
+    # across it; at most a tenth of the steps
+    for key in ("qp_iterations", "qp_active"):
+        apart = record_fast[key].astype(int) - record_slow[key]
+        assert np.count_nonzero(apart) <= 6, (key, apart)
+    statuses = set(record_slow["qp_status"].tolist())
+    assert {0, 1} <= statuses, statuses  # both the shortcut and the QP were compared
+
+
+def test_the_mpc_law_s_compiled_parts_follow_the_backend_asked_for(arms):
+    # the mpc law has no kernel of its own (its backend is python); its compiled solve and
+    # its filter's kernel run on "auto" and are dropped on "python"
+    assert kernels.mpc_step_unavailable() is None, kernels.mpc_step_unavailable()
+    robot, task = arms["panda"], TaskSpace(arms["panda"], "position")
+    auto = make_controller("mpc", robot, task)
+    python = make_controller("mpc", robot, task, backend="python")
+    assert auto.backend == python.backend == "python"
+    assert auto.compiled_parts == ("solve", "filter") and auto.filter.backend == "compiled"
+    assert python.compiled_parts == () and python.filter.kernel is None
+    assert python.step_kernel is None
+    assert "; compiled: solve, filter)" in repr(auto) and "compiled" not in repr(python)
+
+
+# the mpc law's cases: task space with both solvers, at 1 kHz too (a fractional shift of the
+# plan), joint space on the report's arm, a pose task, the feedback between solves, and an
+# arm with continuous joints (nq ≠ nv: the shift interpolates on the configuration space)
+MPC_CASES = [
+    ("mpc-panda-circle", {}),
+    ("mpc-panda-circle", {"mpc_solver": "fddp", "dt": 0.001}),
+    ("mpc-e6", {"duration": 0.6}),
+    ("mpc-ur5-reach", {"task": "pose"}),
+    ("mpc-panda-circle", {"mpc_solver": "fddp", "mpc_every": 5}),
+]
+
+
+@pytest.mark.parametrize("name, options", MPC_CASES)
+def test_the_mpc_law_s_compiled_run_is_its_python_body_s(name, options):
+    scenario = preset(name).replace(**{"duration": 0.3, **options})
+    log_fast, setup_fast = run(scenario.replace(backend="auto"))
+    log_slow, setup_slow = run(scenario.replace(backend="python"))
+    fast, slow = setup_fast.controller, setup_slow.controller
+    assert fast.compiled_parts == ("solve", "filter") and slow.compiled_parts == ()
+    assert len(log_fast.t) == len(log_slow.t) > 25
+    np.testing.assert_allclose(log_fast.q, log_slow.q, rtol=0, atol=1e-9)
+    np.testing.assert_allclose(log_fast.tau, log_slow.tau, rtol=0,
+                               atol=1e-9 * max(1, np.abs(log_slow.tau).max()))
+    for key in ("mpc_iterations", "mpc_cost", "mpc_stop", "mpc_violation", "mpc_step_length"):
+        a, b = log_fast.diagnostics[key], log_slow.diagnostics[key]
+        np.testing.assert_allclose(a, b, rtol=1e-6, atol=1e-9, err_msg=key)
+    # the filter passes a command through or solves its QP: a command on a torque bound to
+    # rounding (Box-FDDP's, clamped) is either, with the same torque
+    status = log_fast.diagnostics["mpc_filter_status"] != log_slow.diagnostics["mpc_filter_status"]
+    assert status.mean() <= 0.1, status.mean()
+    # the plan held and the last solve's guess, read from the kernel, are the Python body's
+    for got, want in zip(fast.plan(), slow.plan()):
+        np.testing.assert_allclose(got, want, rtol=0, atol=1e-9)
+    for got, want in zip(fast.last_guess()[:2], slow.last_guess()[:2]):
+        np.testing.assert_allclose(np.array(got), np.array(want), rtol=0, atol=1e-9)
+
+
+@pytest.mark.parametrize("arm, space, every", [("two_link_continuous", "joint", 1),
+                                               ("two_link_continuous", "joint", 3),
+                                               ("three_link", "task", 1)])
+@pytest.mark.parametrize("ahead", ["preview", "follow"])
+def test_the_mpc_law_s_compiled_steps_are_its_python_body_s(arms, arm, space, every, ahead, rng):
+    # the same states to both laws, step by step: an arm with continuous joints (nq ≠ nv:
+    # the warm start interpolates q on the configuration space, the preview normalises it),
+    # the plan's feedback between solves, a planar task (the out-of-plane row from the frame),
+    # and the reference read ahead from sampled rows (set_preview) or a live one (follow)
+    from stack.reference import Reference, ReferenceArrays
+
+    robot = arms[arm]
+    task = TaskSpace(robot, "planar") if space == "task" else None
+    steps, dt = 40, 0.002
+    t = dt * np.arange(steps)
+    q = np.array([pin.integrate(robot.model, robot.home, 0.3 * np.sin(3 * s + np.arange(robot.nv)))
+                  for s in t])
+    v = np.array([0.9 * np.cos(3 * s + np.arange(robot.nv)) for s in t])
+    x = None if task is None else np.array([task.x(qk) for qk in q])
+    rows = ReferenceArrays(q, v, np.zeros_like(v), x, None if x is None else np.zeros_like(x),
+                           None if x is None else np.zeros_like(x))
+
+    def reference_at(s):
+        k = min(int(round(s / dt)), steps - 1)
+        return Reference(q[k], v[k], np.zeros(robot.nv), None if x is None else x[k],
+                         None if x is None else np.zeros(task.m),
+                         None if x is None else np.zeros(task.m))
+
+    laws = [make_controller("mpc", robot, task, space=space, horizon=8, knot_dt=0.005,
+                            every=every, backend=backend) for backend in ("auto", "python")]
+    assert laws[0].compiled_parts and not laws[1].compiled_parts
+    for law in laws:
+        law.reset(dt)
+        law.set_preview(t, rows) if ahead == "preview" else law.follow(reference_at)
+    for k in range(steps):
+        qk = pin.integrate(robot.model, q[k], rng.normal(0.0, 0.01, robot.nv))
+        vk = v[k] + rng.normal(0.0, 0.05, robot.nv)
+        u_fast, u_slow = (law.compute(t[k], qk, vk, rows.at(k)) for law in laws)
+        np.testing.assert_allclose(u_fast, u_slow, rtol=0,
+                                   atol=1e-9 * max(1, np.abs(u_slow).max()))
+    for got, want in zip(laws[0].plan(), laws[1].plan()):
+        np.testing.assert_allclose(got, want, rtol=0, atol=1e-9)

@@ -84,7 +84,7 @@ def test_a_solve_is_crocoddyls_solution_of_the_same_problem():
     solver = crocoddyl.SolverBoxFDDP(law.mpc.problem)
     xs, us = law.mpc.cold_start(x0)
     solver.solve(xs, us, FIRST_ITERS, False)
-    _, plan_xs, plan_us, _ = law._plan
+    _, plan_xs, plan_us = law.plan()
     assert np.max(np.abs(np.array(solver.xs) - plan_xs)) <= 1e-8
     assert np.max(np.abs(np.array(solver.us) - plan_us)) <= 1e-8
 
@@ -187,7 +187,7 @@ def test_csqp_keeps_its_constraints_within_its_tolerance():
     for k in range(1, 4):
         law.compute(k * 0.002, robot.home, v0 * 0.9, ref)
         assert law.solver.constraint_norm <= CSQP_TOLERANCE
-    _, xs, us, _ = law._plan
+    _, xs, us = law.plan()
     assert np.all(np.abs(us) <= law.kept.tau_max + CSQP_TOLERANCE)
     assert np.all(np.abs(xs[RELAX + 1:, 6:]) <= law.kept.v_max + CSQP_TOLERANCE)
 
@@ -268,10 +268,37 @@ class _NaNAfter:
         return done
 
 
-def test_a_diverging_solve_stops_the_run_and_keeps_its_log():
-    setup = build(preset("mpc-ur5-reach").replace(duration=0.05, horizon=5))
+class _NaNKernelAfter:
+    """The law's compiled solve, whose ``n``-th solve reports a plan that is not finite."""
+
+    def __init__(self, kernel, n):
+        self._kernel, self._n, self._calls = kernel, n, 0
+
+    def __getattr__(self, name):
+        return getattr(self._kernel, name)
+
+    def _result(self, result):
+        self._calls += 1
+        if self._calls != self._n:
+            return result
+        u0, *figures, finite, speed = result
+        return (np.full_like(u0, np.nan), *figures, False, speed)
+
+    def solve(self, *args):
+        return self._result(self._kernel.solve(*args))
+
+    def solve_ahead(self, *args):
+        return self._result(self._kernel.solve_ahead(*args))
+
+
+@pytest.mark.parametrize("backend", ["python", "auto"])
+def test_a_diverging_solve_stops_the_run_and_keeps_its_log(backend):
+    setup = build(preset("mpc-ur5-reach").replace(duration=0.05, horizon=5, backend=backend))
     law = setup.controller
-    law.solver = _NaNAfter(law.solver, 10)
+    if law.step_kernel is None:  # (python; or auto on an install without the kernels)
+        law.solver = _NaNAfter(law.solver, 10)
+    else:  # (the compiled solve checks its plan in C++: its verdict is what the law reads)
+        law.step_kernel = _NaNKernelAfter(law.step_kernel, 10)
     log = simulate_setup(setup)
     assert log.divergence is not None and "not finite" in log.divergence["cause"]
     assert len(log.t) == 9 and len(log.diagnostics["mpc_solved"]) == 10

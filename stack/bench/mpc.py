@@ -109,27 +109,12 @@ def panda_loop(solver: str, every: int, duration: float) -> dict:
                 simulated_s=simulated, wall_s=wall, real_time_factor=simulated / wall)
 
 
-class _Held:
-    """The law's solver, forwarding every call, that keeps the arguments of its last solve
-    (copies of the initial guess) for the bare solve of the same problem after the step."""
-
-    def __init__(self, solver):
-        self._solver, self.args = solver, None
-
-    def __getattr__(self, name):
-        return getattr(self._solver, name)
-
-    def solve(self, xs, us, iters, feasible):
-        self.args = ([x.copy() for x in xs], [u.copy() for u in us], iters, feasible)
-        return self._solver.solve(xs, us, iters, feasible)
-
-
 def loop_floor(solver: str, duration: float, filter: str = "qp") -> dict:
     """``duration`` [s] of mpc-panda-circle at 1 kHz, a solve every period: each real-time
     step of the law (from its record, ``mpc_step_us``; the first, cold solve left out) beside
     the bare solve of the very problem that step solved, called directly after it: the same
-    x0, references and initial guess (the law's shifted plan), one iteration, a second solver
-    of the same class (:func:`bare_solver`). Medians [µs] and the step's ratio to the floor,
+    x0, references and initial guess (the law's shifted plan, ``MPC.last_guess``), one
+    iteration, a second solver of the same class (:func:`bare_solver`). Medians [µs] and the step's ratio to the floor,
     and ``floor_apart``: the largest difference of the floor's controls from the law's [N·m]
     (the same problem solved twice: 0 up to rounding);
     ``filter="none"``: the law without its limit filter (the plan's command as it is).
@@ -142,25 +127,23 @@ def loop_floor(solver: str, duration: float, filter: str = "qp") -> dict:
                                                      duration=duration, mpc_every=1,
                                                      mpc_filter=filter))
     law = setup.controller
-    held = law.solver = _Held(law.solver)
-    twin = bare_solver(law)
+    solver, twin = law.solver, bare_solver(law)
     compute, floor_us, apart = law.compute, [], [0.0]
 
     def step(t, q, v, ref):
-        u = compute(t, q, v, ref)
-        if held.args is not None:  # every solve, the first too: CSQP's ADMM carries its
-            start = time.perf_counter()  # duals from one solve to the next
-            twin.solve(*held.args)
-            if held.args[2] == law.iters:  # (the first, cold solve not timed)
-                floor_us.append((time.perf_counter() - start) * 1e6)
-            plan = np.array(held._solver.us)  # the law's plan, its solver's still
-            apart[0] = max(apart[0], float(np.abs(np.array(twin.us) - plan).max()))
-        held.args = None
+        u = compute(t, q, v, ref)  # (a solve at every step: mpc_every 1)
+        xs, us, iters = law.last_guess()  # every solve, the first too: CSQP's ADMM carries
+        start = time.perf_counter()  # its duals from one solve to the next
+        twin.solve(xs, us, iters, False)
+        if iters == law.iters:  # (the first, cold solve not timed)
+            floor_us.append((time.perf_counter() - start) * 1e6)
+        plan = np.array(solver.us)  # the law's plan, its solver's still
+        apart[0] = max(apart[0], float(np.abs(np.array(twin.us) - plan).max()))
         return u
 
     law.compute = step
     simulate_setup(setup)
-    if law.solver is not held:
+    if law.solver is not solver:
         raise RuntimeError("the mpc law replaced its solver during the run: no floor measured")
     record = law.record.arrays()
     step_us = np.asarray(record["mpc_step_us"], dtype=float)[1:]

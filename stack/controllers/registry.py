@@ -217,7 +217,11 @@ def make_controller(
         controller = cls(*args, **kwargs)
     else:  # a user's law: what goes wrong in its __init__ is one line naming it
         controller = build_users_law(spec.plugin, cls, args, kwargs)
-    if backend != "python":
+    if backend == "python":  # the Python bodies of its parts too (the mpc law's)
+        in_python = getattr(controller, "run_parts_in_python", None)
+        if in_python is not None:
+            in_python()
+    else:
         reason = why_no_kernel(spec, controller)
         if reason is None:
             controller.kernel = kernels.build(controller, cls)

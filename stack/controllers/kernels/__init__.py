@@ -68,8 +68,10 @@ def _load():
 
 
 EXTENSION, UNAVAILABLE = _load()
-#: the laws with a kernel in the built extension (empty when it is not usable)
-NAMES = frozenset(EXTENSION.NAMES if EXTENSION is not None else ())
+#: the laws with a kernel in the built extension, and the parts of a law with one (the mpc
+#: law's limit filter, ``PARTS``); empty when it is not usable
+NAMES = frozenset(EXTENSION.NAMES + getattr(EXTENSION, "PARTS", ())
+                  if EXTENSION is not None else ())
 
 
 def why_not(controller, law_class: type) -> str | None:
@@ -103,8 +105,8 @@ def why_not(controller, law_class: type) -> str | None:
     return None
 
 
-#: the laws whose kernel holds a copy of ProxQP's solver (compiled from its headers)
-QP_LAWS = frozenset({"qp-computed-torque", "qp-inverse-dynamics"})
+#: the laws (and parts) whose kernel holds a copy of ProxQP's solver (compiled from its headers)
+QP_LAWS = frozenset({"qp-computed-torque", "qp-inverse-dynamics", "mpc-filter"})
 
 
 def proxsuite_mismatch() -> str | None:
@@ -123,6 +125,24 @@ def proxsuite_mismatch() -> str | None:
     return (f"the QP kernels were compiled with ProxQP {built} but {running} is installed; "
             "rebuild them against it: pip install scikit-build-core cmeel-eigen "
             "'cmeel-urdfdom[build]' && pip install --no-build-isolation -e .")
+
+
+def mpc_step_unavailable() -> str | None:
+    """Why the mpc law's solve does not run compiled (kernels/mpc.cpp; None: it does): the
+    kernels not built or not loaded, built without crocoddyl's headers, or against another
+    crocoddyl than the running one (the kernel shares its C++ types, so it is refused rather
+    than risked)."""
+    if EXTENSION is None:
+        return UNAVAILABLE
+    built = getattr(EXTENSION, "CROCODDYL_VERSION", None)
+    if built is None:
+        return "the kernels were built without crocoddyl's headers (no compiled mpc solve)"
+    import crocoddyl
+
+    if crocoddyl.__version__ != built:
+        return (f"the mpc solve was compiled with crocoddyl {built} but {crocoddyl.__version__} "
+                "is running; rebuild: pip install -e .")
+    return None
 
 
 def params(controller) -> dict:

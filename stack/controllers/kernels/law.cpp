@@ -20,7 +20,7 @@
 
 namespace stack_laws {
 
-const KernelSpec kLaws[14] = {
+const KernelSpec kLaws[15] = {
     {"kinematic-p", Kind::KinematicP, "kp", false, false, false},
     {"kinematic-pi", Kind::KinematicPI, "kp ki", false, true, false},
     {"computed-torque", Kind::ComputedTorque, "kp kd", false, false, true},
@@ -34,10 +34,14 @@ const KernelSpec kLaws[14] = {
     {"backstepping", Kind::Backstepping, "k1 k2", true, false, true},
     {"qp-computed-torque", Kind::QPComputedTorque, "kp kd", false, false, true},
     {"qp-inverse-dynamics", Kind::QPInverseDynamics, "kp kd", true, false, true},
-    {"adaptive-computed-torque", Kind::AdaptiveComputedTorque, "lam kd", false, false, true}};
+    {"adaptive-computed-torque", Kind::AdaptiveComputedTorque, "lam kd", false, false, true},
+    {"mpc-filter", Kind::MPCFilter, "", false, false, true}};
 
 namespace {
-bool is_qp(Kind kind) { return kind == Kind::QPComputedTorque || kind == Kind::QPInverseDynamics; }
+bool is_qp(Kind kind) {
+  return kind == Kind::QPComputedTorque || kind == Kind::QPInverseDynamics ||
+         kind == Kind::MPCFilter;
+}
 const char * const kRefNames[] = {"ref.q", "ref.v", "ref.a", "ref.x", "ref.dx", "ref.ddx"};
 }  // namespace
 
@@ -209,7 +213,7 @@ Law::Law(bp::object model_obj, const std::string & name, bp::dict params)
     if (!pose_) S_ = to_matrix(params["S"], m_, 3, "S");
   }
   gain_size_ = spec_.task ? m_ : nv_;
-  q_.resize(nq_), v_.resize(nv_), zero_v_ = Vec::Zero(nv_), e_q_.resize(nv_);
+  q_.resize(nq_), v_.resize(nv_), u_.resize(nv_), zero_v_ = Vec::Zero(nv_), e_q_.resize(nv_);
   ref_buf_[RQ].resize(nq_), ref_buf_[RV].resize(nv_), ref_buf_[RA].resize(nv_);
   ref_buf_[RX].resize(m_), ref_buf_[RDX].resize(m_), ref_buf_[RDDX].resize(m_);
   J6_.setZero(6, nv_), dJ6_.setZero(6, nv_);
@@ -276,6 +280,8 @@ bp::object Law::compute(double t, bp::object q, bp::object v, bp::object ref) {
     case Kind::QPComputedTorque: return qp_computed_torque(t);
     case Kind::QPInverseDynamics: return qp_inverse_dynamics(t);
     case Kind::AdaptiveComputedTorque: return adaptive_computed_torque();
+    case Kind::MPCFilter:
+      raise(g_invalid_argument, "mpc-filter filters the mpc law's command: call filter()");
   }
   raise(PyExc_RuntimeError, "unknown law");
 }
@@ -335,6 +341,13 @@ VecMap Law::integrate(const Vec & e) {
   I += e * dt_;
   return I;
 }
+
+void interpolate_configuration(const Model & model, const Vec & q0, const Vec & q1, double u,
+                               Vec & out) {
+  pinocchio::interpolate(model, CRef(q0), CRef(q1), u, out);
+}
+
+void normalize_configuration(const Model & model, Vec & q) { pinocchio::normalize(model, q); }
 
 bp::object Law::out(const Vec & value) {
   double * data;

@@ -65,7 +65,8 @@ enum class Kind {
   Backstepping,
   QPComputedTorque,
   QPInverseDynamics,
-  AdaptiveComputedTorque
+  AdaptiveComputedTorque,
+  MPCFilter  // the mpc law's limit filter (a part, not a law: filter(), not compute())
 };
 
 // the kernels compiled here: registry name (stack.controllers.registry.LAWS), the law's gains
@@ -78,7 +79,9 @@ struct KernelSpec {
   bool integral;       // keeps ∫e dt (needs params["integral"])
   bool reads_v;        // uses the measured v (the kinematic laws ignore it, as in Python)
 };
-extern const KernelSpec kLaws[14];
+extern const KernelSpec kLaws[15];
+// kLaws' last row is a part of a law (the mpc law's LimitFilter), not a registry law
+constexpr int kLawCount = 14;
 
 std::vector<std::string> split_words(const char * text);
 
@@ -101,6 +104,11 @@ bp::object new_matrix(Eigen::Index rows, Eigen::Index cols, double ** data);
 // the data of `obj`, a writable contiguous float64 vector of `size` entries (shared in place)
 double * shared_vector(const bp::object & obj, Eigen::Index size, const char * name);
 void symmetrize_from_upper(Mat & M);
+// q on the configuration space (pinocchio::interpolate, normalize), compiled in law.cpp only:
+// the mpc solve's (mpc.cpp) shift and preview use them without Pinocchio's inline visitors
+void interpolate_configuration(const Model & model, const Vec & q0, const Vec & q1, double u,
+                               Vec & out);
+void normalize_configuration(const Model & model, Vec & q);
 // stack.task_space.damped_inverse_spd: the inverse in the eigenbasis, damped along
 // eigen-directions below rcond·w_max
 Mat damped_inverse_spd(const Mat & A, double rcond);
@@ -134,6 +142,9 @@ class Law {
   // the QP laws (qp_laws.cpp)
   bp::object record() const;  // the per-step record, (N, 4): status, iterations, active, solve_us
   void reset_qp();            // a new run: the record cleared and ProxQP's problems new
+  // the mpc law's limit filter (LimitFilter.filter): the torque nearest the command u in the
+  // inertia metric under the one-step limits
+  bp::object filter(double t, bp::object q, bp::object v, bp::object u);
 
  private:
   Mat & gain(const std::string & name);
@@ -197,7 +208,7 @@ class Law {
   bool posture_ref_ = false;  // the posture follows the reference's joints, not q_home
   Mat S_, kp_, kd_, ki_, k1_, k2_, lam_, kp_n_, kd_n_, Minv_, M_;
   Matrix6x J6_, dJ6_;
-  Vec q_, v_, zero_v_, e_q_, q_home_;
+  Vec q_, v_, zero_v_, e_q_, q_home_, u_;
   Vec ref_buf_[6];  // this step's reference fields (q, v, a, x, dx, ddx)
   bp::object ref_;  // this step's Reference
   bool busy_ = false;

@@ -8,6 +8,12 @@
 
 #include <boost/python.hpp>
 
+#ifdef STACK_WITH_CROCODDYL
+#include <crocoddyl/config.hpp>  // the version only: the mpc law's solve is in mpc.cpp
+
+#include "mpc.hpp"
+#endif
+
 using stack_laws::Law;
 namespace bp = boost::python;
 
@@ -25,7 +31,8 @@ BOOST_PYTHON_MODULE(_laws) {
   bp::scope().attr("POSTURE_TARGETS") = bp::make_tuple("home", "reference");
   bp::list names;
   bp::dict gains;
-  for (const auto & k : stack_laws::kLaws) {
+  for (int i = 0; i < stack_laws::kLawCount; ++i) {
+    const auto & k = stack_laws::kLaws[i];
     names.append(k.name);
     bp::list g;
     for (const auto & w : stack_laws::split_words(k.gains)) g.append(w);
@@ -33,6 +40,8 @@ BOOST_PYTHON_MODULE(_laws) {
   }
   bp::scope().attr("NAMES") = bp::tuple(names);
   bp::scope().attr("GAINS") = gains;
+  // the kernels of parts of a law, not in the registry: the mpc law's limit filter
+  bp::scope().attr("PARTS") = bp::make_tuple(stack_laws::kLaws[stack_laws::kLawCount].name);
   bp::def("damped_inverse_spd", &stack_laws::damped_inverse_spd_py, bp::args("A", "rcond"),
           "stack.task_space.damped_inverse_spd, as the kernels compute it (for the tests).");
   bp::def("consistent_projection", &stack_laws::consistent_projection_py,
@@ -47,6 +56,8 @@ BOOST_PYTHON_MODULE(_laws) {
       .def("set_dt", &Law::set_dt, bp::args("self", "dt"))
       .def("record", &Law::record, bp::args("self"),
            "The QP laws' per-step record, (N, 4): status, iterations, active, solve_us.")
+      .def("filter", &Law::filter, bp::args("self", "t", "q", "v", "u"),
+           "The mpc law's limit filter (LimitFilter.filter): the torque [N·m] nearest u.")
       .def("reset_qp", &Law::reset_qp, bp::args("self"),
            "A new run of a QP law: its record cleared, its ProxQP problems new.")
       .def("set_gamma", &Law::set_gamma, bp::args("self", "value"))
@@ -58,4 +69,27 @@ BOOST_PYTHON_MODULE(_laws) {
            "The adaptive law's projection since the last clear: (steps projected, most "
            "rounds, capped steps).")
       .add_property("last_lyapunov", &Law::last_lyapunov, &Law::set_last_lyapunov);
+#ifdef STACK_WITH_CROCODDYL
+  // the crocoddyl the mpc law's solve was compiled against (it runs only with that one)
+  bp::scope().attr("CROCODDYL_VERSION") = CROCODDYL_VERSION;
+  using stack_laws::MPCStep;
+  bp::class_<MPCStep, boost::noncopyable>(
+      "MPCStep", "The mpc law's solve in one call (stack/controllers/kernels/mpc.hpp).",
+      bp::init<bp::object, bp::object, bp::dict>(
+          bp::args("self", "solver", "model", "params")))
+      .def("solve", &MPCStep::solve_py,
+           bp::args("self", "shift", "x0", "x_refs", "targets", "iters"),
+           "(u0, solve_us, iterations, cost, stop, excess, step_length, finite, speed).")
+      .def("set_preview", &MPCStep::set_preview,
+           bp::args("self", "t0", "dt", "q", "v", "x", "S"),
+           "The reference's sampled rows (MPC.set_preview).")
+      .def("solve_ahead", &MPCStep::solve_ahead_py,
+           bp::args("self", "t", "shift", "x0", "iters", "offset"),
+           "solve() with the knots' references read from the preview at t (MPC._ahead).")
+      .def("forget_plan", &MPCStep::forget_plan, bp::args("self"),
+           "A new run: the next solve starts cold.")
+      .def("plan", &MPCStep::plan, bp::args("self"), "The kept plan: (xs, us) arrays.")
+      .def("guess", &MPCStep::guess, bp::args("self"),
+           "The last solve's initial guess: (xs, us) as lists of arrays.");
+#endif
 }

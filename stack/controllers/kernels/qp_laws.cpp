@@ -143,6 +143,27 @@ bp::object Law::qp_inverse_dynamics(double t) {
   return out(qp_torque(t, H, g, M, n, a));
 }
 
+// LimitFilter.filter (stack.controllers.mpc.filter): a_u = M⁻¹ (u − n), then the QP of cost
+// (a − a_u)ᵀ M (a − a_u): H = M, g = −M a_u
+bp::object Law::filter(double t, bp::object q, bp::object v, bp::object u) {
+  if (kind_ != Kind::MPCFilter)
+    raise(g_invalid_argument, std::string("law ") + spec_.name + " is not mpc-filter: call "
+                                                                 "compute()");
+  if (busy_) raise(g_invalid_argument, "filter re-entered while reading its inputs");
+  struct Busy {  // on every exit: not busy
+    bool & flag;
+    ~Busy() { flag = false; }
+  } busy{busy_ = true};
+  read_vector(q.ptr(), q_, "q");
+  read_vector(v.ptr(), v_, "v");
+  read_vector(u.ptr(), u_, "u");
+  const Mat & M = mass_matrix(q_);
+  const Vec n = pinocchio::nonLinearEffects(model_, data_, CRef(q_), CRef(v_));
+  const Vec a = M.partialPivLu().solve(u_ - n);  // as np.linalg.solve: LU, partial pivoting
+  const Vec g = -(M * a);
+  return out(qp_torque(t, M, g, M, n, a));
+}
+
 // _AccelerationQP._torque: τ = M a + n for the QP's solution a (``a`` the cost's minimiser)
 Vec Law::qp_torque(double t, const Mat & H, const Vec & g, const Mat & M, const Vec & n,
                    const Vec & a) {

@@ -13,6 +13,12 @@ left 69 mm of error where the plan's limits and the filter's met (the heavy join
 cut), the inertia metric 15 mm. Where u keeps them already it is returned unchanged (the QP laws'
 unconstrained-minimiser shortcut), so the filter only acts where a limit is coming within a
 control period.
+
+Backends: with the compiled kernels built (:mod:`stack.controllers.kernels`), the filter
+runs the same QP in one C++ call (``kernels/qp_laws.cpp``, ``Law.filter``; the tests hold it
+to this body to 1e-10), unless it has collision rows (they run in Python only) or the mpc
+law was made with ``backend="python"`` (:func:`~stack.controllers.registry.make_controller`
+sets ``kernel`` to None then). ``kernel`` says which runs.
 """
 
 from __future__ import annotations
@@ -30,8 +36,17 @@ class LimitFilter(_AccelerationQP):
 
     name = "mpc-filter"
 
+    def __init__(self, robot, limits=None, collision=None):
+        super().__init__(robot, limits, collision)
+        from stack.controllers import kernels
+
+        if kernels.why_not(self, LimitFilter) is None:
+            self.kernel = kernels.build(self, LimitFilter)
+
     def filter(self, t: float, q: np.ndarray, v: np.ndarray, u: np.ndarray) -> np.ndarray:
         """The filtered torque [N·m] for the command ``u`` [N·m] at the state (q, v)."""
+        if self.kernel is not None:
+            return self.kernel.filter(t, q, v, u)
         model, data = self.model, self.data
         M = mass_matrix(model, data, q)
         n = pin.nonLinearEffects(model, data, q, v)

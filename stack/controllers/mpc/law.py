@@ -25,6 +25,13 @@ constraints: there the filter alone keeps them.
 A solve whose plan is not finite, or whose state leaves the runner's velocity bound, raises
 :class:`~stack.errors.ControlFailed`: the run stops there and keeps its log. The record of
 every step is :class:`~stack.controllers.mpc.record.SolverRecord`'s.
+
+Backends. With the compiled kernels built against the running crocoddyl
+(:func:`stack.controllers.kernels.mpc_step_unavailable`), a solve from the references on (the
+knots' references, the warm start's shift, the solve, the plan's checks) is one C++ call
+(``kernels/mpc.cpp``), and the limit filter's QP another (:mod:`.filter`): the same
+arithmetic, held to this body by ``tests/test_kernels.py``. ``make_controller(...,
+backend="python")`` runs every part in Python; :attr:`MPC.compiled_parts` says which are not.
 """
 
 from __future__ import annotations
@@ -98,6 +105,7 @@ class MPC(Controller):
         self.kept = self.limits.tightened(MARGIN) if solver == "csqp" else self.limits
         self.collision = collision
         self.constrained: list[int] | None = None  # the pairs the plan constrains (csqp)
+        self._python_only = False  # every part in Python (make_controller's backend="python")
         self._make_problem(None)
         self.tau_max = np.asarray(self.limits.tau_max, dtype=float)
         self.filter_name = filter
@@ -121,6 +129,35 @@ class MPC(Controller):
         if self.solver_name == "csqp":
             self.solver.termination_tolerance = CSQP_TOLERANCE
             self.solver.max_qp_iters = CSQP_QP_ITERS
+        self.step_kernel = None  # the compiled solve (kernels/mpc.cpp), where one applies
+        from stack.controllers import kernels
+
+        if not self._python_only and kernels.mpc_step_unavailable() is None:
+            track = ("state" if self.task is None else
+                     "placement" if self.task.kind == "pose" else "translation")
+            self.step_kernel = kernels.EXTENSION.MPCStep(self.solver, self.model, {
+                "times": self.mpc.times, "tau_max": np.asarray(self.limits.tau_max, dtype=float),
+                "track": track})
+            self._preview_to_kernel()
+
+    def _preview_to_kernel(self) -> None:
+        """The sampled preview's rows to the compiled solve, which reads the knots' references
+        from them (MPC._ahead's arithmetic)."""
+        preview = getattr(self, "_preview", None)
+        if self.step_kernel is None or preview is None or callable(preview):
+            return
+        t0, dt, r = preview
+        task = self.task
+        S = task.S if task is not None and task.kind == "planar" else None
+        self.step_kernel.set_preview(t0, dt, r.q, r.v, None if task is None else r.x, S)
+
+    def run_parts_in_python(self) -> None:
+        """Every part of the law on its Python body (``make_controller(...,
+        backend="python")``): the solve and the limit filter."""
+        self._python_only = True
+        self.step_kernel = None
+        if self.filter is not None:
+            self.filter.kernel = None
 
     def _constrain_pairs(self, q: np.ndarray) -> None:
         """With CSQP and collision pairs, the problem rebuilt with the distance constraints
@@ -144,6 +181,7 @@ class MPC(Controller):
         ``t`` [s] (uniform): the samples each solve reads at t + i·knot_dt, interpolated
         linearly between rows and held at the last."""
         self._preview = (float(t[0]), float(t[1] - t[0]) if len(t) > 1 else 1.0, reference)
+        self._preview_to_kernel()
 
     def follow(self, reference_at) -> None:
         """Read the reference ahead from ``reference_at(t) -> Reference`` at each solve (a
@@ -184,8 +222,34 @@ class MPC(Controller):
 
     # ------------------------------------------------------------------ a run
     def _reset_plan(self) -> None:
-        self._plan = None  # (t of the solve, xs (N+1, nx), us (N, nu), K (N, nu, ndx))
+        # (t of the solve, xs (N+1, nx), us (N, nu), K (N, nu, ndx)); xs, us None where the
+        # compiled solve keeps them (read by plan() when needed), K None until used
+        self._plan = None
+        self._guess = None  # the last solve's initial guess and iterations (the bench's floor)
         self._k = 0
+        if getattr(self, "step_kernel", None) is not None:
+            self.step_kernel.forget_plan()
+
+    def plan(self) -> tuple[float, np.ndarray, np.ndarray] | None:
+        """The plan held: (t of its solve [s], xs (N+1, nx), us (N, nu)); None before the
+        first solve."""
+        if self._plan is None:
+            return None
+        t_plan, xs, us, K = self._plan
+        if xs is None:
+            xs, us = self.step_kernel.plan()
+            self._plan = (t_plan, xs, us, K)
+        return t_plan, xs, us
+
+    def last_guess(self) -> tuple[list, list, int] | None:
+        """The initial guess (xs, us lists) and iterations of the last solve: the problem it
+        solved is the law's own, as that solve left it (the bench solves it again)."""
+        if self._guess is None:
+            return None
+        if self._guess[0] is None:  # the compiled solve's, read when asked
+            xs, us = self.step_kernel.guess()
+            self._guess = (xs, us, self._guess[2])
+        return self._guess
 
     def reset(self, dt: float) -> None:
         super().reset(dt)
@@ -241,31 +305,65 @@ class MPC(Controller):
     def _solve(self, t: float, x: np.ndarray, ref: Reference) -> np.ndarray:
         self._constrain_pairs(x[: self.model.nq])
         mpc, solver = self.mpc, self.solver
+        iters = self.iters if self._plan is not None else max(self.iters, FIRST_ITERS)
+        planar = self.task is not None and self.task.kind == "planar"
+        if self.step_kernel is not None and self._preview is not None \
+                and not callable(self._preview):  # the references from the kernel's preview
+            mpc.set_state(x)
+            offset = self._frame_position(x[: self.model.nq]) if planar else None
+            shift = 0.0 if self._plan is None else t - self._plan[0]
+            return self._solved(t, self.step_kernel.solve_ahead(t, shift, x, iters, offset),
+                                iters)
         q_d, v_d, x_d = self._ahead(t, ref)
-        if self.task is not None and self.task.kind == "planar":
+        if planar:
             mpc.plane_offset = self._frame_position(x[: self.model.nq])
+        if self.step_kernel is not None:
+            return self._solve_compiled(t, x, q_d, v_d, x_d, iters)
         mpc.set_references(q_d, v_d, x_d)
         mpc.set_state(x)
-        iters = self.iters if self._plan is not None else max(self.iters, FIRST_ITERS)
         xs0, us0 = self._warm_start(t, x)
+        self._guess = (xs0, us0, iters)
         start = time.perf_counter()
         solver.solve(xs0, us0, iters, False)
         solve_us = (time.perf_counter() - start) * 1e6
         xs, us = np.array(solver.xs), np.array(solver.us)
-        if not (np.all(np.isfinite(xs)) and np.all(np.isfinite(us))):
-            self.record.solve(solve_us, solver, us, self.tau_max)
-            raise ControlFailed(t, f"the {self.solver_name} solve of mpc gave a plan that is "
-                                   "not finite")
-        speed = np.linalg.norm(xs[:, self.model.nq:], axis=1).max()
+        finite = bool(np.all(np.isfinite(xs)) and np.all(np.isfinite(us)))
         self.record.solve(solve_us, solver, us, self.tau_max)
-        if speed > STATE_BOUND:
-            raise ControlFailed(t, f"the {self.solver_name} solve of mpc diverged: its plan's "
-                                   f"joint speed reaches {speed:.3g} rad/s")
+        self._check(t, finite, np.linalg.norm(xs[:, self.model.nq:], axis=1).max())
         self._plan = (t, xs, us, solver.K if self.every > 1 else None)  # K read when used
         return us[0].copy()
 
+    def _solve_compiled(self, t, x, q_d, v_d, x_d, iters) -> np.ndarray:
+        """:meth:`_solve` from the references on, as one call of the compiled solve."""
+        mpc = self.mpc
+        mpc.set_state(x)
+        x_refs = np.concatenate([q_d, v_d], axis=1)
+        targets = None if self.task is None else mpc.frame_target_rows(x_d)
+        shift = 0.0 if self._plan is None else t - self._plan[0]
+        return self._solved(t, self.step_kernel.solve(shift, x, x_refs, targets, iters), iters)
+
+    def _solved(self, t: float, result: tuple, iters: int) -> np.ndarray:
+        """The compiled solve's result: recorded and checked as :meth:`_solve`'s; u₀."""
+        u0, solve_us, iterations, cost, stop, excess, step_length, finite, speed = result
+        self._guess = (None, None, iters)
+        self.record.solved(solve_us, self.solver, iterations, cost, stop, excess, step_length)
+        self._check(t, finite, speed)
+        self._plan = (t, None, None, self.solver.K if self.every > 1 else None)
+        return u0
+
+    def _check(self, t: float, finite: bool, speed: float) -> None:
+        """ControlFailed for a plan that is not finite, or whose joint speed [rad/s] passes
+        STATE_BOUND."""
+        if not finite:
+            raise ControlFailed(t, f"the {self.solver_name} solve of mpc gave a plan that is "
+                                   "not finite")
+        if speed > STATE_BOUND:
+            raise ControlFailed(t, f"the {self.solver_name} solve of mpc diverged: its plan's "
+                                   f"joint speed reaches {speed:.3g} rad/s")
+
     def _feedback(self, t: float, x: np.ndarray) -> np.ndarray:
-        t_plan, xs, us, K = self._plan
+        t_plan, xs, us = self.plan()
+        K = self._plan[3]
         if not isinstance(K, np.ndarray):  # the Riccati gains, converted at the first use
             K = np.array(K)
             self._plan = (t_plan, xs, us, K)
@@ -293,8 +391,8 @@ class MPC(Controller):
     def diagnostics_summary(self) -> dict:
         block = self.record.summary(horizon=self.horizon, knot_dt=self.knot_dt,
                                     iters=self.iters, every=self.every, space=self.tracks)
-        block["filter"] = (self.filter.diagnostics_summary() if self.filter is not None
-                           else "none")
+        block["filter"] = ({**self.filter.diagnostics_summary(), "backend": self.filter.backend}
+                           if self.filter is not None else "none")
         if self.collision is not None:
             names = self.collision.names
             block["collision"] = {
@@ -303,13 +401,25 @@ class MPC(Controller):
         return block
 
     @property
+    def compiled_parts(self) -> tuple[str, ...]:
+        """The parts of this law that run compiled: ``"solve"`` (kernels/mpc.cpp) and
+        ``"filter"`` (the limit filter's QP), each where it applies; the rest of the step,
+        and the law's ``backend``, is Python."""
+        parts = ("solve",) if self.step_kernel is not None else ()
+        if self.filter is not None and self.filter.kernel is not None:
+            parts += ("filter",)
+        return parts
+
+    @property
     def gains(self) -> dict:
         return {}
 
     def __repr__(self) -> str:
         return (f"MPC({self.robot.name!r}, {self.tracks}, solver={self.solver_name}, "
                 f"horizon={self.horizon}, knot_dt={self.knot_dt:g}, iters={self.iters}, "
-                f"every={self.every}, filter={self.filter_name})")
+                f"every={self.every}, filter={self.filter_name}"
+                + (f"; compiled: {', '.join(self.compiled_parts)}" if self.compiled_parts
+                   else "") + ")")
 
 
 __all__ = ["MPC", "SOLVERS"]

@@ -241,10 +241,16 @@ class MPCProblem:
 
     def _frame_targets(self, x_d: np.ndarray):
         """The tracked frame's targets at the knots from the task rows x_d (N+1, m)."""
+        rows = self.frame_target_rows(x_d)
+        if self.task.kind == "pose":
+            return [pin.SE3(pin.exp3(x[3:]), x[:3]) for x in rows]
+        return rows
+
+    def frame_target_rows(self, x_d: np.ndarray) -> np.ndarray:
+        """The tracked frame's targets as rows: (N+1, 3) translations [m], or for a pose
+        task (N+1, 6) placements as (translation [m], rotation vector [rad])."""
         task = self.task
-        if task.kind == "pose":
-            return [pin.SE3(pin.exp3(x[3:]), x[:3]) for x in x_d]
-        if task.kind == "position":
+        if task.kind in ("pose", "position"):
             return np.asarray(x_d, dtype=float)
         S = task.S  # planar: in-plane from x, out-of-plane where the plane lies
         return x_d @ S + (np.eye(3) - S.T @ S) @ self.plane_offset

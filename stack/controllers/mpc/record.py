@@ -33,15 +33,21 @@ class SolverRecord:
 
     def solve(self, solve_us: float, solver, us: np.ndarray, tau_max: np.ndarray) -> None:
         """The solve of the current step (before :meth:`step_us` closes the row)."""
+        excess = float(max(0.0, (np.abs(us) - tau_max).max())) if us.size else 0.0
+        self.solved(solve_us, solver, solver.iter, solver.cost, solver.stop, excess,
+                    solver.stepLength)
+
+    def solved(self, solve_us: float, solver, iterations, cost, stop, excess,
+               step_length) -> None:
+        """:meth:`solve` from its figures (the compiled solve's): ``excess`` [N·m] how far
+        the plan's controls leave ±τ_max, Box-FDDP's violation; CSQP's own constraint norm
+        and KKT residual are read from ``solver``."""
         if self.solver == "csqp":
-            violation = float(solver.constraint_norm)
-            stop = float(solver.KKT)
+            violation, stop = float(solver.constraint_norm), float(solver.KKT)
         else:
-            excess = np.abs(us) - tau_max
-            violation = float(max(0.0, excess.max())) if us.size else 0.0
-            stop = float(solver.stop)
-        self._pending = [solve_us, float(solver.iter), float(solver.cost), stop, violation,
-                         float(solver.stepLength)]
+            violation, stop = float(excess), float(stop)
+        self._pending = [solve_us, float(iterations), float(cost), stop, violation,
+                         float(step_length)]
 
     def step_us(self, solved: bool, step_us: float) -> None:
         pending = self._pending if solved else NO_SOLVE
