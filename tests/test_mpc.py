@@ -97,6 +97,7 @@ def test_the_benchs_loop_floor_solves_the_very_problem_of_each_step(solver):
     from stack.bench.mpc import loop_floor
 
     row = loop_floor(solver, 0.02)
+    assert row["solver"] == solver and row["filter"] == "qp"
     assert row["steps"] == 20  # 21 steps (t = 0 … 20 ms), the first (cold) one not timed
     assert row["floor_apart"] <= 1e-12
     assert row["floor_us"] > 0 and row["step_us"] > 0

@@ -127,7 +127,7 @@ def loop_floor(solver: str, duration: float, filter: str = "qp") -> dict:
                                                      duration=duration, mpc_every=1,
                                                      mpc_filter=filter))
     law = setup.controller
-    solver, twin = law.solver, bare_solver(law)
+    law_solver, twin = law.solver, bare_solver(law)
     compute, floor_us, apart = law.compute, [], [0.0]
 
     def step(t, q, v, ref):
@@ -137,13 +137,13 @@ def loop_floor(solver: str, duration: float, filter: str = "qp") -> dict:
         twin.solve(xs, us, iters, False)
         if iters == law.iters:  # (the first, cold solve not timed)
             floor_us.append((time.perf_counter() - start) * 1e6)
-        plan = np.array(solver.us)  # the law's plan, its solver's still
+        plan = np.array(law_solver.us)  # the law's plan, its solver's still
         apart[0] = max(apart[0], float(np.abs(np.array(twin.us) - plan).max()))
         return u
 
     law.compute = step
     simulate_setup(setup)
-    if law.solver is not solver:
+    if law.solver is not law_solver:
         raise RuntimeError("the mpc law replaced its solver during the run: no floor measured")
     record = law.record.arrays()
     step_us = np.asarray(record["mpc_step_us"], dtype=float)[1:]
