@@ -6,7 +6,11 @@ against Pinocchio's C++ API, built into
 ``stack.controllers.kernels._laws`` when the package is installed with a working C++ compiler
 (without one, the install skips it and every law runs its Python body). The tests hold every
 kernel to its Python body step by step (``tests/test_kernels.py``); the registry
-(:mod:`stack.controllers.registry`) says which laws have one (``kernel=True``).
+(:mod:`stack.controllers.registry`) says which laws have one (``kernel=True``). Two parts of
+a law have one too, outside the registry: the mpc law's limit filter (``PARTS``, a ``Law``
+whose step is ``filter``) and its solve (``MPCStep``, against crocoddyl's headers:
+:func:`mpc_step_unavailable` says why it does not run); the mpc law uses them where they
+apply and says so (``MPC.compiled_parts``).
 
 Choosing the backend (``make_controller(..., backend=...)``):
 

@@ -16,7 +16,10 @@
 // class's set-up, the reference and the NumPy conversions: the only file that sees NumPy's C
 // API), joint.cpp, task.cpp, cascade.cpp, adaptive.cpp, qp_laws.cpp (the only one that sees
 // ProxQP's headers: its state is the incomplete QPState here), consistency.cpp (the adaptive
-// law's projection, the incomplete Projection here) and module.cpp (the Python binding).
+// law's projection, the incomplete Projection here) and module.cpp (the Python binding);
+// qp_laws.cpp holds the mpc law's limit filter too (Law::filter, a part of a law: kLaws' last
+// row), and mpc.cpp the mpc law's solve (MPCStep, mpc.hpp: the only file that sees crocoddyl's
+// headers, built only where CMake finds them).
 //
 // Helpers that exist in both languages carry the Python name: damped_inverse_spd
 // (stack.task_space), evaluate and task_error (TaskSpace.evaluate, TaskSpace.error),
