@@ -380,6 +380,9 @@ MPC_CASES = [
     ("mpc-e6", {"duration": 0.6}),
     ("mpc-ur5-reach", {"task": "pose"}),
     ("mpc-panda-circle", {"mpc_solver": "fddp", "mpc_every": 5}),
+    # CSQP with the sphere's distance constraints (the problem rebuilt at the first solve,
+    # its Python residual called back from the compiled solve) and the filter's rows (Python)
+    ("obstacle-panda-circle", {"controller": "mpc", "mpc_solver": "csqp"}),
 ]
 
 
@@ -389,7 +392,11 @@ def test_the_mpc_law_s_compiled_run_is_its_python_body_s(name, options):
     log_fast, setup_fast = run(scenario.replace(backend="auto"))
     log_slow, setup_slow = run(scenario.replace(backend="python"))
     fast, slow = setup_fast.controller, setup_slow.controller
-    assert fast.compiled_parts == ("solve", "filter") and slow.compiled_parts == ()
+    rows = fast.collision is not None  # the filter's collision rows run in Python only
+    assert fast.compiled_parts == (("solve",) if rows else ("solve", "filter"))
+    assert slow.compiled_parts == ()
+    assert (fast.constrained or None) == (slow.constrained or None)
+    assert not rows or fast.constrained  # (the plan's distance constraints are compared too)
     assert len(log_fast.t) == len(log_slow.t) > 25
     np.testing.assert_allclose(log_fast.q, log_slow.q, rtol=0, atol=1e-9)
     np.testing.assert_allclose(log_fast.tau, log_slow.tau, rtol=0,
