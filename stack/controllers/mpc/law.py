@@ -106,6 +106,7 @@ class MPC(Controller):
         self.collision = collision
         self.constrained: list[int] | None = None  # the pairs the plan constrains (csqp)
         self._python_only = False  # every part in Python (make_controller's backend="python")
+        self._preview = None
         self._make_problem(None)
         self.tau_max = np.asarray(self.limits.tau_max, dtype=float)
         self.filter_name = filter
@@ -116,7 +117,6 @@ class MPC(Controller):
                           "collision pair apart (its plan has no state constraints): the run "
                           "only reports them; give --mpc-solver csqp or --mpc-filter qp",
                           stacklevel=2)
-        self._preview = None
         self.record = SolverRecord(solver)
         self._reset_plan()
 
@@ -143,7 +143,7 @@ class MPC(Controller):
     def _preview_to_kernel(self) -> None:
         """The sampled preview's rows to the compiled solve, which reads the knots' references
         from them (MPC._ahead's arithmetic)."""
-        preview = getattr(self, "_preview", None)
+        preview = self._preview
         if self.step_kernel is None or preview is None or callable(preview):
             return
         t0, dt, r = preview
@@ -227,7 +227,7 @@ class MPC(Controller):
         self._plan = None
         self._guess = None  # the last solve's initial guess and iterations (the bench's floor)
         self._k = 0
-        if getattr(self, "step_kernel", None) is not None:
+        if self.step_kernel is not None:
             self.step_kernel.forget_plan()
 
     def plan(self) -> tuple[float, np.ndarray, np.ndarray] | None:
@@ -306,19 +306,11 @@ class MPC(Controller):
         self._constrain_pairs(x[: self.model.nq])
         mpc, solver = self.mpc, self.solver
         iters = self.iters if self._plan is not None else max(self.iters, FIRST_ITERS)
-        planar = self.task is not None and self.task.kind == "planar"
-        if self.step_kernel is not None and self._preview is not None \
-                and not callable(self._preview):  # the references from the kernel's preview
-            mpc.set_state(x)
-            offset = self._frame_position(x[: self.model.nq]) if planar else None
-            shift = 0.0 if self._plan is None else t - self._plan[0]
-            return self._solved(t, self.step_kernel.solve_ahead(t, shift, x, iters, offset),
-                                iters)
-        q_d, v_d, x_d = self._ahead(t, ref)
-        if planar:
+        if self.task is not None and self.task.kind == "planar":
             mpc.plane_offset = self._frame_position(x[: self.model.nq])
         if self.step_kernel is not None:
-            return self._solve_compiled(t, x, q_d, v_d, x_d, iters)
+            return self._solve_compiled(t, x, ref, iters)
+        q_d, v_d, x_d = self._ahead(t, ref)
         mpc.set_references(q_d, v_d, x_d)
         mpc.set_state(x)
         xs0, us0 = self._warm_start(t, x)
@@ -333,17 +325,22 @@ class MPC(Controller):
         self._plan = (t, xs, us, solver.K if self.every > 1 else None)  # K read when used
         return us[0].copy()
 
-    def _solve_compiled(self, t, x, q_d, v_d, x_d, iters) -> np.ndarray:
-        """:meth:`_solve` from the references on, as one call of the compiled solve."""
-        mpc = self.mpc
+    def _solve_compiled(self, t: float, x: np.ndarray, ref: Reference, iters: int
+                        ) -> np.ndarray:
+        """:meth:`_solve` from the references on, as one call of the compiled solve: the
+        knots' references read by the kernel from its copy of the sampled preview, or, for
+        a live or held reference, from :meth:`_ahead`; recorded and checked as in Python."""
+        mpc, kernel = self.mpc, self.step_kernel
         mpc.set_state(x)
-        x_refs = np.concatenate([q_d, v_d], axis=1)
-        targets = None if self.task is None else mpc.frame_target_rows(x_d)
         shift = 0.0 if self._plan is None else t - self._plan[0]
-        return self._solved(t, self.step_kernel.solve(shift, x, x_refs, targets, iters), iters)
-
-    def _solved(self, t: float, result: tuple, iters: int) -> np.ndarray:
-        """The compiled solve's result: recorded and checked as :meth:`_solve`'s; u₀."""
+        if self._preview is not None and not callable(self._preview):
+            offset = mpc.plane_offset if self.task is not None and self.task.kind == "planar" \
+                else None
+            result = kernel.solve_ahead(t, shift, x, iters, offset)
+        else:
+            q_d, v_d, x_d = self._ahead(t, ref)
+            targets = None if self.task is None else mpc.frame_target_rows(x_d)
+            result = kernel.solve(shift, x, np.concatenate([q_d, v_d], axis=1), targets, iters)
         u0, solve_us, iterations, cost, stop, excess, step_length, finite, speed = result
         self._guess = (None, None, iters)
         self.record.solved(solve_us, self.solver, iterations, cost, stop, excess, step_length)
