@@ -71,6 +71,23 @@ def test_an_invalid_model_is_refused_in_plain_words(case, tmp_path, capsys):
     assert not (tmp_path / "o").exists()
 
 
+def test_rounding_about_a_point_mass_is_a_point_mass():
+    # an identified point-mass link comes back as rounding noise (these moments, from one
+    # machine's identification of the report's arm, break I₁ + I₂ ≥ I₃ by 1.6e-17): accepted,
+    # as its zero is; a moment at the floor's scale that breaks it by more is still refused
+    import xml.etree.ElementTree as ET
+
+    from stack.errors import RobotLoadError
+    from stack.model.urdf_validate import INERTIA_FLOOR, validate_urdf
+
+    noise = '<inertia ixx="6.94e-17" ixy="0" ixz="0" iyy="2.22e-16" iyz="0" izz="3.33e-16"/>'
+    validate_urdf(ET.fromstring(SHIPPED.replace(ZERO_INERTIA, noise, 1)), "noise")
+    f = 10 * INERTIA_FLOOR
+    bad = f'<inertia ixx="{f}" ixy="0" ixz="0" iyy="{0.1 * f}" iyz="0" izz="{0.1 * f}"/>'
+    with pytest.raises(RobotLoadError, match="break the triangle inequality"):
+        validate_urdf(ET.fromstring(SHIPPED.replace(ZERO_INERTIA, bad, 1)), "bad")
+
+
 def test_a_kinematic_loop_is_named(tmp_path, capsys):
     # joint3 closes the chain: link1 is then moved by two joints
     loop = SHIPPED.replace("</robot>", '<joint name="joint3" type="revolute"><parent '

@@ -10,7 +10,8 @@
 * a negative mass (a zero one is a massless frame, as real URDFs have: the model check warns
   where it leaves the mass matrix singular); an inertia that is not positive semi-definite or
   breaks the triangle inequality of its principal moments (I₁ + I₂ ≥ I₃: no rigid body has
-  it), within :data:`INERTIA_TOL` of its largest moment. A point mass (zero inertia) is valid;
+  it), within :data:`INERTIA_TOL` of its largest moment (at least :data:`INERTIA_FLOOR`). A
+  point mass (zero inertia, or rounding about it) is valid;
 * duplicate link or joint names, joints naming links that do not exist, a link moved by two
   joints or a chain that closes on itself (kinematic loops: a URDF describes a tree);
 * floating and planar joints (a floating base is not supported: the stack controls fixed-base
@@ -28,6 +29,10 @@ from stack.errors import RobotLoadError
 
 MAX_LISTED = 5
 INERTIA_TOL = 1e-9  # relative to the largest principal moment
+# [kg·m²]: the least tolerance. Moments below it are rounding about a point mass (1 kg within
+# 1 µm): the report's point-mass links, identified, come back as such noise (link1's moments
+# 6.9e-17, 2.2e-16, 3.3e-16 on one machine, which a tolerance relative to them refused)
+INERTIA_FLOOR = 1e-12
 MOVING = ("revolute", "continuous", "prismatic")
 UNSUPPORTED = ("floating", "planar")
 
@@ -98,7 +103,7 @@ def _check_inertial(problems: list, link: ET.Element, owner: str) -> None:
         values.append(value)
     ixx, ixy, ixz, iyy, iyz, izz = values
     moments = np.linalg.eigvalsh(np.array([[ixx, ixy, ixz], [ixy, iyy, iyz], [ixz, iyz, izz]]))
-    tol = INERTIA_TOL * max(abs(moments).max(), 1e-300)
+    tol = max(INERTIA_TOL * abs(moments).max(), INERTIA_FLOOR)
     if moments[0] < -tol:
         problems.append(f"{owner} has an inertia that is not positive semi-definite (principal "
                      f"moments {', '.join(f'{m:.3g}' for m in moments)} kg·m²)")
