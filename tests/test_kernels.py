@@ -392,8 +392,8 @@ def test_the_mpc_law_s_compiled_run_is_its_python_body_s(name, options):
     log_fast, setup_fast = run(scenario.replace(backend="auto"))
     log_slow, setup_slow = run(scenario.replace(backend="python"))
     fast, slow = setup_fast.controller, setup_slow.controller
-    rows = fast.collision is not None  # the filter's collision rows run in Python only
-    assert fast.compiled_parts == (("solve",) if rows else ("solve", "filter"))
+    rows = fast.collision is not None  # the filter's QP with collision rows runs in Python
+    assert fast.compiled_parts == (("solve", "collision rows") if rows else ("solve", "filter"))
     assert slow.compiled_parts == ()
     assert (fast.constrained or None) == (slow.constrained or None)
     assert not rows or fast.constrained  # (the plan's distance constraints are compared too)
@@ -457,3 +457,95 @@ def test_the_mpc_law_s_compiled_steps_are_its_python_body_s(arms, arm, space, ev
                                    atol=1e-9 * max(1, np.abs(u_slow).max()))
     for got, want in zip(laws[0].plan(), laws[1].plan()):
         np.testing.assert_allclose(got, want, rtol=0, atol=1e-9)
+
+
+# the collision rows' cases: the report's arm (fewer pairs than the broad phase's threshold:
+# every pair computed), the Panda's self-collision and three obstacle types through the
+# broad phase, and its meshes (coal's normal unset: the one from the witness points)
+ROWS_CASES = [
+    ("two_link", ["sphere:0.7,0,0.4,0.05", "box:0.2,0,0.7,0.1,0.2,0.05,0.3,0.2,0.1",
+                  "capsule:0.6,0,-0.3,0.03,0.2,1.0,0.4,0"], True, 1.0, 40),
+    ("panda", ["sphere:0.4,0,0.5,0.05", "box:0.3,0.2,0.3,0.1,0.2,0.05,0.3,0.2,0.1",
+               "capsule:0.3,-0.2,0.5,0.03,0.2,1.0,0,0"], True, 0.4, 40),
+    ("panda", ["sphere:0.4,0,0.5,0.05"], False, 0.4, 6),
+]
+
+
+@pytest.mark.parametrize("arm, obstacles, hulls, spread, states", ROWS_CASES)
+def test_the_collision_rows_kernel_is_its_python_body(arm, obstacles, hulls, spread, states,
+                                                      rng):
+    # Collision.rows in one C++ call (kernels/collision.cpp) against its Python body: the
+    # same pairs, d, n, J_d, and with v, ḋ and J̇_d v; at the influence distance of the
+    # rows and at inf (every pair), at states in and out of contact
+    from stack.collision.distance import Collision
+    from stack.collision.obstacles import obstacles_of
+    from stack.model.robot import load_robot
+
+    robot = load_robot(arm)
+    fast = Collision(robot, obstacles_of(obstacles), hulls=hulls)
+    slow = fast.copy()
+    slow.kernel = None
+    assert fast.kernel is not None
+    found, penetrating = 0, 0
+    for _ in range(states):
+        q = pin.integrate(robot.model, robot.home, rng.normal(0.0, spread, robot.nv))
+        v = rng.normal(0.0, 1.0, robot.nv)
+        for influence in (0.1, np.inf):
+            for velocity in (None, v):
+                got = fast.rows(q, influence, velocity)
+                want = slow.rows(q, influence, velocity)
+                np.testing.assert_array_equal(got.index, want.index)
+                for key in ("d", "n", "J", "d_dot", "drift"):
+                    a, b = getattr(got, key), getattr(want, key)
+                    if b is None:
+                        assert a is None, key
+                        continue
+                    assert a.shape == b.shape, key
+                    np.testing.assert_allclose(a, b, rtol=0, atol=1e-12, err_msg=key)
+                # what the rows leave behind for the witnesses (Avoidance.drift reads them)
+                if len(want.index):
+                    for x, y in zip(fast.witnesses(got.index), slow.witnesses(want.index)):
+                        np.testing.assert_allclose(x, y, rtol=0, atol=1e-12)
+                found += len(want.index) if influence == 0.1 else 0
+                penetrating += int(np.count_nonzero(want.d < 0))
+    assert found >= states // 2, found  # rows were compared, not only empty sets
+    assert penetrating > 0 or not hulls  # and penetrating pairs (EPA's normals) among them
+
+
+def test_the_qp_laws_collision_rows_follow_the_backend_asked_for():
+    # a QP law with collision rows runs its step in Python (its backend), the rows compiled
+    # on "auto" ("compiled: collision rows" in its name) and in Python on "python"; along
+    # the states of obstacle-panda-circle past the sphere (the Python run's, replayed into
+    # both) the rows are the same to 1e-12 at every step. (Not the torques: these QPs,
+    # warm-started, carry a rounding difference in their inputs (1e-11 N·m) on to several
+    # N·m some steps later, and two Python laws on the same states do so in some processes:
+    # measured up to 8 N·m)
+    from stack.scenario import law_inputs
+
+    scenario = preset("obstacle-panda-circle").replace(controller="qp-inverse-dynamics",
+                                                       duration=4.0)
+    fast = build(scenario.replace(backend="auto")).controller
+    slow = build(scenario.replace(backend="python")).controller
+    assert fast.backend == slow.backend == "python"
+    assert fast.compiled_parts == ("collision rows",) and slow.compiled_parts == ()
+    assert "; compiled: collision rows)" in repr(fast) and "compiled" not in repr(slow)
+    got, want = [], []
+    for law, seen in ((fast, got), (slow, want)):
+        law.reset(scenario.dt)
+        collision, body = law.avoidance.collision, law.avoidance.collision.rows
+
+        def recording(q, influence, v=None, body=body, out=seen):
+            rows = body(q, influence, v)
+            out.append(rows)
+            return rows
+
+        collision.rows = recording
+    for t, q, v, ref in law_inputs(scenario):
+        for law in (fast, slow):
+            law.compute(t, q, v, ref)
+    assert len(got) == len(want) > 300
+    assert sum(len(r.index) for r in want) > 200  # (the steps past the sphere had rows)
+    for a, b in zip(got, want):
+        np.testing.assert_array_equal(a.index, b.index)
+        for key in ("d", "n", "J", "d_dot", "drift"):
+            np.testing.assert_allclose(getattr(a, key), getattr(b, key), rtol=0, atol=1e-12)

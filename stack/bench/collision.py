@@ -2,9 +2,9 @@
 step of the distances on the Panda (its 44 self-collision pairs alone, and with three
 obstacles: a sphere, a box and a capsule), hulls against meshes, per pair and for all pairs;
 the exact d_min through the broad phase (:meth:`Collision.closest`, what the plant records);
-the 2-link arm's; the rows a law would read (d, n, J_d within 0.1 m, broad phase); and each QP
-law's step on obstacle-panda-circle with its collision rows beside its free step (no
-obstacle)."""
+the 2-link arm's; the rows a law would read (d, n, J_d within 0.1 m, broad phase), compiled
+where the kernels are built and in Python; and each QP law's step on obstacle-panda-circle with
+its collision rows (compiled, and in Python) beside its free step (no obstacle)."""
 
 from __future__ import annotations
 
@@ -63,6 +63,12 @@ def collision_figures(number: int = 500) -> list[dict]:
         def near(c=c, Q=Q, at=at):
             c.rows(Q[next(at) % 16], INFLUENCE)
 
+        in_python = c.copy()
+        in_python.kernel = None  # its Python body
+
+        def near_in_python(c=in_python, Q=Q, at=at):
+            c.rows(Q[next(at) % 16], INFLUENCE)
+
         floor_us, ours_us = _best_us(floor, n), _best_us(ours, n)
         exact = [_exact_pairs(c, q) for q in Q]
         rows.append({"kind": "distances", "arm": arm, "obstacles": len(obstacles), "geometry":
@@ -72,6 +78,8 @@ def collision_figures(number: int = 500) -> list[dict]:
                      "d_min_us": _best_us(closest, n),
                      "d_min_exact": float(np.mean([e[0] for e in exact])),
                      "rows_us": _best_us(near, n) if hulls else float("nan"),
+                     "rows_compiled": c.kernel is not None,
+                     "rows_python_us": _best_us(near_in_python, n) if hulls else float("nan"),
                      "rows_exact": float(np.mean([e[1] for e in exact])),
                      "rows": float(np.mean([len(c.rows(q, INFLUENCE).d) for q in Q]))})
     return rows + avoidance_figures()
@@ -91,19 +99,22 @@ AVOIDING_LAWS = ("qp-inverse-dynamics", "qp-computed-torque", "qp-resolved-rate"
 def avoidance_figures(preset_name: str = "obstacle-panda-circle", duration: float | None = None
                       ) -> list[dict]:
     """Per QP law, the preset's closed-loop run with its obstacle (collision rows) and without
-    (free), both on the Python body: µs per step of the law's ``compute`` (mean over the run,
+    (free), the law's step on its Python body: with the obstacle twice, its rows compiled
+    (backend "auto", where the kernels have them: ``rows`` "compiled") and in Python
+    (backend "python": "python"); µs per step of the law's ``compute`` (mean over the run,
     and over the steps that had rows), the steps with rows, the run's d_min [m] and task RMS
     [m]."""
     from stack.presets import preset
     from stack.scenario import build, simulate_setup
 
-    base = preset(preset_name).replace(backend="python")
+    base = preset(preset_name)
     if duration is not None:
         base = base.replace(duration=duration)
     out = []
     for name in AVOIDING_LAWS:
-        for obstacles in (base.obstacles, ()):
-            setup = build(base.replace(controller=name, obstacles=obstacles))
+        for obstacles, backend in ((base.obstacles, "auto"), (base.obstacles, "python"),
+                                   ((), "python")):
+            setup = build(base.replace(controller=name, obstacles=obstacles, backend=backend))
             law, spent = setup.controller, []
 
             def timed(t, q, v, ref, body=law.compute, spent=spent):
@@ -118,7 +129,10 @@ def avoidance_figures(preset_name: str = "obstacle-panda-circle", duration: floa
             counts = np.array(law.avoidance.counts if law.avoidance is not None else [0] * len(us))
             with_rows = counts[: len(us)] > 0
             d_min = (log.extra or {}).get("d_min")
-            out.append({"kind": "law", "law": name, "rows_on": bool(obstacles),
+            assert law.backend == "python"  # (a QP law with rows has no kernel of its own)
+            rows = ("free" if not obstacles else
+                    "compiled" if "collision rows" in law.compiled_parts else "python")
+            out.append({"kind": "law", "law": name, "rows_on": bool(obstacles), "rows": rows,
                         "steps": len(us), "steps_with_rows": int(np.count_nonzero(with_rows)),
                         "us": float(us.mean()), "median_us": float(np.median(us)),
                         "us_with_rows": float(us[with_rows].mean()) if with_rows.any()
@@ -133,23 +147,25 @@ def format_collision(rows: list[dict]) -> list[str]:
     rows = [r for r in rows if r.get("kind") != "law"]
     lines = ["", "collision distances [µs per step] (pin.computeDistances: the floor; all: the "
              "d of every pair; d_min: the exact minimum through the broad phase; rows: (d, n, "
-             f"J_d) of the pairs within {INFLUENCE:g} m, broad phase; exact: the pairs coal "
-             "computed for each)",
+             f"J_d) of the pairs within {INFLUENCE:g} m, broad phase, compiled where the "
+             "kernels have them (rows py: the Python body); exact: the pairs coal computed "
+             "for each)",
              f"{'arm':9s} {'obst':>4s} {'geometry':8s} {'pairs':>5s} {'floor':>8s} "
              f"{'all':>8s} {'per pair':>8s} {'d_min':>8s} {'exact':>5s} {'rows':>8s} "
-             f"{'exact':>5s} {'near':>5s}"]
+             f"{'rows py':>8s} {'exact':>5s} {'near':>5s}"]
     for r in rows:
         lines.append(f"{r['arm']:9s} {r['obstacles']:4d} {r['geometry']:8s} {r['pairs']:5d} "
                      f"{r['floor_us']:8.1f} {r['ours_us']:8.1f} {r['per_pair_us']:8.2f} "
                      f"{r['d_min_us']:8.1f} {r['d_min_exact']:5.1f} {r['rows_us']:8.1f} "
-                     f"{r['rows_exact']:5.1f} {r['rows']:5.1f}")
+                     f"{r['rows_python_us']:8.1f} {r['rows_exact']:5.1f} {r['rows']:5.1f}")
     if laws:
-        lines += ["", "QP laws on obstacle-panda-circle, Python body [µs per step of compute]: "
-                  "with the obstacle (collision rows) and without (free)",
-                  f"{'law':20s} {'rows':>5s} {'steps':>6s} {'w/ rows':>7s} {'mean':>8s} "
+        lines += ["", "QP laws on obstacle-panda-circle, the law's Python body [µs per step of "
+                  "compute]: with the obstacle, its collision rows compiled or in Python, and "
+                  "without (free)",
+                  f"{'law':20s} {'rows':>8s} {'steps':>6s} {'w/ rows':>7s} {'mean':>8s} "
                   f"{'median':>8s} {'on rows':>8s} {'d_min mm':>9s} {'rms mm':>8s}"]
         for r in laws:
-            lines.append(f"{r['law']:20s} {'on' if r['rows_on'] else 'free':>5s} "
+            lines.append(f"{r['law']:20s} {r['rows']:>8s} "
                          f"{r['steps']:6d} {r['steps_with_rows']:7d} {r['us']:8.1f} "
                          f"{r['median_us']:8.1f} "
                          f"{r['us_with_rows']:8.1f} {r['d_min'] * 1e3:9.2f} "

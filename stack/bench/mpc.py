@@ -114,9 +114,9 @@ def loop_floor(solver: str, duration: float, filter: str = "qp") -> dict:
     step of the law (from its record, ``mpc_step_us``; the first, cold solve left out) beside
     the bare solve of the very problem that step solved, called directly after it: the same
     x0, references and initial guess (the law's shifted plan, ``MPC.last_guess``), one
-    iteration, a second solver of the same class (:func:`bare_solver`). Medians [µs] and the step's ratio to the floor,
-    and ``floor_apart``: the largest difference of the floor's controls from the law's [N·m]
-    (the same problem solved twice: 0 up to rounding);
+    iteration, a second solver of the same class (:func:`bare_solver`). Medians [µs] and the
+    step's ratio to the floor, and ``floor_apart``: the largest difference of the floor's
+    controls from the law's [N·m] (the same problem solved twice: 0 up to rounding);
     ``filter="none"``: the law without its limit filter (the plan's command as it is).
     (The start-state rows of :func:`mpc_step` re-solve one held plan; this is the floor of
     the steps the law takes in its loop.)"""

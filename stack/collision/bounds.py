@@ -81,6 +81,9 @@ class SphereBounds:
             self._gap[:, 15] += self._offset
         self.reach = np.array([radius[a] + radius[b] for a, b in pairs])
         self.radius = radius
+        # each sphere's centre in its shape's own frame (the compiled rows place them
+        # through the geometry model's placements: kernels/collision.cpp)
+        self.shape_centres = np.array([c for c, _ in spheres]).reshape(-1, 3)
 
     def lower_bounds(self, joint_placements: list) -> np.ndarray:
         """Every pair's lower bound [m] with the joints ``self.joints`` at

@@ -145,8 +145,10 @@ class Collision:
         self.joints = [(objs[i].parentJoint, objs[j].parentJoint) for i, j in pairs]
         self.bounds = SphereBounds(geom, pairs)
         joint_array = np.array(self.joints, dtype=int).reshape(-1, 2)
-        self._masks = support_mask(self.model)[joint_array.T]  # (2, n_pairs, nv): a's, b's
+        support = support_mask(self.model)
+        self._masks = support[joint_array.T]  # (2, n_pairs, nv): a's, b's
         self._all = np.arange(len(pairs))
+        self.kernel = _rows_kernel(self, support)
         self._fresh()
 
     def _fresh(self) -> None:
@@ -281,7 +283,12 @@ class Collision:
 
     def rows(self, q: np.ndarray, influence: float, v: np.ndarray | None = None) -> Rows:
         """(d, n, J_d) of the pairs whose distance at q is below ``influence`` [m] (only the
-        pairs whose lower bound is below it computed); given v [rad/s], ḋ and J̇_d v too."""
+        pairs whose lower bound is below it computed); given v [rad/s], ḋ and J̇_d v too. In
+        one C++ call where the kernels have it (``kernel``, kernels/collision.cpp: the same
+        arithmetic, held to this body by tests/test_kernels.py)."""
+        if self.kernel is not None and self.pairs:
+            out = self.kernel.rows(self.data, self.geom, self.gdata, q, v, float(influence))
+            return Rows(np.array(out[0], dtype=int), *out[1:])
         if self.pairs:
             self._place(q, v)
             candidates = (self._all if influence == np.inf or self.n_pairs < BROAD_PHASE_PAIRS
@@ -373,6 +380,21 @@ class Collision:
                 "pairs": self.n_pairs, "self_pairs": self.rule,
                 "obstacles": [o.as_dict() for o in self.obstacles],
                 "pair_names": [list(p) for p in self.names]}  # log's d_min_pair indexes these
+
+
+def _rows_kernel(collision: Collision, support: np.ndarray):
+    """The compiled :meth:`Collision.rows` of these pairs (kernels/collision.cpp), or None
+    where the kernels are not built, not loaded, or older than it (the Python body runs)."""
+    from stack.controllers import kernels
+
+    make = getattr(kernels.EXTENSION, "CollisionRows", None)
+    if make is None or not collision.pairs:
+        return None
+    b = collision.bounds
+    return make(collision.model, {
+        "pairs": np.array(collision.pairs, dtype=float), "centres": b.shape_centres,
+        "radii": b.radius, "support": support, "hulls": bool(collision.hulls),
+        "broad_phase": collision.n_pairs >= BROAD_PHASE_PAIRS})
 
 
 def collision_of(robot: Robot, scenario) -> Collision | None:

@@ -210,7 +210,9 @@ class Controller(ABC):
             return np.array2string(values, precision=4, separator=", ")
 
         parts = [f"{k}={fmt(v)}" for k, v in self.gains.items()]
-        return f"{type(self).__name__}({self.robot.name!r}{''.join(', ' + p for p in parts)})"
+        compiled = getattr(self, "compiled_parts", ())  # parts of a Python law run compiled
+        return (f"{type(self).__name__}({self.robot.name!r}{''.join(', ' + p for p in parts)}"
+                + (f"; compiled: {', '.join(compiled)}" if compiled else "") + ")")
 
 
 def is_diagonal(K: np.ndarray) -> bool:

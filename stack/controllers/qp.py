@@ -94,6 +94,12 @@ EPS_PRIMAL_INF = 1e-9
 # posture weight, 1e-6 tr(JᵀJ)): at its default (1e-6) the proximal term dominated that
 # curvature and a solve took 12–3000 iterations on the Panda fast circle, at 1e-9 3–27
 RHO = 1e-9
+# a minimiser whose torque is over its bound by at most this share of max(1, τ_max) [-] counts
+# as on it, and is clipped onto it: a command on a torque bound (Box-FDDP's, clamped, through
+# the mpc law's limit filter) is over it or not by rounding in M a + n alone, which differs
+# between the Python body and the kernel, and a QP solved on one side only left the two
+# warm-started apart at the next step (3.6e-4 N·m on mpc-panda-circle, measured)
+TORQUE_ROUNDING = 1e-12
 MAX_ITER = 200  # ProxQP outer iterations before a solve counts as failed
 MAX_ITER_IN = 200  # and inner iterations per outer one
 # the share of each position range and velocity limit the QPs keep in reserve for the plant's
@@ -118,7 +124,14 @@ class DenseQP:
     def _new(self):
         import proxsuite
 
-        qp = proxsuite.proxqp.dense.QP(*self.shape, True)
+        # PrimalDualLDLT always: ProxQP's automatic choice takes PrimalLDLT once the rows are
+        # more than about twice the variables (collision rows on the Panda: 7 or more), and
+        # on obstacle-panda-circle's collision-row QPs, replayed in the order qp-inverse-dynamics
+        # met them, that took 4080 iterations and 35 ms where PrimalDualLDLT took 1855 and
+        # 17 ms, with three warm starts failing against none (measured); the QPs without
+        # collision rows are PrimalDualLDLT by the automatic choice already
+        qp = proxsuite.proxqp.dense.QP(*self.shape, True,
+                                       dense_backend=proxsuite.proxqp.dense.DenseBackend.PrimalDualLDLT)
         settings = qp.settings
         settings.eps_abs, settings.eps_rel = EPS_ABS, 0.0
         settings.eps_primal_inf = EPS_PRIMAL_INF
@@ -189,6 +202,20 @@ class QPLaw(Controller):
         if self.kernel is not None:
             self.kernel.reset_qp()
 
+    def run_parts_in_python(self) -> None:
+        """Every part of the law on its Python body (``make_controller(...,
+        backend="python")``): the collision rows too (else compiled where the kernels have
+        them, :meth:`~stack.collision.distance.Collision.rows`)."""
+        if self.avoidance is not None:
+            self.avoidance.collision.kernel = None
+
+    @property
+    def compiled_parts(self) -> tuple[str, ...]:
+        """The parts of this law that run compiled though its ``compute`` runs in Python:
+        ``"collision rows"`` (kernels/collision.cpp) where it has them and the kernels do."""
+        a = self.avoidance
+        return ("collision rows",) if a is not None and a.collision.kernel is not None else ()
+
     def _new_solvers(self) -> None:
         """Fresh ProxQP problems for the next run (built here, at construction and at
         every reset; a subclass that solves QPs of its own overrides it)."""
@@ -210,7 +237,8 @@ class QPLaw(Controller):
             "qp": {"eps_abs": EPS_ABS, "eps_primal_inf": EPS_PRIMAL_INF, "rho": RHO,
                    "max_iter": MAX_ITER, "max_iter_in": MAX_ITER_IN, "w_slack": W_SLACK,
                    "w_slack_quadratic": W_SLACK_QUADRATIC, "regularisation": REGULARISATION,
-                   "posture_weight": POSTURE_WEIGHT, "active_tol": ACTIVE_TOL},
+                   "posture_weight": POSTURE_WEIGHT, "active_tol": ACTIVE_TOL,
+                   "torque_rounding": TORQUE_ROUNDING},
         }
 
     def diagnostics(self) -> dict[str, np.ndarray]:
@@ -268,12 +296,13 @@ class _AccelerationQP(QPLaw):
         tau = M @ a + n
         l, u = -tau_max - n, tau_max - n
         C, cl, cu = (M, l, u) if rows is None else stack_rows(M, l, u, *rows)
-        if (a_lo - a).max() <= 0 and (a - a_hi).max() <= 0 and (abs(tau) - tau_max).max() <= 0 \
+        over = abs(tau) - tau_max - TORQUE_ROUNDING * np.maximum(1.0, tau_max)
+        if (a_lo - a).max() <= 0 and (a - a_hi).max() <= 0 and over.max() <= 0 \
                 and (rows is None or (rows[0] @ a - rows[1]).min() >= 0):
             self._record.append((0, 0, 0, (time.perf_counter() - start) * 1e6))
             self.last = Problem(H, g, None, None, C, cl, cu, a_lo, a_hi, a, None, None)
             self.solved = []
-            return tau
+            return np.clip(tau, -tau_max, tau_max)  # (on its bound to rounding: onto it)
         qp = self._qp if rows is None else self._sized_qp(len(g), 0, len(cl))
         problem, status, iterations = qp.solve(H, g, None, None, C, cl, cu, a_lo, a_hi)
         code = 1

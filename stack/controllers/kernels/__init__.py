@@ -9,8 +9,9 @@ kernel to its Python body step by step (``tests/test_kernels.py``); the registry
 (:mod:`stack.controllers.registry`) says which laws have one (``kernel=True``). Two parts of
 a law have one too, outside the registry: the mpc law's limit filter (``PARTS``, a ``Law``
 whose step is ``filter``) and its solve (``MPCStep``, against crocoddyl's headers:
-:func:`mpc_step_unavailable` says why it does not run); the mpc law uses them where they
-apply and says so (``MPC.compiled_parts``).
+:func:`mpc_step_unavailable` says why it does not run), and the QP laws' collision rows
+(``CollisionRows``, :meth:`stack.collision.distance.Collision.rows`); the laws use them where
+they apply and say so (``compiled_parts``, shown in the law's name).
 
 Choosing the backend (``make_controller(..., backend=...)``):
 
@@ -94,7 +95,9 @@ def why_not(controller, law_class: type) -> str | None:
     if integral is not None and integral.mode != "none":
         return f"anti-windup {integral.mode!r} runs only in the Python body"
     if getattr(controller, "avoidance", None) is not None:
-        return "its collision rows (stack.controllers.avoidance) run only in the Python body"
+        return ("with collision rows (stack.controllers.avoidance) its step runs in Python "
+                "(the rows themselves compiled where the kernels have them: 'compiled: "
+                "collision rows' in its name)")
     if EXTENSION is None:
         return UNAVAILABLE
     if name not in NAMES:

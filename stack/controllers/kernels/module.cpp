@@ -1,6 +1,7 @@
 // The extension module stack.controllers.kernels._laws: the Law class and the helpers the
 // tests call, bound with Boost.Python (what is where: law.hpp).
 
+#include "collision.hpp"
 #include "law.hpp"
 
 #include <pinocchio/config.hpp>
@@ -69,6 +70,14 @@ BOOST_PYTHON_MODULE(_laws) {
            "The adaptive law's projection since the last clear: (steps projected, most "
            "rounds, capped steps).")
       .add_property("last_lyapunov", &Law::last_lyapunov, &Law::set_last_lyapunov);
+  using stack_laws::CollisionRows;
+  bp::class_<CollisionRows, boost::noncopyable>(
+      "CollisionRows",
+      "Collision.rows in one call (stack/controllers/kernels/collision.hpp).",
+      bp::init<bp::object, bp::dict>(bp::args("self", "model", "params")))
+      .def("rows", &CollisionRows::rows,
+           bp::args("self", "data", "geom", "gdata", "q", "v", "influence"),
+           "(index, d, n, J) of the pairs within influence [m], with v also d_dot, drift.");
 #ifdef STACK_WITH_CROCODDYL
   // the crocoddyl the mpc law's solve was compiled against (it runs only with that one)
   bp::scope().attr("CROCODDYL_VERSION") = CROCODDYL_VERSION;

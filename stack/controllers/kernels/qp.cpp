@@ -68,7 +68,9 @@ const Vec & DenseQP::x() const { return qp_->results.x; }
 const Vec & DenseQP::z() const { return qp_->results.z; }
 
 std::unique_ptr<DenseQP::Problem> DenseQP::make() const {
-  auto qp = std::make_unique<Problem>(n_, 0, n_in_, true);
+  // PrimalDualLDLT always, as the Python body's DenseQP (stack/controllers/qp.py says why)
+  auto qp = std::make_unique<Problem>(n_, 0, n_in_, true,
+                                      proxsuite::proxqp::DenseBackend::PrimalDualLDLT);
   auto & st = qp->settings;
   st.eps_abs = settings_.eps_abs, st.eps_rel = 0.0;
   st.eps_primal_inf = settings_.eps_primal_inf;

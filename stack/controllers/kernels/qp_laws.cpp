@@ -26,7 +26,7 @@ struct QPState {
   stack_qp::QPSettings settings;
   Vec tau_max;
   double w_slack = 0.0, w_slack_quadratic = 0.0, regularisation = 0.0, posture_weight = 0.0,
-         active_tol = 0.0;
+         active_tol = 0.0, torque_rounding = 0.0;
   std::unique_ptr<stack_qp::DenseQP> qp, relaxed, box;
   std::vector<std::array<double, 4>> record;  // status, iterations, active, solve_us
 
@@ -86,6 +86,7 @@ void Law::read_qp(const bp::dict & params) {
   st->regularisation = bp::extract<double>(s["regularisation"]);
   st->posture_weight = bp::extract<double>(s["posture_weight"]);
   st->active_tol = bp::extract<double>(s["active_tol"]);
+  st->torque_rounding = bp::extract<double>(s["torque_rounding"]);
   if (kind_ == Kind::QPInverseDynamics && !posture_)
     raise(g_invalid_argument, "law qp-inverse-dynamics needs params['posture']");
   st->renew(nv_);
@@ -181,10 +182,10 @@ Vec Law::qp_torque(double t, const Mat & H, const Vec & g, const Mat & M, const 
   bool feasible = true;
   for (Eigen::Index i = 0; i < nv_; ++i)
     feasible = feasible && a_lo[i] - a[i] <= 0 && a[i] - a_hi[i] <= 0 &&
-               std::abs(tau[i]) - tau_max[i] <= 0;
-  if (feasible) {
+               std::abs(tau[i]) - tau_max[i] <= s.torque_rounding * std::max(1.0, tau_max[i]);
+  if (feasible) {  // (a torque on its bound to rounding: clipped onto it)
     s.record.push_back({0.0, 0.0, 0.0, elapsed_us()});
-    return tau;
+    return tau.cwiseMax(-tau_max).cwiseMin(tau_max);
   }
   int code = 1;
   stack_qp::DenseQP * solver = s.qp.get();

@@ -158,6 +158,7 @@ class MPC(Controller):
         self.step_kernel = None
         if self.filter is not None:
             self.filter.kernel = None
+            self.filter.run_parts_in_python()  # its collision rows
 
     def _constrain_pairs(self, q: np.ndarray) -> None:
         """With CSQP and collision pairs, the problem rebuilt with the distance constraints
@@ -399,12 +400,13 @@ class MPC(Controller):
 
     @property
     def compiled_parts(self) -> tuple[str, ...]:
-        """The parts of this law that run compiled: ``"solve"`` (kernels/mpc.cpp) and
-        ``"filter"`` (the limit filter's QP), each where it applies; the rest of the step,
-        and the law's ``backend``, is Python."""
+        """The parts of this law that run compiled: ``"solve"`` (kernels/mpc.cpp),
+        ``"filter"`` (the limit filter's QP) and the filter's ``"collision rows"``, each where
+        it applies; the rest of the step, and the law's ``backend``, is Python."""
         parts = ("solve",) if self.step_kernel is not None else ()
-        if self.filter is not None and self.filter.kernel is not None:
-            parts += ("filter",)
+        if self.filter is not None:
+            parts += ("filter",) if self.filter.kernel is not None else ()
+            parts += self.filter.compiled_parts  # its collision rows
         return parts
 
     @property
