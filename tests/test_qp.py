@@ -355,7 +355,7 @@ def test_the_fallback_solves_the_torque_box_problem(arms):
     c = make_controller("qp-inverse-dynamics", robot, task, kp=400, kd=40, limits=tight,
                         backend="python")
     c.reset(1e-2)
-    failed = lambda *args: (None, "PROXQP_MAX_ITER_REACHED", qp.MAX_ITER)  # noqa: E731
+    failed = lambda *args, **kwargs: (None, "PROXQP_MAX_ITER_REACHED", qp.MAX_ITER)  # noqa: E731
     c._qp.solve = c._relaxed.solve = failed
     for q, v in interior_states(robot, rng, n=6):
         ref = task_reference(task, q, rng)
@@ -367,6 +367,28 @@ def test_the_fallback_solves_the_torque_box_problem(arms):
         assert check_kkt(c.last) > 0  # torque rows active: the box bound the solution
     summary = c.diagnostics_summary()["status_counts"]
     assert summary["fallback: torque bounds alone"] == 6
+
+
+def test_a_failed_solve_is_retried_cold_unless_its_caller_has_the_relaxation():
+    # DenseQP: a failed solve (here a QP with no solution, x₀ ≥ 1 and x₀ ≤ 0) is retried once
+    # on a new ProxQP problem, which is then warm for the next; with retry=False (the
+    # collision-row QPs, whose caller solves the relaxed QP next) it is not, and the failed
+    # problem is dropped, so the next solve starts cold and solves
+    H, g = np.eye(2), np.array([0.3, -0.2])
+    C = np.array([[1.0, 0.0], [1.0, 0.0]])
+    lb, ub = np.full(2, -10.0), np.full(2, 10.0)
+    infeasible = (np.array([1.0, -np.inf]), np.array([np.inf, 0.0]))
+    feasible = (np.array([-1.0, -np.inf]), np.array([np.inf, 1.0]))
+    for retry in (True, False):
+        solver = qp.DenseQP(2, 0, 2)
+        first = solver.qp
+        _, status, _ = solver.solve(H, g, None, None, C, *infeasible, lb, ub, retry=retry)
+        assert status != "PROXQP_SOLVED"
+        assert solver.qp is not first  # a new problem either way: the failed one's state goes
+        assert solver.ready is retry  # the retry's problem was set up; else the next inits
+        problem, status, _ = solver.solve(H, g, None, None, C, *feasible, lb, ub, retry=retry)
+        assert status == "PROXQP_SOLVED"
+        np.testing.assert_allclose(problem.x, [-0.3, 0.2], atol=1e-8)  # −H⁻¹g, inside
 
 
 def test_friction_compensation_is_refused_with_a_qp_law(tmp_path, capsys):

@@ -140,7 +140,8 @@ class DenseQP:
         settings.initial_guess = proxsuite.proxqp.InitialGuess.WARM_START_WITH_PREVIOUS_RESULT
         return qp
 
-    def solve(self, H, g, A, b, C, l, u, lb, ub) -> tuple[Problem, str, int]:
+    def solve(self, H, g, A, b, C, l, u, lb, ub, retry: bool = True
+              ) -> tuple[Problem, str, int]:
         """Solve; returns (the problem with its solution, ProxQP's status name, iterations).
 
         A warm start from a distant solution, or the first problem's preconditioner, can fail
@@ -148,7 +149,10 @@ class DenseQP:
         re-initialised: ProxQP's ``init`` keeps the failed solve's box multipliers (2e10 on
         the Panda circle of issue 26) and its proximal parameters μ (lowered to 1e-8 as
         solves converge), and a retry from them ran 6356 iterations to fail on a QP that a
-        new problem solves in 18."""
+        new problem solves in 18. With ``retry=False`` the failed problem is dropped without
+        the retry (the next solve starts cold): for a caller whose fallback solves the same
+        QP's relaxation, where a failure is mostly a QP with no solution (the collision-row
+        QPs: a retry there runs ProxQP's iteration limit once more, 7–25 ms, measured)."""
         if self.ready:
             self.qp.update(H, g, A, b, C, l, u, lb, ub, update_preconditioner=False)
         else:
@@ -156,13 +160,16 @@ class DenseQP:
             self.ready = True
         self.qp.solve()
         r = self.qp.results
-        if r.info.status.name != "PROXQP_SOLVED":
+        if r.info.status.name != "PROXQP_SOLVED" and retry:
             self.qp = self._new()
             self.qp.init(H, g, A, b, C, l, u, lb, ub)
             self.qp.solve()
             r = self.qp.results
         problem = Problem(H, g, A, b, C, l, u, lb, ub, r.x.copy(), r.y.copy(), r.z.copy())
-        return problem, r.info.status.name, int(r.info.iter)
+        status, iterations = r.info.status.name, int(r.info.iter)
+        if status != "PROXQP_SOLVED" and not retry:  # dropped: the next solve starts cold
+            self.qp, self.ready = self._new(), False
+        return problem, status, iterations
 
 
 class QPLaw(Controller):
@@ -304,7 +311,11 @@ class _AccelerationQP(QPLaw):
             self.solved = []
             return np.clip(tau, -tau_max, tau_max)  # (on its bound to rounding: onto it)
         qp = self._qp if rows is None else self._sized_qp(len(g), 0, len(cl))
-        problem, status, iterations = qp.solve(H, g, None, None, C, cl, cu, a_lo, a_hi)
+        # (with collision rows a failure goes to the relaxed QP without a cold retry: there it
+        # is mostly a conflict of the rows with the torque bounds, and the relaxation's exact
+        # penalty gives the QP's own solution where it has one)
+        problem, status, iterations = qp.solve(H, g, None, None, C, cl, cu, a_lo, a_hi,
+                                               retry=rows is None)
         code = 1
         if not is_solved(status):  # torque, acceleration (and collision) bounds in conflict
             problem, status, iterations = self._solve_relaxed(H, g, M, l, u, a_lo, a_hi, rows)
