@@ -9,7 +9,7 @@ import time
 import numpy as np
 
 from stack.bench.timing import best_times
-from stack.controllers.qp import DenseQP
+from stack.controllers.dense_qp import DenseQP
 from stack.controllers.registry import make_controller
 from stack.model.limits import JointLimits
 from stack.model.robot import load_robot

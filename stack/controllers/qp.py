@@ -66,6 +66,14 @@ import pinocchio as pin
 from stack._checks import as_gain
 from stack.controllers.avoidance import Avoidance, rate_with_rows, stack_rows
 from stack.controllers.base import Controller
+from stack.controllers.dense_qp import (
+    EPS_ABS,
+    EPS_PRIMAL_INF,
+    MAX_ITER,
+    MAX_ITER_IN,
+    RHO,
+    DenseQP,
+)
 from stack.controllers.qp_problem import (
     ACTIVE_TOL,
     Problem,
@@ -82,26 +90,16 @@ from stack.model.robot import Robot
 from stack.reference import Reference
 from stack.task_space import TaskSpace
 
-EPS_ABS = 1e-10  # ProxQP's absolute tolerance on the KKT residuals
 REGULARISATION = 1e-12  # ε, relative to the trace of JᵀJ [-]
 POSTURE_WEIGHT = 1e-6  # a redundant arm's posture term ε ‖a − a_posture‖², ε relative to tr(JᵀJ)
 W_SLACK = 1e3  # exact penalty on relaxed acceleration bounds (above their multipliers)
 W_SLACK_QUADRATIC = 1e-3  # keeps the relaxed QP strictly convex
-# ProxQP's primal-infeasibility threshold: its default (1e-4) declared the (always feasible)
-# relaxed QP infeasible on Panda states where the multipliers were large
-EPS_PRIMAL_INF = 1e-9
-# ProxQP's proximal parameter ρ, below the smallest curvature a cost has (a redundant arm's
-# posture weight, 1e-6 tr(JᵀJ)): at its default (1e-6) the proximal term dominated that
-# curvature and a solve took 12–3000 iterations on the Panda fast circle, at 1e-9 3–27
-RHO = 1e-9
 # a minimiser whose torque is over its bound by at most this share of max(1, τ_max) [-] counts
 # as on it, and is clipped onto it: a command on a torque bound (Box-FDDP's, clamped, through
 # the mpc law's limit filter) is over it or not by rounding in M a + n alone, which differs
 # between the Python body and the kernel, and a QP solved on one side only left the two
 # warm-started apart at the next step (3.6e-4 N·m on mpc-panda-circle, measured)
 TORQUE_ROUNDING = 1e-12
-MAX_ITER = 200  # ProxQP outer iterations before a solve counts as failed
-MAX_ITER_IN = 200  # and inner iterations per outer one
 # the share of each position range and velocity limit the QPs keep in reserve for the plant's
 # integration error (the bounds are exact for an acceleration held over the period, the plant's
 # acceleration varies within it)
@@ -111,65 +109,6 @@ STATUS = {0: "unconstrained minimiser feasible", 1: "solved", 2: "solved, bounds
           3: "fallback: torque bounds alone", 4: "fallback: minimiser clipped"}
 
 
-class DenseQP:
-    """One ProxQP dense QP of fixed size (n variables, n_eq equality rows, n_in inequality
-    rows and a box on x), set up at its first solve and warm-started from the last after.
-    A solve that fails is retried once cold, on a new ProxQP problem (:meth:`solve`)."""
-
-    def __init__(self, n: int, n_eq: int, n_in: int):
-        self.shape = (n, n_eq, n_in)
-        self.qp = self._new()
-        self.ready = False
-
-    def _new(self):
-        import proxsuite
-
-        # PrimalDualLDLT always: ProxQP's automatic choice takes PrimalLDLT once the rows are
-        # more than about twice the variables (collision rows on the Panda: 7 or more), and
-        # on obstacle-panda-circle's collision-row QPs, replayed in the order qp-inverse-dynamics
-        # met them, that took 4080 iterations and 35 ms where PrimalDualLDLT took 1855 and
-        # 17 ms, with three warm starts failing against none (measured); the QPs without
-        # collision rows are PrimalDualLDLT by the automatic choice already
-        qp = proxsuite.proxqp.dense.QP(*self.shape, True,
-                                       dense_backend=proxsuite.proxqp.dense.DenseBackend.PrimalDualLDLT)
-        settings = qp.settings
-        settings.eps_abs, settings.eps_rel = EPS_ABS, 0.0
-        settings.eps_primal_inf = EPS_PRIMAL_INF
-        settings.default_rho = RHO
-        settings.max_iter, settings.max_iter_in = MAX_ITER, MAX_ITER_IN
-        settings.initial_guess = proxsuite.proxqp.InitialGuess.WARM_START_WITH_PREVIOUS_RESULT
-        return qp
-
-    def solve(self, H, g, A, b, C, l, u, lb, ub, retry: bool = True
-              ) -> tuple[Problem, str, int]:
-        """Solve; returns (the problem with its solution, ProxQP's status name, iterations).
-
-        A warm start from a distant solution, or the first problem's preconditioner, can fail
-        where a cold start succeeds: then once more, on a new ProxQP problem. Not on this one
-        re-initialised: ProxQP's ``init`` keeps the failed solve's box multipliers (2e10 on
-        the Panda circle of issue 26) and its proximal parameters μ (lowered to 1e-8 as
-        solves converge), and a retry from them ran 6356 iterations to fail on a QP that a
-        new problem solves in 18. With ``retry=False`` the failed problem is dropped without
-        the retry (the next solve starts cold): for a caller whose fallback solves the same
-        QP's relaxation, where a failure is mostly a QP with no solution (the collision-row
-        QPs: a retry there runs ProxQP's iteration limit once more, 7–25 ms, measured)."""
-        if self.ready:
-            self.qp.update(H, g, A, b, C, l, u, lb, ub, update_preconditioner=False)
-        else:
-            self.qp.init(H, g, A, b, C, l, u, lb, ub)
-            self.ready = True
-        self.qp.solve()
-        r = self.qp.results
-        if r.info.status.name != "PROXQP_SOLVED" and retry:
-            self.qp = self._new()
-            self.qp.init(H, g, A, b, C, l, u, lb, ub)
-            self.qp.solve()
-            r = self.qp.results
-        problem = Problem(H, g, A, b, C, l, u, lb, ub, r.x.copy(), r.y.copy(), r.z.copy())
-        status, iterations = r.info.status.name, int(r.info.iter)
-        if status != "PROXQP_SOLVED" and not retry:  # dropped: the next solve starts cold
-            self.qp, self.ready = self._new(), False
-        return problem, status, iterations
 
 
 class QPLaw(Controller):

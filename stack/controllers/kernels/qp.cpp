@@ -68,7 +68,7 @@ const Vec & DenseQP::x() const { return qp_->results.x; }
 const Vec & DenseQP::z() const { return qp_->results.z; }
 
 std::unique_ptr<DenseQP::Problem> DenseQP::make() const {
-  // PrimalDualLDLT always, as the Python body's DenseQP (stack/controllers/qp.py says why)
+  // PrimalDualLDLT always, as the Python body's DenseQP (stack/controllers/dense_qp.py says why)
   auto qp = std::make_unique<Problem>(n_, 0, n_in_, true,
                                       proxsuite::proxqp::DenseBackend::PrimalDualLDLT);
   auto & st = qp->settings;

@@ -1,7 +1,7 @@
 // The QP laws' pieces for the compiled kernels (qp_laws.cpp), each the twin of a Python function
 // that stays the reference: JointBounds::acceleration_bounds (stack.model.limits.acceleration_bounds
 // and exact_acceleration_bounds), task_damping (stack.controllers.qp._damping) and DenseQP
-// (stack.controllers.qp.DenseQP, ProxQP's dense solver through its C++ API, with the same
+// (stack.controllers.dense_qp.DenseQP, ProxQP's dense solver through its C++ API, with the same
 // settings, warm start and cold retry). DenseQP's ProxQP problem is defined in qp.cpp, the one
 // file that includes ProxQP's headers (its solver is most of a QP law's build).
 
@@ -99,7 +99,7 @@ struct QPSettings {
   long max_iter = 200, max_iter_in = 200;
 };
 
-// stack.controllers.qp.DenseQP: min ½ xᵀHx + gᵀx s.t. l ≤ C x ≤ u, lb ≤ x ≤ ub (no equality
+// stack.controllers.dense_qp.DenseQP: min ½ xᵀHx + gᵀx s.t. l ≤ C x ≤ u, lb ≤ x ≤ ub (no equality
 // rows), set up at its first solve and warm-started from the last after; a failed warm solve
 // is retried cold, on a new ProxQP problem (init keeps the failed solve's multipliers and
 // proximal parameters, from which a retry failed on QPs a new problem solves)
