@@ -9,6 +9,7 @@ import pinocchio as pin
 import pytest
 
 import stack
+import stack.controllers.dense_qp as dense_qp
 import stack.controllers.qp as qp
 import stack.errors
 from stack.cli.track import main
@@ -290,8 +291,8 @@ def test_the_kernel_takes_the_same_fallbacks_as_the_python_body(monkeypatch):
     """ProxQP allowed one iteration (every QP with acceleration bounds fails): on every state
     of the joint preset's run (4 s) the kernel falls back where the body does, to the same
     problem, and gives its torque to 1e-9 relative (measured 2e-16)."""
-    monkeypatch.setattr(qp, "MAX_ITER", 1)
-    monkeypatch.setattr(qp, "MAX_ITER_IN", 1)
+    monkeypatch.setattr(dense_qp, "MAX_ITER", 1)
+    monkeypatch.setattr(dense_qp, "MAX_ITER_IN", 1)
     scenario = preset("limits-panda-joint").replace(duration=4.0, backend="python")
     states = law_inputs(scenario)
     slow = build(scenario).controller
@@ -331,8 +332,8 @@ def test_a_solver_that_fails_every_solve_ends_no_run(monkeypatch, backend):
     QP, its relaxed form and the torque-box problem fail or stop short on many steps; the run
     goes on to its end on the fallbacks, each counted in the record, with every command
     finite and within the torque limits."""
-    monkeypatch.setattr(qp, "MAX_ITER", 1)
-    monkeypatch.setattr(qp, "MAX_ITER_IN", 1)
+    monkeypatch.setattr(dense_qp, "MAX_ITER", 1)
+    monkeypatch.setattr(dense_qp, "MAX_ITER_IN", 1)
     log, setup = run(preset("limits-panda-joint").replace(duration=4.0, backend=backend))
     assert setup.controller.backend == backend
     assert not log.diverged and len(log.t) == 2001
@@ -355,7 +356,7 @@ def test_the_fallback_solves_the_torque_box_problem(arms):
     c = make_controller("qp-inverse-dynamics", robot, task, kp=400, kd=40, limits=tight,
                         backend="python")
     c.reset(1e-2)
-    failed = lambda *args, **kwargs: (None, "PROXQP_MAX_ITER_REACHED", qp.MAX_ITER)  # noqa: E731
+    failed = lambda *args, **kwargs: (None, "PROXQP_MAX_ITER_REACHED", dense_qp.MAX_ITER)  # noqa: E731
     c._qp.solve = c._relaxed.solve = failed
     for q, v in interior_states(robot, rng, n=6):
         ref = task_reference(task, q, rng)
@@ -380,7 +381,7 @@ def test_a_failed_solve_is_retried_cold_unless_its_caller_has_the_relaxation():
     infeasible = (np.array([1.0, -np.inf]), np.array([np.inf, 0.0]))
     feasible = (np.array([-1.0, -np.inf]), np.array([np.inf, 1.0]))
     for retry in (True, False):
-        solver = qp.DenseQP(2, 0, 2)
+        solver = dense_qp.DenseQP(2, 0, 2)
         first = solver.qp
         _, status, _ = solver.solve(H, g, None, None, C, *infeasible, lb, ub, retry=retry)
         assert status != "PROXQP_SOLVED"

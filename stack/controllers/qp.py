@@ -64,16 +64,10 @@ import numpy as np
 import pinocchio as pin
 
 from stack._checks import as_gain
+from stack.controllers import dense_qp
 from stack.controllers.avoidance import Avoidance, rate_with_rows, stack_rows
 from stack.controllers.base import Controller
-from stack.controllers.dense_qp import (
-    EPS_ABS,
-    EPS_PRIMAL_INF,
-    MAX_ITER,
-    MAX_ITER_IN,
-    RHO,
-    DenseQP,
-)
+from stack.controllers.dense_qp import DenseQP
 from stack.controllers.qp_problem import (
     ACTIVE_TOL,
     Problem,
@@ -180,8 +174,10 @@ class QPLaw(Controller):
         return {
             "limits": {"q_min": kept.q_min, "q_max": kept.q_max, "v_max": kept.v_max,
                        "a_max": kept.a_max, "tau_max": self.limits.tau_max},
-            "qp": {"eps_abs": EPS_ABS, "eps_primal_inf": EPS_PRIMAL_INF, "rho": RHO,
-                   "max_iter": MAX_ITER, "max_iter_in": MAX_ITER_IN, "w_slack": W_SLACK,
+            # ProxQP's settings read from dense_qp at each build, as DenseQP reads them
+            "qp": {"eps_abs": dense_qp.EPS_ABS, "eps_primal_inf": dense_qp.EPS_PRIMAL_INF,
+                   "rho": dense_qp.RHO, "max_iter": dense_qp.MAX_ITER,
+                   "max_iter_in": dense_qp.MAX_ITER_IN, "w_slack": W_SLACK,
                    "w_slack_quadratic": W_SLACK_QUADRATIC, "regularisation": REGULARISATION,
                    "posture_weight": POSTURE_WEIGHT, "active_tol": ACTIVE_TOL,
                    "torque_rounding": TORQUE_ROUNDING},
