@@ -182,7 +182,7 @@ def test_the_qp_laws_keep_clear_of_the_sphere_and_track_past_it(name, preset_nam
     """obstacle-panda-circle (and obstacle-2dof): the minimum distance, recomputed with coal on
     its own from the logged q at every step, stays ≥ the margin − 1 mm (operational space
     penetrates 39.5 mm and 79.8 mm, test_collision); over the free part the task RMS is ≤ 1.5×
-    the same run without the obstacle; the run says its collision rows ran in Python."""
+    the same run without the obstacle; the run says why its step runs in Python."""
     scenario = preset(preset_name).replace(controller=name)
     log, setup = run(scenario)
     settings = setup.settings["collision"]

@@ -40,8 +40,9 @@ A run is never ended by the solver; only a problem that is not finite (no minimi
 (``qp-resolved-rate``'s QP is a box alone: its fallback is the minimiser clipped to it.)
 
 In a run with collision checks the pairs closer than an influence distance add inequality rows
-(:mod:`stack.controllers.avoidance`, Python body only): a velocity damper to
-``qp-resolved-rate``, its acceleration form with a braking term to the torque laws.
+(:mod:`stack.controllers.avoidance`; the law's step then runs in Python, the rows themselves
+compiled where the kernels are built): a velocity damper to ``qp-resolved-rate``, its
+acceleration form with a braking term to the torque laws.
 
 Each step's outcome is recorded (:meth:`QPLaw.diagnostics`): ``status`` (0 the cost's
 minimiser was feasible, 1 solved by ProxQP, 2 solved with the acceleration bounds relaxed,
@@ -103,8 +104,6 @@ STATUS = {0: "unconstrained minimiser feasible", 1: "solved", 2: "solved, bounds
           3: "fallback: torque bounds alone", 4: "fallback: minimiser clipped"}
 
 
-
-
 class QPLaw(Controller):
     """What the QP laws share: the limits, the per-step record and the last problem solved
     (``last``, a :class:`Problem`; None after a relaxed solve or a clipped minimiser; after
@@ -112,8 +111,8 @@ class QPLaw(Controller):
     (``qp-computed-torque``, ``qp-inverse-dynamics``: ``kernels/qp_laws.cpp``) the kernel keeps
     the record, read by :meth:`diagnostics`, but not the problems: ``last`` and ``solved``
     are the Python body's. Given ``collision`` (a run's pairs, its own copy), the law keeps
-    them apart by the rows of :mod:`stack.controllers.avoidance` (``avoidance``; Python body
-    only)."""
+    them apart by the rows of :mod:`stack.controllers.avoidance` (``avoidance``; its step then
+    runs in Python, the rows compiled where the kernels have them: :attr:`compiled_parts`)."""
 
     uses_limits = True
     avoids_collisions = True  # a run with collision checks gives it ``collision``
