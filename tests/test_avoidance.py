@@ -182,7 +182,8 @@ def test_the_qp_laws_keep_clear_of_the_sphere_and_track_past_it(name, preset_nam
     """obstacle-panda-circle (and obstacle-2dof): the minimum distance, recomputed with coal on
     its own from the logged q at every step, stays ≥ the margin − 1 mm (operational space
     penetrates 39.5 mm and 79.8 mm, test_collision); over the free part the task RMS is ≤ 1.5×
-    the same run without the obstacle; the run says why its step runs in Python."""
+    the same run without the obstacle; a torque law with a kernel runs it, rows included
+    (qp-resolved-rate, which has none, its Python body with the rows compiled)."""
     scenario = preset(preset_name).replace(controller=name)
     log, setup = run(scenario)
     settings = setup.settings["collision"]
@@ -191,7 +192,7 @@ def test_the_qp_laws_keep_clear_of_the_sphere_and_track_past_it(name, preset_nam
     margin = settings["margin"]
     assert d.min() >= margin - 1e-3, (d.min(), log.t[np.argmin(d)])
     assert log.metrics()["collision"]["penetration"] is None
-    rows = setup.controller.avoidance.counts
+    rows = setup.controller.row_counts()
     assert np.count_nonzero(rows) > 300  # the rows were there, and held
     free_log, free_setup = run(scenario.replace(obstacles=()))
     rms, free = _free_rms(log, setup, margin + INFLUENCE + 0.02, 1.0)
@@ -200,15 +201,16 @@ def test_the_qp_laws_keep_clear_of_the_sphere_and_track_past_it(name, preset_nam
     assert free.mean() > 0.3  # the free part: a third of the run or more,
     assert free[log.t > log.t[np.argmin(d)]].mean() > 0.3  # much of it past the obstacle
     assert rms <= 1.5 * rms_free, (rms, rms_free)
-    if name == "qp-inverse-dynamics":  # a law with a kernel: the run says why it is not used
-        note = setup.settings["backend_note"]
-        assert setup.controller.backend == "python" and "collision rows" in note
+    if name == "qp-inverse-dynamics":  # a law with a kernel: the kernel runs, rows and all
+        assert setup.controller.backend == "compiled" and not setup.controller.compiled_parts
 
 
-def test_the_compiled_backend_names_the_collision_rows_and_other_laws_are_unchanged():
+def test_the_compiled_backend_takes_the_torque_laws_rows_and_other_laws_are_unchanged():
     scenario = preset("obstacle-panda-circle").replace(duration=0.05)
-    with pytest.raises(InvalidArgument, match="collision rows"):
-        build(scenario.replace(controller="qp-inverse-dynamics", backend="compiled"))
+    law = build(scenario.replace(controller="qp-inverse-dynamics", backend="compiled")).controller
+    assert law.backend == "compiled" and law.avoidance is not None
+    with pytest.raises(InvalidArgument, match="without a compiled kernel"):  # (none at all)
+        build(scenario.replace(controller="qp-resolved-rate", backend="compiled"))
     setup = build(scenario)  # operational space: no rows, the plant reports as before
     assert not hasattr(setup.controller, "avoidance")
     assert setup.settings["backend_note"] is None or "collision" not in \
@@ -229,4 +231,4 @@ def test_the_qp_law_keeps_the_folding_arm_off_itself():
     d = _coal_min_distances(setup.robot, log.q, settings["obstacles"], names)
     assert d.min() >= settings["margin"] - 1e-3, (d.min(), log.t[np.argmin(d)])
     assert log.metrics()["collision"]["penetration"] is None
-    assert np.count_nonzero(setup.controller.avoidance.counts) > 50  # the rows held it
+    assert np.count_nonzero(setup.controller.row_counts()) > 50  # the rows held it

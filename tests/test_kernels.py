@@ -381,7 +381,7 @@ MPC_CASES = [
     ("mpc-ur5-reach", {"task": "pose"}),
     ("mpc-panda-circle", {"mpc_solver": "fddp", "mpc_every": 5}),
     # CSQP with the sphere's distance constraints (the problem rebuilt at the first solve,
-    # its Python residual called back from the compiled solve) and the filter's rows (Python)
+    # its Python residual called back from the compiled solve) and the filter's rows
     ("obstacle-panda-circle", {"controller": "mpc", "mpc_solver": "csqp"}),
 ]
 
@@ -392,8 +392,8 @@ def test_the_mpc_law_s_compiled_run_is_its_python_body_s(name, options):
     log_fast, setup_fast = run(scenario.replace(backend="auto"))
     log_slow, setup_slow = run(scenario.replace(backend="python"))
     fast, slow = setup_fast.controller, setup_slow.controller
-    rows = fast.collision is not None  # the filter's QP with collision rows runs in Python
-    assert fast.compiled_parts == (("solve", "collision rows") if rows else ("solve", "filter"))
+    rows = fast.collision is not None  # the filter's QP with collision rows
+    assert fast.compiled_parts == ("solve", "filter")
     assert slow.compiled_parts == ()
     assert (fast.constrained or None) == (slow.constrained or None)
     assert not rows or fast.constrained  # (the plan's distance constraints are compared too)
@@ -513,16 +513,13 @@ def test_the_collision_rows_kernel_is_its_python_body(arm, obstacles, hulls, spr
 
 
 def test_the_qp_laws_collision_rows_follow_the_backend_asked_for():
-    # a QP law with collision rows runs its step in Python (its backend), the rows compiled
-    # on "auto" ("compiled: collision rows" in its name) and in Python on "python"; along
-    # the states of obstacle-panda-circle past the sphere (the Python run's, replayed into
-    # both) the rows are the same to 1e-12 at every step. (Not the torques: these QPs,
-    # warm-started, carry a rounding difference in their inputs (1e-11 N·m) on to several
-    # N·m some steps later, and two Python laws on the same states do so in some processes:
-    # measured up to 8 N·m)
+    # qp-resolved-rate with collision rows runs its step in Python (its backend), the rows
+    # compiled on "auto" ("compiled: collision rows" in its name) and in Python on "python";
+    # along the states of obstacle-panda-circle past the sphere (the Python run's, replayed
+    # into both) the rows are the same to 1e-12 at every step
     from stack.scenario import law_inputs
 
-    scenario = preset("obstacle-panda-circle").replace(controller="qp-inverse-dynamics",
+    scenario = preset("obstacle-panda-circle").replace(controller="qp-resolved-rate",
                                                        duration=4.0)
     fast = build(scenario.replace(backend="auto")).controller
     slow = build(scenario.replace(backend="python")).controller
@@ -547,5 +544,76 @@ def test_the_qp_laws_collision_rows_follow_the_backend_asked_for():
     assert sum(len(r.index) for r in want) > 200  # (the steps past the sphere had rows)
     for a, b in zip(got, want):
         np.testing.assert_array_equal(a.index, b.index)
-        for key in ("d", "n", "J", "d_dot", "drift"):
+        for key in ("d", "n", "J"):
             np.testing.assert_allclose(getattr(a, key), getattr(b, key), rtol=0, atol=1e-12)
+        assert a.d_dot is b.d_dot is None  # (the velocity damper's rows take no rates)
+
+
+# the torque QP laws with collision rows on their kernels: the Panda past the sphere (self
+# pairs and the sphere's through the broad phase) in task and joint space, the report's arm
+# past its disc (every pair computed), and the Panda with ProxQP held to a few iterations, so
+# that collision-row QPs fail and the relaxed QP (with the rows' slack), the torque box and
+# the clipped minimiser run
+ROW_LAW_CASES = [
+    ("obstacle-panda-circle", "qp-inverse-dynamics", {}, None),
+    ("obstacle-panda-circle", "qp-computed-torque", {}, None),
+    ("obstacle-2dof", "qp-inverse-dynamics", {}, None),
+    ("obstacle-panda-circle", "qp-inverse-dynamics", {"duration": 2.0}, 3),
+    ("obstacle-panda-circle", "qp-computed-torque", {"duration": 2.0}, 6),
+]
+
+
+@pytest.mark.parametrize("name, law, options, max_iter", ROW_LAW_CASES)
+def test_the_torque_qp_laws_kernels_keep_the_collision_rows_as_their_python_body(
+        name, law, options, max_iter, monkeypatch):
+    # the whole step compiled (kernels/qp_laws.cpp with kernels/collision.cpp's rows), fed the
+    # states of the Python body's own closed-loop run: the same rows at every step, and the
+    # same outcome (status, ProxQP's iterations, active rows) and torques to 1e-9, exactly so
+    # in joint space and on the report's arm.
+    # qp-inverse-dynamics on the Panda is held to that on 95 % of the steps and its statuses
+    # on 99 %: its posture's curvature (ε = 1e-6 tr(JᵀJ)) lets ProxQP's stopping tolerance
+    # (EPS_ABS = 1e-10 on the KKT residuals) through as up to EPS_ABS/ε ≈ 1e-4 rad/s² along
+    # the self-motion, so a rounding difference in the inputs moves the warm-started solution
+    # there, and on a collision-row QP at the edge of infeasibility one solve succeeds where
+    # the other goes to the relaxed QP. Measured, in processes that differ in memory layout:
+    # 5 to 31 steps of 1401 above 1e-9, 0 or 1 status apart (22 N·m on that step); two
+    # Python bodies fed the same states differ alike (docs/obstacles.md)
+    from stack.controllers import dense_qp
+    from stack.scenario import simulate_setup
+
+    if max_iter is not None:
+        monkeypatch.setattr(dense_qp, "MAX_ITER", max_iter)  # (read at each kernel build)
+    scenario = preset(name).replace(controller=law, **options)
+    setup = build(scenario.replace(backend="python"))
+    slow = setup.controller
+    fast = build(scenario.replace(backend="auto")).controller
+    assert fast.backend == "compiled" and slow.backend == "python"
+    assert fast.compiled_parts == slow.compiled_parts == ()
+    assert "compiled" not in repr(fast)
+    seen, body = [], slow.compute
+
+    def recording(t, q, v, ref):
+        tau = body(t, q, v, ref)
+        seen.append((t, q.copy(), v.copy(), ref, tau.copy()))
+        return tau
+
+    slow.compute = recording
+    simulate_setup(setup)
+    fast.reset(scenario.dt)
+    apart = np.array([np.abs(fast.step(t, q, v, ref) - tau).max() for t, q, v, ref, tau in seen])
+    counts = slow.row_counts()
+    np.testing.assert_array_equal(fast.row_counts(), counts)
+    assert len(counts) == len(seen) and np.count_nonzero(counts) > 50
+    got, want = fast.diagnostics(), slow.diagnostics()
+    statuses = set(want["qp_status"].tolist())
+    assert ({0, 1, 2, 3} <= statuses if max_iter is not None else {0, 1} <= statuses), statuses
+    if law == "qp-computed-torque" or name == "obstacle-2dof":
+        for key in ("qp_status", "qp_iterations", "qp_active"):
+            np.testing.assert_array_equal(got[key], want[key], err_msg=key)
+        assert apart.max() <= 1e-9, apart.max()
+    else:
+        assert np.mean(got["qp_status"] == want["qp_status"]) >= 0.99
+        assert np.mean(apart <= 1e-9) >= 0.95, np.count_nonzero(apart > 1e-9)
+    summary = fast.diagnostics_summary()["collision_rows"]
+    assert summary == slow.diagnostics_summary()["collision_rows"]
+    assert summary["steps_with_rows"] == np.count_nonzero(counts)

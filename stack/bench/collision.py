@@ -4,7 +4,7 @@ obstacles: a sphere, a box and a capsule), hulls against meshes, per pair and fo
 the exact d_min through the broad phase (:meth:`Collision.closest`, what the plant records);
 the 2-link arm's; the rows a law would read (d, n, J_d within 0.1 m, broad phase), compiled
 where the kernels are built and in Python; and each QP law's step on obstacle-panda-circle with
-its collision rows (compiled, and in Python) beside its free step (no obstacle)."""
+its collision rows beside its free step (no obstacle), compiled and in Python."""
 
 from __future__ import annotations
 
@@ -99,11 +99,12 @@ AVOIDING_LAWS = ("qp-inverse-dynamics", "qp-computed-torque", "qp-resolved-rate"
 def avoidance_figures(preset_name: str = "obstacle-panda-circle", duration: float | None = None
                       ) -> list[dict]:
     """Per QP law, the preset's closed-loop run with its obstacle (collision rows) and without
-    (free), the law's step on its Python body: with the obstacle twice, its rows compiled
-    (backend "auto", where the kernels have them: ``rows`` "compiled") and in Python
-    (backend "python": "python"); µs per step of the law's ``compute`` (mean over the run,
-    and over the steps that had rows), the steps with rows, the run's d_min [m] and task RMS
-    [m]."""
+    (free), each on the backend "auto" (the law's kernel where it has one, the collision rows
+    in it; qp-resolved-rate, which has none, its Python body with the rows compiled) and on
+    "python" (every part on its Python body): µs per step of the law's ``step`` (mean over the
+    run, its median, and the mean over the steps that had rows), the steps with rows, the
+    run's d_min [m] and task RMS [m], and the mean µs of ProxQP's solves per step (the law's
+    own record, ``qp_solve_us``)."""
     from stack.presets import preset
     from stack.scenario import build, simulate_setup
 
@@ -112,31 +113,35 @@ def avoidance_figures(preset_name: str = "obstacle-panda-circle", duration: floa
         base = base.replace(duration=duration)
     out = []
     for name in AVOIDING_LAWS:
-        for obstacles, backend in ((base.obstacles, "auto"), (base.obstacles, "python"),
-                                   ((), "python")):
+        for obstacles, backend in ((base.obstacles, "auto"), ((), "auto"),
+                                   (base.obstacles, "python"), ((), "python")):
             setup = build(base.replace(controller=name, obstacles=obstacles, backend=backend))
             law, spent = setup.controller, []
+            body = law.step
 
-            def timed(t, q, v, ref, body=law.compute, spent=spent):
+            def timed(t, q, v, ref, body=body, spent=spent):
                 start = time.perf_counter()
                 command = body(t, q, v, ref)
                 spent.append(time.perf_counter() - start)
                 return command
 
-            law.compute = timed
+            # the simulator takes the law's step once a run: this instance's, timed
+            law.__class__ = type(type(law).__name__, (type(law),),
+                                 {"step": property(lambda self, timed=timed: timed)})
             log = simulate_setup(setup)
             us = np.array(spent) * 1e6
-            counts = np.array(law.avoidance.counts if law.avoidance is not None else [0] * len(us))
+            counts = law.row_counts() if obstacles else np.zeros(len(us), dtype=int)
             with_rows = counts[: len(us)] > 0
             d_min = (log.extra or {}).get("d_min")
-            assert law.backend == "python"  # (a QP law with rows has no kernel of its own)
-            rows = ("free" if not obstacles else
-                    "compiled" if "collision rows" in law.compiled_parts else "python")
-            out.append({"kind": "law", "law": name, "rows_on": bool(obstacles), "rows": rows,
+            solve_us = law.diagnostics()["qp_solve_us"]
+            parts = law.compiled_parts
+            out.append({"kind": "law", "law": name, "rows_on": bool(obstacles),
+                        "backend": law.backend + ("+rows" if parts else ""),
                         "steps": len(us), "steps_with_rows": int(np.count_nonzero(with_rows)),
                         "us": float(us.mean()), "median_us": float(np.median(us)),
                         "us_with_rows": float(us[with_rows].mean()) if with_rows.any()
                         else float("nan"),
+                        "qp_us": float(solve_us.sum() / len(us)),
                         "d_min": float(np.min(d_min)) if d_min is not None else float("nan"),
                         "task_rms": float(log.metrics()["task"]["rms"])})
     return out
@@ -159,15 +164,20 @@ def format_collision(rows: list[dict]) -> list[str]:
                      f"{r['d_min_us']:8.1f} {r['d_min_exact']:5.1f} {r['rows_us']:8.1f} "
                      f"{r['rows_python_us']:8.1f} {r['rows_exact']:5.1f} {r['rows']:5.1f}")
     if laws:
-        lines += ["", "QP laws on obstacle-panda-circle, the law's Python body [µs per step of "
-                  "compute]: with the obstacle, its collision rows compiled or in Python, and "
-                  "without (free)",
-                  f"{'law':20s} {'rows':>8s} {'steps':>6s} {'w/ rows':>7s} {'mean':>8s} "
-                  f"{'median':>8s} {'on rows':>8s} {'d_min mm':>9s} {'rms mm':>8s}"]
+        lines += ["", "QP laws on obstacle-panda-circle [µs per step of the law's step]: with "
+                  "the obstacle (rows) and without (free), on the backend auto (compiled: the "
+                  "law's kernel, rows in it; python+rows: its Python body, the rows compiled) "
+                  "and python; qp: ProxQP's solves per step; ratio: rows/free, same backend",
+                  f"{'law':20s} {'backend':>12s} {'obst':>5s} {'steps':>6s} {'w/ rows':>7s} "
+                  f"{'mean':>8s} {'median':>8s} {'on rows':>8s} {'qp':>7s} {'ratio':>6s} "
+                  f"{'d_min mm':>9s} {'rms mm':>8s}"]
         for r in laws:
-            lines.append(f"{r['law']:20s} {r['rows']:>8s} "
+            free = [f for f in laws if f["law"] == r["law"] and not f["rows_on"]
+                    and f["backend"].split("+")[0] == r["backend"].split("+")[0]]
+            ratio = r["us"] / free[0]["us"] if r["rows_on"] and free else float("nan")
+            lines.append(f"{r['law']:20s} {r['backend']:>12s} "
+                         f"{'rows' if r['rows_on'] else 'free':>5s} "
                          f"{r['steps']:6d} {r['steps_with_rows']:7d} {r['us']:8.1f} "
-                         f"{r['median_us']:8.1f} "
-                         f"{r['us_with_rows']:8.1f} {r['d_min'] * 1e3:9.2f} "
-                         f"{r['task_rms'] * 1e3:8.3f}")
+                         f"{r['median_us']:8.1f} {r['us_with_rows']:8.1f} {r['qp_us']:7.1f} "
+                         f"{ratio:6.2f} {r['d_min'] * 1e3:9.2f} {r['task_rms'] * 1e3:8.3f}")
     return lines

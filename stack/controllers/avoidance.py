@@ -39,7 +39,8 @@ p̈ = a_o + α × p + ω × (v_o + ω × p); :mod:`stack.collision.distance`). T
 terms from the normal turning and the witness points sliding over the surfaces. Take a point
 approaching a sphere: the dropped term is |ṗ_⊥|²/|p − c| ≥ 0, so the row is conservative there.
 
-The laws keep their structure (:mod:`stack.controllers.qp`). The rows join the QP's
+The laws keep their structure (:mod:`stack.controllers.qp`). The torque laws' compiled kernels
+(``kernels/qp_laws.cpp``) hold the same rows, :func:`distance_bound` and fallbacks in C++. The rows join the QP's
 inequality rows, l ≤ C x ≤ u, with u = +inf. Where the cost's minimiser already meets them,
 it is taken as before. With no pair within d_i there are no rows, and the law is the law
 without collision checks.
@@ -83,7 +84,7 @@ class Avoidance:
         self.margin = float(collision.margin)
         self.influence, self.xi, self.a_brake = float(influence), float(xi), float(a_brake)
         self.d_i = self.margin + self.influence
-        self.counts: list[int] = []  # the rows of each step
+        self.counts: list[int] = []  # the rows of each step (of the Python body's steps)
 
     def reset(self) -> None:
         self.counts = []
@@ -93,8 +94,11 @@ class Avoidance:
         return {"influence_distance": self.d_i, "margin": self.margin, "xi": self.xi,
                 "a_brake": self.a_brake}
 
-    def summary(self) -> dict:
-        counts = np.asarray(self.counts, dtype=int)
+    def summary(self, counts=None) -> dict:
+        """The settings, the steps with rows and the most rows of a step, from ``counts`` (the
+        rows of each step: its law's :meth:`~stack.controllers.qp.QPLaw.row_counts`; else
+        this object's own)."""
+        counts = np.asarray(self.counts if counts is None else counts, dtype=int)
         return {**self.settings(), "steps_with_rows": int(np.count_nonzero(counts)),
                 "max_rows": int(counts.max()) if len(counts) else 0}
 

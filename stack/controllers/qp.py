@@ -40,9 +40,10 @@ A run is never ended by the solver; only a problem that is not finite (no minimi
 (``qp-resolved-rate``'s QP is a box alone: its fallback is the minimiser clipped to it.)
 
 In a run with collision checks the pairs closer than an influence distance add inequality rows
-(:mod:`stack.controllers.avoidance`; the law's step then runs in Python, the rows themselves
-compiled where the kernels are built): a velocity damper to ``qp-resolved-rate``, its
-acceleration form with a braking term to the torque laws.
+(:mod:`stack.controllers.avoidance`): a velocity damper to ``qp-resolved-rate``, its
+acceleration form with a braking term to the torque laws. The torque laws' kernels take the
+rows too (``kernels/qp_laws.cpp``, the rows from ``kernels/collision.cpp``);
+``qp-resolved-rate`` with rows runs in Python, its rows compiled where the kernels are built.
 
 Each step's outcome is recorded (:meth:`QPLaw.diagnostics`): ``status`` (0 the cost's
 minimiser was feasible, 1 solved by ProxQP, 2 solved with the acceleration bounds relaxed,
@@ -111,8 +112,9 @@ class QPLaw(Controller):
     (``qp-computed-torque``, ``qp-inverse-dynamics``: ``kernels/qp_laws.cpp``) the kernel keeps
     the record, read by :meth:`diagnostics`, but not the problems: ``last`` and ``solved``
     are the Python body's. Given ``collision`` (a run's pairs, its own copy), the law keeps
-    them apart by the rows of :mod:`stack.controllers.avoidance` (``avoidance``; its step then
-    runs in Python, the rows compiled where the kernels have them: :attr:`compiled_parts`)."""
+    them apart by the rows of :mod:`stack.controllers.avoidance` (``avoidance``; the torque
+    laws' kernels compute them too; where the step runs in Python, the rows run compiled if
+    the kernels have them: :attr:`compiled_parts`)."""
 
     uses_limits = True
     avoids_collisions = True  # a run with collision checks gives it ``collision``
@@ -150,10 +152,22 @@ class QPLaw(Controller):
 
     @property
     def compiled_parts(self) -> tuple[str, ...]:
-        """The parts of this law that run compiled though its ``compute`` runs in Python:
-        ``"collision rows"`` (kernels/collision.cpp) where it has them and the kernels do."""
+        """The parts of this law that run compiled though its step runs in Python:
+        ``"collision rows"`` (kernels/collision.cpp) where it has them and the kernels do
+        (none when the law's kernel runs the whole step, rows included)."""
         a = self.avoidance
-        return ("collision rows",) if a is not None and a.collision.kernel is not None else ()
+        if self.kernel is not None or a is None or a.collision.kernel is None:
+            return ()
+        return ("collision rows",)
+
+    def row_counts(self) -> np.ndarray:
+        """The collision rows of each step so far (the kernel's record where it runs the
+        law); empty without collision checks."""
+        if self.avoidance is None:
+            return np.zeros(0, dtype=int)
+        if self.kernel is not None:
+            return self.kernel.row_counts().astype(int)
+        return np.asarray(self.avoidance.counts, dtype=int)
 
     def _new_solvers(self) -> None:
         """Fresh ProxQP problems for the next run (built here, at construction and at
@@ -180,7 +194,19 @@ class QPLaw(Controller):
                    "w_slack_quadratic": W_SLACK_QUADRATIC, "regularisation": REGULARISATION,
                    "posture_weight": POSTURE_WEIGHT, "active_tol": ACTIVE_TOL,
                    "torque_rounding": TORQUE_ROUNDING},
+            **self._collision_params(),
         }
+
+    def _collision_params(self) -> dict:
+        """The collision rows for the kernel (``read_qp`` in kernels/qp_laws.cpp): the law's
+        Collision's compiled rows and the objects they are computed on, d_i, d_s and a_b."""
+        a = self.avoidance
+        if a is None or a.collision.kernel is None:
+            return {}
+        c = a.collision
+        return {"collision": {"rows": c.kernel, "data": c.data, "geom": c.geom,
+                              "gdata": c.gdata, "influence": a.d_i, "margin": a.margin,
+                              "a_brake": a.a_brake}}
 
     def diagnostics(self) -> dict[str, np.ndarray]:
         """One entry per control step: status, iterations, active constraints, solve_us."""
@@ -198,7 +224,8 @@ class QPLaw(Controller):
         solved = d["qp_status"] > 0
         return {
             "steps": n,
-            **({} if self.avoidance is None else {"collision_rows": self.avoidance.summary()}),
+            **({} if self.avoidance is None
+               else {"collision_rows": self.avoidance.summary(self.row_counts())}),
             "status_counts": {STATUS[k]: int(np.count_nonzero(d["qp_status"] == k))
                               for k in STATUS},
             "iterations": {"mean": float(d["qp_iterations"].mean()),

@@ -24,7 +24,8 @@ A kernel applies when the extension is built for the Pinocchio that is running (
 Pinocchio's C++ types, so another version is refused rather than risked), ``STACK_PURE_PYTHON``
 is not set, the law has a kernel, the controller is exactly the registered class (a subclass
 may change what ``compute`` does), its task is a plain :class:`~stack.task_space.TaskSpace`,
-anti-windup is off and there are no collision rows (both run in Python only).
+anti-windup is off (it runs in Python only), and with collision rows it is a torque QP law
+(or the mpc law's filter) whose rows are compiled too.
 
 A kernel copies the model, task rows, posture and gains when it is built and keeps the
 integral's array (updated in place, so ``controller.state`` sees it); it follows
@@ -94,12 +95,16 @@ def why_not(controller, law_class: type) -> str | None:
     integral = getattr(controller, "integral", None)
     if integral is not None and integral.mode != "none":
         return f"anti-windup {integral.mode!r} runs only in the Python body"
-    if getattr(controller, "avoidance", None) is not None:
+    avoidance = getattr(controller, "avoidance", None)
+    if avoidance is not None and name not in QP_LAWS:
         return ("with collision rows (stack.controllers.avoidance) its step runs in Python "
                 "(the rows themselves compiled where the kernels have them: 'compiled: "
                 "collision rows' in its name)")
     if EXTENSION is None:
         return UNAVAILABLE
+    if avoidance is not None and avoidance.collision.kernel is None:
+        return ("its collision rows have no compiled kernel (no pairs, or kernels built "
+                "from older sources): its step runs in Python")
     if name not in NAMES:
         return f"the built kernels have none for {name!r} (built from older kernel sources?)"
     posture = getattr(controller, "posture", None)

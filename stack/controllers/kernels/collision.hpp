@@ -12,6 +12,14 @@ namespace stack_laws {
 
 class CollisionRows {
  public:
+  // the rows of one call: the pairs' indices, d (m,) [m], n (m, 3), J (m, nv), and with v
+  // d_dot (m,) [m/s] and drift (m,) [m/s²]
+  struct Rows {
+    std::vector<int> index;
+    Vec d, d_dot, drift;
+    Mat n, J;
+  };
+
   // params: "pairs" (P, 2) the pairs' geometry indices, "centres" (G, 3) [m] and "radii" (G,)
   // [m] each geometry's bounding sphere in its shape's own frame (radius padded, as
   // stack.collision.bounds has it), "support" (njoints, nv) the joints' support masks
@@ -26,6 +34,9 @@ class CollisionRows {
   // each computed pair's distance result in gdata, as Collision.rows leaves them
   bp::tuple rows(bp::object data, bp::object geom, bp::object gdata, bp::object q,
                  bp::object v, double influence);
+  // the same into `out`, for the QP laws' compiled step (qp_laws.cpp): v null for no rates
+  void compute(const bp::object & data, const bp::object & geom, const bp::object & gdata,
+               const Vec & q, const Vec * v, double influence, Rows & out);
 
  private:
   const Model & model_;
@@ -36,6 +47,8 @@ class CollisionRows {
   Mat support_;  // (njoints, nv)
   bool hulls_, broad_phase_;
   Vec q_, v_;
+  std::vector<double> d_buf_;  // compute's distances of the near pairs
+  Rows out_;                   // rows()'s, before NumPy
 };
 
 }  // namespace stack_laws

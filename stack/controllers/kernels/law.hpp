@@ -145,6 +145,7 @@ class Law {
   // the QP laws (qp_laws.cpp)
   bp::object record() const;  // the per-step record, (N, 4): status, iterations, active, solve_us
   void reset_qp();            // a new run: the record cleared and ProxQP's problems new
+  bp::object row_counts() const;  // the torque laws' collision rows of each step, (N,)
   // the mpc law's limit filter (LimitFilter.filter): the torque nearest the command u in the
   // inertia metric under the one-step limits
   bp::object filter(double t, bp::object q, bp::object v, bp::object u);

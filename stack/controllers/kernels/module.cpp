@@ -57,6 +57,8 @@ BOOST_PYTHON_MODULE(_laws) {
       .def("set_dt", &Law::set_dt, bp::args("self", "dt"))
       .def("record", &Law::record, bp::args("self"),
            "The QP laws' per-step record, (N, 4): status, iterations, active, solve_us.")
+      .def("row_counts", &Law::row_counts, bp::args("self"),
+           "The collision rows of each step of a torque QP law with them, (N,).")
       .def("filter", &Law::filter, bp::args("self", "t", "q", "v", "u"),
            "The mpc law's limit filter (LimitFilter.filter): the torque [N·m] nearest u.")
       .def("reset_qp", &Law::reset_qp, bp::args("self"),

@@ -42,16 +42,19 @@ DenseQP::DenseQP(Eigen::Index n, Eigen::Index n_in, const QPSettings & s)
 DenseQP::~DenseQP() = default;
 
 bool DenseQP::solve(const Mat & H, const Vec & g, const Mat & C, const Vec & l, const Vec & u,
-                    const Vec & lb, const Vec & ub) {
+                    const Vec & lb, const Vec & ub, bool retry) {
   using proxsuite::nullopt;
   if (ready_) {
     qp_->update(H, g, nullopt, nullopt, C, l, u, lb, ub, false);
   } else {
+    if (dropped_) qp_ = make();
     qp_->init(H, g, nullopt, nullopt, C, l, u, lb, ub);
-    ready_ = true;
+    ready_ = true, dropped_ = false;
   }
   qp_->solve();
-  if (!solved()) {
+  if (!solved() && !retry) {  // dropped: the next solve starts cold (its results kept till then)
+    ready_ = false, dropped_ = true;
+  } else if (!solved()) {
     qp_ = make();
     qp_->init(H, g, nullopt, nullopt, C, l, u, lb, ub);
     qp_->solve();

@@ -101,16 +101,17 @@ struct QPSettings {
 
 // stack.controllers.dense_qp.DenseQP: min ½ xᵀHx + gᵀx s.t. l ≤ C x ≤ u, lb ≤ x ≤ ub (no equality
 // rows), set up at its first solve and warm-started from the last after; a failed warm solve
-// is retried cold, on a new ProxQP problem (init keeps the failed solve's multipliers and
+// is retried cold, on a new ProxQP problem, unless the caller asks for no retry (init keeps the failed solve's multipliers and
 // proximal parameters, from which a retry failed on QPs a new problem solves)
 class DenseQP {
  public:
   DenseQP(Eigen::Index n, Eigen::Index n_in, const QPSettings & s);
   ~DenseQP();
 
-  // true when ProxQP solved it
+  // true when ProxQP solved it; with retry false a failed solve is not retried but dropped,
+  // the next solve starting cold on a new problem (DenseQP.solve(..., retry=False))
   bool solve(const Mat & H, const Vec & g, const Mat & C, const Vec & l, const Vec & u,
-             const Vec & lb, const Vec & ub);
+             const Vec & lb, const Vec & ub, bool retry = true);
   bool solved() const;
   const char * status() const;
   long iterations() const;
@@ -126,6 +127,7 @@ class DenseQP {
   QPSettings settings_;
   std::unique_ptr<Problem> qp_;
   bool ready_ = false;
+  bool dropped_ = false;  // the last solve failed without a retry: a new problem at the next
 };
 
 }  // namespace stack_qp

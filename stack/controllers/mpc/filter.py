@@ -16,8 +16,8 @@ control period.
 
 Backends: with the compiled kernels built (:mod:`stack.controllers.kernels`), the filter
 runs the same QP in one C++ call (``kernels/qp_laws.cpp``, ``Law.filter``; the tests hold it
-to this body to 1e-10), unless it has collision rows (they run in Python only) or the mpc
-law was made with ``backend="python"`` (:func:`~stack.controllers.registry.make_controller`
+to this body to 1e-10; with collision rows, the rows too), unless the mpc law was made with
+``backend="python"`` (:func:`~stack.controllers.registry.make_controller`
 sets ``kernel`` to None then). ``kernel`` says which runs.
 """
 
