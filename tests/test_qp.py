@@ -373,18 +373,23 @@ def test_the_fallback_solves_the_torque_box_problem(arms):
 def test_a_failed_solve_is_retried_cold_unless_its_caller_has_the_relaxation():
     # DenseQP: a failed solve (here a QP with no solution, x₀ ≥ 1 and x₀ ≤ 0) is retried once
     # on a new ProxQP problem, which is then warm for the next; with retry=False (the
-    # collision-row QPs, whose caller solves the relaxed QP next) it is not, and the failed
-    # problem is dropped, so the next solve starts cold and solves
+    # collision-row QPs, whose caller solves the relaxed QP next) it is not: it stops at
+    # NO_RETRY_MAX_ITER outer iterations, not MAX_ITER (ProxQP runs this QP to the limit
+    # without declaring it infeasible), and the failed problem is dropped, so the next solve
+    # starts cold and solves
     H, g = np.eye(2), np.array([0.3, -0.2])
     C = np.array([[1.0, 0.0], [1.0, 0.0]])
     lb, ub = np.full(2, -10.0), np.full(2, 10.0)
     infeasible = (np.array([1.0, -np.inf]), np.array([np.inf, 0.0]))
     feasible = (np.array([-1.0, -np.inf]), np.array([np.inf, 1.0]))
+    assert dense_qp.NO_RETRY_MAX_ITER < dense_qp.MAX_ITER
     for retry in (True, False):
         solver = dense_qp.DenseQP(2, 0, 2)
         first = solver.qp
         _, status, _ = solver.solve(H, g, None, None, C, *infeasible, lb, ub, retry=retry)
         assert status != "PROXQP_SOLVED"
+        limit = dense_qp.MAX_ITER if retry else dense_qp.NO_RETRY_MAX_ITER  # (200, 50)
+        assert first.results.info.iter_ext == limit  # (the outer iterations of the first try)
         assert solver.qp is not first  # a new problem either way: the failed one's state goes
         assert solver.ready is retry  # the retry's problem was set up; else the next inits
         problem, status, _ = solver.solve(H, g, None, None, C, *feasible, lb, ub, retry=retry)

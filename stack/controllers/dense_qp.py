@@ -17,6 +17,14 @@ EPS_PRIMAL_INF = 1e-9
 RHO = 1e-9
 MAX_ITER = 200  # ProxQP outer iterations before a solve counts as failed
 MAX_ITER_IN = 200  # and inner iterations per outer one
+# a solve whose caller takes its failure to a fallback of its own (``retry=False``: the
+# collision-row QPs, whose fallback is their relaxation) stops at this many outer iterations
+# (or MAX_ITER, if lower). Such a failure is mostly a QP with no solution, which ProxQP runs
+# to the limit without declaring it infeasible (300–2745 inner iterations, 1–10 ms); the
+# collision-row QPs it solved took at most 22 outer iterations (obstacle-panda-circle,
+# self-collision-panda and obstacle-2dof under the torque QP laws and the mpc filter:
+# measured), so the limit changes what fails, not what is solved
+NO_RETRY_MAX_ITER = 50
 
 
 class DenseQP:
@@ -59,14 +67,16 @@ class DenseQP:
         the Panda circle of issue 26) and its proximal parameters μ (lowered to 1e-8 as
         solves converge), and a retry from them ran 6356 iterations to fail on a QP that a
         new problem solves in 18. With ``retry=False`` the failed problem is dropped without
-        the retry (the next solve starts cold): for a caller whose fallback solves the same
-        QP's relaxation, where a failure is mostly a QP with no solution (the collision-row
-        QPs: a retry there runs ProxQP's iteration limit once more, 7–25 ms, measured)."""
+        the retry (the next solve starts cold), and after at most NO_RETRY_MAX_ITER outer
+        iterations: for a caller whose fallback solves the same QP's relaxation, where a
+        failure is mostly a QP with no solution (the collision-row QPs: a retry there ran
+        ProxQP's iteration limit once more, 7–25 ms, measured)."""
         if self.ready:
             self.qp.update(H, g, A, b, C, l, u, lb, ub, update_preconditioner=False)
         else:
             self.qp.init(H, g, A, b, C, l, u, lb, ub)
             self.ready = True
+        self.qp.settings.max_iter = MAX_ITER if retry else min(MAX_ITER, NO_RETRY_MAX_ITER)
         self.qp.solve()
         r = self.qp.results
         if r.info.status.name != "PROXQP_SOLVED" and retry:

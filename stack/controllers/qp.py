@@ -190,7 +190,8 @@ class QPLaw(Controller):
             # ProxQP's settings read from dense_qp at each build, as DenseQP reads them
             "qp": {"eps_abs": dense_qp.EPS_ABS, "eps_primal_inf": dense_qp.EPS_PRIMAL_INF,
                    "rho": dense_qp.RHO, "max_iter": dense_qp.MAX_ITER,
-                   "max_iter_in": dense_qp.MAX_ITER_IN, "w_slack": W_SLACK,
+                   "max_iter_in": dense_qp.MAX_ITER_IN,
+                   "no_retry_max_iter": dense_qp.NO_RETRY_MAX_ITER, "w_slack": W_SLACK,
                    "w_slack_quadratic": W_SLACK_QUADRATIC, "regularisation": REGULARISATION,
                    "posture_weight": POSTURE_WEIGHT, "active_tol": ACTIVE_TOL,
                    "torque_rounding": TORQUE_ROUNDING},

@@ -51,6 +51,8 @@ bool DenseQP::solve(const Mat & H, const Vec & g, const Mat & C, const Vec & l, 
     qp_->init(H, g, nullopt, nullopt, C, l, u, lb, ub);
     ready_ = true, dropped_ = false;
   }
+  qp_->settings.max_iter =
+      retry ? settings_.max_iter : std::min(settings_.max_iter, settings_.no_retry_max_iter);
   qp_->solve();
   if (!solved() && !retry) {  // dropped: the next solve starts cold (its results kept till then)
     ready_ = false, dropped_ = true;

@@ -97,6 +97,7 @@ double task_damping(const Mat & JJt, double rcond);
 struct QPSettings {
   double eps_abs = 1e-10, eps_primal_inf = 1e-9, rho = 1e-9;
   long max_iter = 200, max_iter_in = 200;
+  long no_retry_max_iter = 50;  // a solve with retry false stops at min(this, max_iter)
 };
 
 // stack.controllers.dense_qp.DenseQP: min ½ xᵀHx + gᵀx s.t. l ≤ C x ≤ u, lb ≤ x ≤ ub (no equality
@@ -108,8 +109,9 @@ class DenseQP {
   DenseQP(Eigen::Index n, Eigen::Index n_in, const QPSettings & s);
   ~DenseQP();
 
-  // true when ProxQP solved it; with retry false a failed solve is not retried but dropped,
-  // the next solve starting cold on a new problem (DenseQP.solve(..., retry=False))
+  // true when ProxQP solved it; with retry false a solve stops at no_retry_max_iter outer
+  // iterations and a failed one is not retried but dropped, the next solve starting cold on a
+  // new problem (DenseQP.solve(..., retry=False))
   bool solve(const Mat & H, const Vec & g, const Mat & C, const Vec & l, const Vec & u,
              const Vec & lb, const Vec & ub, bool retry = true);
   bool solved() const;

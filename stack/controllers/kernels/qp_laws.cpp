@@ -131,6 +131,7 @@ void Law::read_qp(const bp::dict & params) {
   st->settings.rho = bp::extract<double>(s["rho"]);
   st->settings.max_iter = bp::extract<long>(s["max_iter"]);
   st->settings.max_iter_in = bp::extract<long>(s["max_iter_in"]);
+  st->settings.no_retry_max_iter = bp::extract<long>(s["no_retry_max_iter"]);
   st->w_slack = bp::extract<double>(s["w_slack"]);
   st->w_slack_quadratic = bp::extract<double>(s["w_slack_quadratic"]);
   st->regularisation = bp::extract<double>(s["regularisation"]);
