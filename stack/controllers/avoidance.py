@@ -39,11 +39,11 @@ p̈ = a_o + α × p + ω × (v_o + ω × p); :mod:`stack.collision.distance`). T
 terms from the normal turning and the witness points sliding over the surfaces. Take a point
 approaching a sphere: the dropped term is |ṗ_⊥|²/|p − c| ≥ 0, so the row is conservative there.
 
-The laws keep their structure (:mod:`stack.controllers.qp`). The torque laws' compiled kernels
-(``kernels/qp_laws.cpp``) hold the same rows, :func:`distance_bound` and fallbacks in C++. The rows join the QP's
-inequality rows, l ≤ C x ≤ u, with u = +inf. Where the cost's minimiser already meets them,
-it is taken as before. With no pair within d_i there are no rows, and the law is the law
-without collision checks.
+The laws keep their structure (:mod:`stack.controllers.qp`); the torque laws' compiled kernels
+(``kernels/qp_laws.cpp``) hold the same rows, :func:`distance_bound` and fallbacks in C++.
+The rows join the QP's inequality rows, l ≤ C x ≤ u, with u = +inf. Where the cost's
+minimiser already meets them, it is taken as before. With no pair within d_i there are no
+rows, and the law is the law without collision checks.
 
 Where the rows conflict with the other constraints, each law has a fallback:
 

@@ -102,8 +102,9 @@ struct QPSettings {
 
 // stack.controllers.dense_qp.DenseQP: min ½ xᵀHx + gᵀx s.t. l ≤ C x ≤ u, lb ≤ x ≤ ub (no equality
 // rows), set up at its first solve and warm-started from the last after; a failed warm solve
-// is retried cold, on a new ProxQP problem, unless the caller asks for no retry (init keeps the failed solve's multipliers and
-// proximal parameters, from which a retry failed on QPs a new problem solves)
+// is retried cold, on a new ProxQP problem, unless the caller asks for no retry (init keeps
+// the failed solve's multipliers and proximal parameters, from which a retry failed on QPs a
+// new problem solves)
 class DenseQP {
  public:
   DenseQP(Eigen::Index n, Eigen::Index n_in, const QPSettings & s);

@@ -82,15 +82,17 @@ struct QPState {
   }
 
   // _AccelerationQP._solve_relaxed (qp_problem.relaxed_problem): [a, s, s_d],
-  // a_lo − s ≤ a ≤ a_hi + s, C a + s_d ≥ lower, s, s_d ≥ 0, cost + w Σ(s, s_d) + ½ w_q ‖(s, s_d)‖²,
-  // torque rows hard; C with no rows: [a, s] on `relaxed`, else on the sized problem
+  // a_lo − s ≤ a ≤ a_hi + s, C a + s_d ≥ lower, s, s_d ≥ 0,
+  // cost + w Σ(s, s_d) + ½ w_q ‖(s, s_d)‖², the torque rows hard; C with no rows: [a, s] on
+  // `relaxed`, else on the sized problem
   stack_qp::DenseQP & solve_relaxed(const Mat & H, const Vec & g, const Mat & M, const Vec & l,
                                     const Vec & u, const Vec & lb, const Vec & ub,
                                     const Mat & C, const Vec & lower) {
     const Eigen::Index n = H.rows(), m = lower.size(), k = n + m;
     const Mat I = Mat::Identity(n, n);
     Mat H2 = Mat::Zero(n + k, n + k);
-    H2.topLeftCorner(n, n) = H, H2.bottomRightCorner(k, k) = Mat::Identity(k, k) * w_slack_quadratic;
+    H2.topLeftCorner(n, n) = H;
+    H2.bottomRightCorner(k, k) = Mat::Identity(k, k) * w_slack_quadratic;
     Vec g2(n + k);
     g2 << g, Vec::Constant(k, w_slack);
     Mat C2 = Mat::Zero(3 * n + m, n + k);
