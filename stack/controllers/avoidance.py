@@ -94,6 +94,17 @@ class Avoidance:
         return {"influence_distance": self.d_i, "margin": self.margin, "xi": self.xi,
                 "a_brake": self.a_brake}
 
+    def kernel_params(self) -> dict:
+        """The rows for a torque law's kernel (``read_qp`` in kernels/qp_laws.cpp): the
+        Collision's compiled rows and the objects they are computed on, d_i, d_s and a_b;
+        nothing where the rows have no kernel (then the law has none either)."""
+        c = self.collision
+        if c.kernel is None:
+            return {}
+        return {"collision": {"rows": c.kernel, "data": c.data, "geom": c.geom,
+                              "gdata": c.gdata, "influence": self.d_i, "margin": self.margin,
+                              "a_brake": self.a_brake}}
+
     def summary(self, counts=None) -> dict:
         """The settings, the steps with rows and the most rows of a step, from ``counts`` (the
         rows of each step: its law's :meth:`~stack.controllers.qp.QPLaw.row_counts`; else

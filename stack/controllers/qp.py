@@ -195,19 +195,8 @@ class QPLaw(Controller):
                    "w_slack_quadratic": W_SLACK_QUADRATIC, "regularisation": REGULARISATION,
                    "posture_weight": POSTURE_WEIGHT, "active_tol": ACTIVE_TOL,
                    "torque_rounding": TORQUE_ROUNDING},
-            **self._collision_params(),
+            **({} if self.avoidance is None else self.avoidance.kernel_params()),
         }
-
-    def _collision_params(self) -> dict:
-        """The collision rows for the kernel (``read_qp`` in kernels/qp_laws.cpp): the law's
-        Collision's compiled rows and the objects they are computed on, d_i, d_s and a_b."""
-        a = self.avoidance
-        if a is None or a.collision.kernel is None:
-            return {}
-        c = a.collision
-        return {"collision": {"rows": c.kernel, "data": c.data, "geom": c.geom,
-                              "gdata": c.gdata, "influence": a.d_i, "margin": a.margin,
-                              "a_brake": a.a_brake}}
 
     def diagnostics(self) -> dict[str, np.ndarray]:
         """One entry per control step: status, iterations, active constraints, solve_us."""
