@@ -60,6 +60,9 @@ find_path(PROXSUITE_INCLUDE_DIR proxsuite/proxqp/dense/dense.hpp PATHS "${CMEEL_
           REQUIRED NO_DEFAULT_PATH)
 file(STRINGS "${PROXSUITE_INCLUDE_DIR}/proxsuite/config.hpp" PROXSUITE_VERSION_LINE
      REGEX "#define PROXSUITE_VERSION \"")
+# eiquadprog's wheel (a runtime dependency, and a kernel build requirement): the collision-row
+# QPs' active-set solver (active_set.cpp)
+find_package(eiquadprog REQUIRED)
 string(REPLACE "." "" PY_XY "${Python_VERSION_MAJOR}.${Python_VERSION_MINOR}")
 find_package(Boost REQUIRED COMPONENTS python${PY_XY})
 # crocoddyl's wheel (a runtime dependency, and a kernel build requirement) for the mpc law's
@@ -78,11 +81,11 @@ endif()
 # depends on has changed. The key covers the kernel sources and this file (their digest, by
 # build_backend/kernel_cache.py: each file's name and hash, so an added or removed file counts
 # too), the Python ABI, the compiler, its flags and the versions of Pinocchio, ProxQP, Eigen,
-# Boost and crocoddyl.
+# Boost, crocoddyl and eiquadprog.
 set(KERNEL_DIR "${CMAKE_SOURCE_DIR}/stack/controllers/kernels")
 # (the longest to compile first: Ninja starts them in this order)
 set(KERNEL_SOURCES qp.cpp consistency.cpp task.cpp cascade.cpp law.cpp adaptive.cpp qp_laws.cpp
-    collision.cpp module.cpp joint.cpp)
+    collision.cpp active_set.cpp module.cpp joint.cpp)
 if(crocoddyl_FOUND)
   list(INSERT KERNEL_SOURCES 1 mpc.cpp)
 endif()
@@ -92,7 +95,7 @@ execute_process(
           "${CMAKE_SOURCE_DIR}"
   OUTPUT_VARIABLE SOURCES_DIGEST OUTPUT_STRIP_TRAILING_WHITESPACE COMMAND_ERROR_IS_FATAL ANY)
 string(TOUPPER "${CMAKE_BUILD_TYPE}" BUILD_TYPE_UPPER)
-string(SHA256 KERNEL_KEY "${SOURCES_DIGEST};${Python_SOABI};${CMAKE_CXX_COMPILER_ID};${CMAKE_CXX_COMPILER_VERSION};${pinocchio_VERSION};${PROXSUITE_VERSION_LINE};${Eigen3_VERSION};${Boost_VERSION};${CROCODDYL_KEY};${CMAKE_BUILD_TYPE};${CMAKE_CXX_FLAGS};${CMAKE_CXX_FLAGS_${BUILD_TYPE_UPPER}}")
+string(SHA256 KERNEL_KEY "${SOURCES_DIGEST};${Python_SOABI};${CMAKE_CXX_COMPILER_ID};${CMAKE_CXX_COMPILER_VERSION};${pinocchio_VERSION};${PROXSUITE_VERSION_LINE};${Eigen3_VERSION};${Boost_VERSION};${CROCODDYL_KEY};${eiquadprog_VERSION};${CMAKE_BUILD_TYPE};${CMAKE_CXX_FLAGS};${CMAKE_CXX_FLAGS_${BUILD_TYPE_UPPER}}")
 string(SUBSTRING "${KERNEL_KEY}" 0 16 KERNEL_KEY)
 set(KERNEL_CACHE "${CMAKE_SOURCE_DIR}/build/kernel-cache/${KERNEL_KEY}" CACHE INTERNAL "")
 set(KERNEL_FILE "_laws.${Python_SOABI}${CMAKE_SHARED_MODULE_SUFFIX}")
@@ -107,6 +110,7 @@ string(CONCAT MANIFEST_JSON "{\n"
        "  \"eigen\": \"${Eigen3_VERSION}\",\n"
        "  \"boost\": \"${Boost_VERSION}\",\n"
        "  \"crocoddyl\": \"${CROCODDYL_KEY}\",\n"
+       "  \"eiquadprog\": \"${eiquadprog_VERSION}\",\n"
        "  \"compiler\": \"${CMAKE_CXX_COMPILER_ID} ${CMAKE_CXX_COMPILER_VERSION}\"\n"
        "}\n")
 file(WRITE "${CMAKE_BINARY_DIR}/kernel-manifest.json" "${MANIFEST_JSON}")
@@ -127,7 +131,7 @@ target_compile_features(_laws PRIVATE cxx_std_17)
 target_include_directories(_laws PRIVATE "${PROXSUITE_INCLUDE_DIR}")
 # (pinocchio_collision: coal's distances for the QP laws' collision rows, collision.cpp)
 target_link_libraries(_laws PRIVATE pinocchio::pinocchio_default pinocchio::pinocchio_collision
-                      Boost::python${PY_XY} Python::NumPy)
+                      eiquadprog::eiquadprog Boost::python${PY_XY} Python::NumPy)
 if(crocoddyl_FOUND)
   target_compile_definitions(_laws PRIVATE STACK_WITH_CROCODDYL)
   target_link_libraries(_laws PRIVATE crocoddyl::crocoddyl)

@@ -31,7 +31,8 @@ KERNEL_DIR = Path("stack", "controllers", "kernels")
 CACHE_DIR = Path("build", "kernel-cache")
 MANIFEST = "manifest.json"
 #: the manifest's version fields a build environment's package must match where installed
-CHECKED_VERSIONS = {"pinocchio": "pin", "proxsuite": "proxsuite", "crocoddyl": "crocoddyl"}
+CHECKED_VERSIONS = {"pinocchio": "pin", "proxsuite": "proxsuite", "crocoddyl": "crocoddyl",
+                    "eiquadprog": "eiquadprog"}
 
 
 def sources_digest(root: Path) -> str:

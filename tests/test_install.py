@@ -178,7 +178,8 @@ def _keep(root: Path, key: str, **manifest) -> Path:
     kernel.write_bytes(b"\x7fELF kept")
     manifest = {"sources": kernel_cache.sources_digest(root), "file": kernel.name,
                 "pinocchio": version("pin"), "proxsuite": version("proxsuite"),
-                "crocoddyl": version("crocoddyl"), **manifest}
+                "crocoddyl": version("crocoddyl"), "eiquadprog": version("eiquadprog"),
+                **manifest}
     (folder / kernel_cache.MANIFEST).write_text(json.dumps(manifest))
     return kernel
 

@@ -558,8 +558,10 @@ ROW_LAW_CASES = [
     ("obstacle-panda-circle", "qp-inverse-dynamics", {}, None),
     ("obstacle-panda-circle", "qp-computed-torque", {}, None),
     ("obstacle-2dof", "qp-inverse-dynamics", {}, None),
-    ("obstacle-panda-circle", "qp-inverse-dynamics", {"duration": 2.0}, 3),
-    ("obstacle-panda-circle", "qp-computed-torque", {"duration": 2.0}, 6),
+    # torques at 0.25× and ProxQP held to 3 iterations: the rows' QP has no feasible point on
+    # some steps, and its relaxed QP, the torque box and the clipped minimiser all run
+    ("obstacle-panda-circle", "qp-inverse-dynamics", {"duration": 6.0, "limit_scale": 0.25}, 3),
+    ("obstacle-panda-circle", "qp-computed-torque", {"duration": 6.0, "limit_scale": 0.25}, 3),
 ]
 
 
@@ -567,17 +569,15 @@ ROW_LAW_CASES = [
 def test_the_torque_qp_laws_kernels_keep_the_collision_rows_as_their_python_body(
         name, law, options, max_iter, monkeypatch):
     # the whole step compiled (kernels/qp_laws.cpp with kernels/collision.cpp's rows), fed the
-    # states of the Python body's own closed-loop run: the same rows at every step, and the
-    # same outcome (status, ProxQP's iterations, active rows) and torques to 1e-9, exactly so
-    # in joint space and on the report's arm.
-    # qp-inverse-dynamics on the Panda is held to that on 95 % of the steps and its statuses
-    # on 99 %: its posture's curvature (ε = 1e-6 tr(JᵀJ)) lets ProxQP's stopping tolerance
-    # (EPS_ABS = 1e-10 on the KKT residuals) through as up to EPS_ABS/ε ≈ 1e-4 rad/s² along
-    # the self-motion, so a rounding difference in the inputs moves the warm-started solution
-    # there, and on a collision-row QP at the edge of infeasibility one solve succeeds where
-    # the other goes to the relaxed QP. Measured, in processes that differ in memory layout:
-    # 5 to 31 steps of 1401 above 1e-9, 0 or 1 status apart (22 N·m on that step); two
-    # Python bodies fed the same states differ alike (docs/obstacles.md)
+    # states of the Python body's own closed-loop run: the same rows at every step, the same
+    # statuses and active rows, and torques to 1e-9. The rows' QP is solved by the active-set
+    # method, quadprog in Python and eiquadprog compiled (stack.controllers.active_set): two
+    # implementations that count their iterations apart (ProxQP's iterations are equal).
+    # qp-inverse-dynamics on the Panda: its posture's curvature (ε = 1e-6 tr(JᵀJ)) scales the
+    # solvers' rounding by up to 1/ε along the self-motion, so 1e-9 on 99 % of the steps and
+    # 1e-7 on all (measured: 2 steps of 1401 above 1e-9, at most 3.1e-9); with ProxQP held to
+    # 3 iterations, a relaxed QP at the edge of its iteration limit can solve in one body and
+    # fail in the other (1 step of 601, measured), so statuses on 99 % of the steps
     from stack.controllers import dense_qp
     from stack.scenario import simulate_setup
 
@@ -606,14 +606,21 @@ def test_the_torque_qp_laws_kernels_keep_the_collision_rows_as_their_python_body
     assert len(counts) == len(seen) and np.count_nonzero(counts) > 50
     got, want = fast.diagnostics(), slow.diagnostics()
     statuses = set(want["qp_status"].tolist())
-    assert ({0, 1, 2, 3} <= statuses if max_iter is not None else {0, 1} <= statuses), statuses
+    assert ({0, 1, 2, 3, 4} <= statuses if max_iter is not None else {0, 1} <= statuses), \
+        statuses
+    active_set = (want["qp_status"] == 1) & (counts > 0)  # (the others: no solver, or ProxQP)
+    assert np.count_nonzero(active_set) > 50
+    same = got["qp_status"] == want["qp_status"]
+    proxqp = same & ~active_set
+    np.testing.assert_array_equal(got["qp_iterations"][proxqp], want["qp_iterations"][proxqp])
     if law == "qp-computed-torque" or name == "obstacle-2dof":
-        for key in ("qp_status", "qp_iterations", "qp_active"):
+        for key in ("qp_status", "qp_active"):
             np.testing.assert_array_equal(got[key], want[key], err_msg=key)
         assert apart.max() <= 1e-9, apart.max()
     else:
-        assert np.mean(got["qp_status"] == want["qp_status"]) >= 0.99
-        assert np.mean(apart <= 1e-9) >= 0.95, np.count_nonzero(apart > 1e-9)
+        assert np.mean(same) >= 0.99 and np.mean(apart <= 1e-9) >= 0.99
+        if max_iter is None:  # (ProxQP held to 3 iterations: a solve at its edge goes apart)
+            assert same.all() and apart.max() <= 1e-7, apart.max()
     summary = fast.diagnostics_summary()["collision_rows"]
     assert summary == slow.diagnostics_summary()["collision_rows"]
     assert summary["steps_with_rows"] == np.count_nonzero(counts)

@@ -370,31 +370,58 @@ def test_the_fallback_solves_the_torque_box_problem(arms):
     assert summary["fallback: torque bounds alone"] == 6
 
 
-def test_a_failed_solve_is_retried_cold_unless_its_caller_has_the_relaxation():
+def test_the_collision_row_qps_are_solved_exactly_by_the_active_set_method():
+    # QPs of the collision rows' shape (7 variables, two-sided torque rows, one-sided collision
+    # rows, a box; the cost's curvature 1e-6 along four directions, as a redundant arm's
+    # posture), x = 0 feasible and the cost's minimiser not: the active-set method's solution
+    # meets the KKT conditions, and its cost is never above ProxQP's on the same QP
+    from stack.controllers.active_set import INFEASIBLE, solve_with_rows
+
+    rng = np.random.default_rng(29)
+    for _ in range(40):
+        J = rng.normal(size=(3, 7))
+        H = J.T @ J + 1e-6 * np.eye(7)
+        g = rng.normal(size=7)
+        B = rng.normal(size=(7, 7))
+        M = B @ B.T + np.eye(7)
+        m = int(rng.integers(1, 6))
+        C = np.vstack((M, rng.normal(size=(m, 7))))
+        l = np.concatenate((-rng.uniform(1, 20, 7), -rng.uniform(0.1, 2, m)))
+        u = np.concatenate((rng.uniform(1, 20, 7), np.full(m, np.inf)))
+        lb, ub = -rng.uniform(5, 50, 7), rng.uniform(5, 50, 7)
+        problem, status, iterations = solve_with_rows(H, g, C, l, u, lb, ub)
+        assert qp.is_solved(status) and iterations >= 1
+        assert check_kkt(problem) >= 1  # (the tolerances ProxQP is held to)
+        cost = 0.5 * problem.x @ H @ problem.x + g @ problem.x
+        prox, prox_status, _ = dense_qp.DenseQP(7, 0, 7 + m).solve(H, g, None, None, C, l, u, lb, ub)
+        assert qp.is_solved(prox_status)
+        prox_cost = 0.5 * prox.x @ H @ prox.x + g @ prox.x
+        assert cost <= prox_cost + 1e-9 * max(1.0, abs(prox_cost))
+    # x₀ ≥ 1 and x₀ ≤ 0: no feasible point, said as such (the torque laws then relax the rows)
+    C = np.array([[1.0, 0.0], [1.0, 0.0]])
+    assert solve_with_rows(np.eye(2), np.zeros(2), C, np.array([1.0, -np.inf]),
+                           np.array([np.inf, 0.0]), np.full(2, -9.0), np.full(2, 9.0)) == (
+        None, INFEASIBLE, 0)
+
+
+def test_a_failed_solve_is_retried_cold_on_a_new_problem():
     # DenseQP: a failed solve (here a QP with no solution, x₀ ≥ 1 and x₀ ≤ 0) is retried once
-    # on a new ProxQP problem, which is then warm for the next; with retry=False (the
-    # collision-row QPs, whose caller solves the relaxed QP next) it is not: it stops at
-    # NO_RETRY_MAX_ITER outer iterations, not MAX_ITER (ProxQP runs this QP to the limit
-    # without declaring it infeasible), and the failed problem is dropped, so the next solve
-    # starts cold and solves
+    # on a new ProxQP problem, which is then warm for the next and solves it
     H, g = np.eye(2), np.array([0.3, -0.2])
     C = np.array([[1.0, 0.0], [1.0, 0.0]])
     lb, ub = np.full(2, -10.0), np.full(2, 10.0)
     infeasible = (np.array([1.0, -np.inf]), np.array([np.inf, 0.0]))
     feasible = (np.array([-1.0, -np.inf]), np.array([np.inf, 1.0]))
-    assert dense_qp.NO_RETRY_MAX_ITER < dense_qp.MAX_ITER
-    for retry in (True, False):
-        solver = dense_qp.DenseQP(2, 0, 2)
-        first = solver.qp
-        _, status, _ = solver.solve(H, g, None, None, C, *infeasible, lb, ub, retry=retry)
-        assert status != "PROXQP_SOLVED"
-        limit = dense_qp.MAX_ITER if retry else dense_qp.NO_RETRY_MAX_ITER  # (200, 50)
-        assert first.results.info.iter_ext == limit  # (the outer iterations of the first try)
-        assert solver.qp is not first  # a new problem either way: the failed one's state goes
-        assert solver.ready is retry  # the retry's problem was set up; else the next inits
-        problem, status, _ = solver.solve(H, g, None, None, C, *feasible, lb, ub, retry=retry)
-        assert status == "PROXQP_SOLVED"
-        np.testing.assert_allclose(problem.x, [-0.3, 0.2], atol=1e-8)  # −H⁻¹g, inside
+    solver = dense_qp.DenseQP(2, 0, 2)
+    first = solver.qp
+    _, status, _ = solver.solve(H, g, None, None, C, *infeasible, lb, ub)
+    assert status != "PROXQP_SOLVED"
+    assert first.results.info.iter_ext == dense_qp.MAX_ITER  # (the first try's outer ones)
+    assert solver.qp is not first and solver.ready  # the retry's new problem, set up
+    retry = solver.qp
+    problem, status, _ = solver.solve(H, g, None, None, C, *feasible, lb, ub)
+    assert status == "PROXQP_SOLVED" and solver.qp is retry  # warm on the retry's problem
+    np.testing.assert_allclose(problem.x, [-0.3, 0.2], atol=1e-8)  # −H⁻¹g, inside
 
 
 def test_friction_compensation_is_refused_with_a_qp_law(tmp_path, capsys):

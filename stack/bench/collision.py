@@ -103,8 +103,8 @@ def avoidance_figures(preset_name: str = "obstacle-panda-circle", duration: floa
     in it; qp-resolved-rate, which has none, its Python body with the rows compiled) and on
     "python" (every part on its Python body): µs per step of the law's ``step`` (mean over the
     run, its median, and the mean over the steps that had rows), the steps with rows, the
-    run's d_min [m] and task RMS [m], and the mean µs of ProxQP's solves per step (the law's
-    own record, ``qp_solve_us``)."""
+    run's d_min [m] and task RMS [m], and the mean µs of its QP solves per step (ProxQP's, and
+    with rows the active-set method's: the law's own record, ``qp_solve_us``)."""
     from stack.presets import preset
     from stack.scenario import build, simulate_setup
 
@@ -167,7 +167,8 @@ def format_collision(rows: list[dict]) -> list[str]:
         lines += ["", "QP laws on obstacle-panda-circle [µs per step of the law's step]: with "
                   "the obstacle (rows) and without (free), on the backend auto (compiled: the "
                   "law's kernel, rows in it; python+rows: its Python body, the rows compiled) "
-                  "and python; qp: ProxQP's solves per step; ratio: rows/free, same backend",
+                  "and python; qp: the QP solves per step (ProxQP, or with rows the active-set "
+                  "method); ratio: rows/free, same backend",
                   f"{'law':20s} {'backend':>12s} {'obst':>5s} {'steps':>6s} {'w/ rows':>7s} "
                   f"{'mean':>8s} {'median':>8s} {'on rows':>8s} {'qp':>7s} {'ratio':>6s} "
                   f"{'d_min mm':>9s} {'rms mm':>8s}"]

@@ -60,6 +60,7 @@ import time
 
 import numpy as np
 
+from stack.controllers.active_set import solve_with_rows
 from stack.controllers.qp_problem import Problem, active_count, is_solved
 
 INFLUENCE = 0.05  # [m]: d_i − d_s, how far beyond the safety margin a pair gets a row
@@ -180,23 +181,25 @@ def stack_rows(M, l, u, C, lower):
 def rate_with_rows(law, t, H, g, lo, hi, qdot, C, c_lo, start: float) -> np.ndarray:
     """``qp-resolved-rate``'s step with the velocity damper's rows C q̇ ≥ c_lo: its QP
     (:meth:`~stack.controllers.qp.QPResolvedRate.compute`: cost ½ q̇ᵀHq̇ + gᵀq̇, box lo ≤ q̇ ≤ hi,
-    the cost's minimiser ``qdot``) with the rows. Where ProxQP fails, once more with c_lo capped
-    at 0 (status 2: q̇ = 0 then meets the rows, and the box where q is inside its limits); where
-    that fails too, the clipped minimiser if it meets the rows, else the box's point nearest a
-    stop (status 4). Records the step in the law's record as its own QP does."""
+    the cost's minimiser ``qdot``) with the rows, solved by the active-set method
+    (:mod:`stack.controllers.active_set`). Where the rows and the box have no common point, once
+    more with c_lo capped at 0 (status 2: q̇ = 0 then meets the rows, and the box where q is
+    inside its limits); where that has none either, the clipped minimiser if it meets the rows,
+    else the box's point nearest a stop (status 4). Records the step in the law's record as its
+    own QP does."""
     c_hi = np.full(len(c_lo), np.inf)
     if (lo - qdot).max() <= 0 and (qdot - hi).max() <= 0 and (C @ qdot - c_lo).min() >= 0:
         law._record.append((0, 0, 0, (time.perf_counter() - start) * 1e6))
         law.last = Problem(H, g, None, None, C, c_lo, c_hi, lo, hi, qdot, None, None)
         law.solved = []
         return qdot
-    qp, code = law._sized_qp(len(g), 0, len(c_lo)), 1
-    problem, status, iterations = qp.solve(H, g, None, None, C, c_lo, c_hi, lo, hi)
+    code = 1  # (exactly, by the active-set method: stack.controllers.active_set)
+    problem, status, iterations = solve_with_rows(H, g, C, c_lo, c_hi, lo, hi)
     if not is_solved(status):
         code = 2
-        problem, status, iterations = qp.solve(H, g, None, None, C, np.minimum(c_lo, 0.0), c_hi,
-                                               lo, hi)
-    law.solved = [problem]
+        problem, status, iterations = solve_with_rows(H, g, C, np.minimum(c_lo, 0.0), c_hi, lo,
+                                                      hi)
+    law.solved = [] if problem is None else [problem]
     if not is_solved(status):
         if not np.all(np.isfinite(qdot)):
             raise law._fail(t, status, iterations)

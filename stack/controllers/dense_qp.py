@@ -17,21 +17,12 @@ EPS_PRIMAL_INF = 1e-9
 RHO = 1e-9
 MAX_ITER = 200  # ProxQP outer iterations before a solve counts as failed
 MAX_ITER_IN = 200  # and inner iterations per outer one
-# a solve whose caller takes its failure to a fallback of its own (``retry=False``: the
-# collision-row QPs, whose fallback is their relaxation) stops at this many outer iterations
-# (or MAX_ITER, if lower). Such a failure is mostly a QP with no solution, which ProxQP runs
-# to the limit without declaring it infeasible (300–2745 inner iterations, 1–10 ms); the
-# collision-row QPs it solved took at most 22 outer iterations (obstacle-panda-circle,
-# self-collision-panda and obstacle-2dof under the torque QP laws and the mpc filter:
-# measured), so the limit changes what fails, not what is solved
-NO_RETRY_MAX_ITER = 50
 
 
 class DenseQP:
     """One ProxQP dense QP of fixed size (n variables, n_eq equality rows, n_in inequality
     rows and a box on x), set up at its first solve and warm-started from the last after.
-    A solve that fails is retried once cold, on a new ProxQP problem, unless its caller takes
-    the failure to its own fallback (:meth:`solve`)."""
+    A solve that fails is retried once cold, on a new ProxQP problem (:meth:`solve`)."""
 
     def __init__(self, n: int, n_eq: int, n_in: int):
         self.shape = (n, n_eq, n_in)
@@ -57,8 +48,7 @@ class DenseQP:
         settings.initial_guess = proxsuite.proxqp.InitialGuess.WARM_START_WITH_PREVIOUS_RESULT
         return qp
 
-    def solve(self, H, g, A, b, C, l, u, lb, ub, retry: bool = True
-              ) -> tuple[Problem, str, int]:
+    def solve(self, H, g, A, b, C, l, u, lb, ub) -> tuple[Problem, str, int]:
         """Solve; returns (the problem with its solution, ProxQP's status name, iterations).
 
         A warm start from a distant solution, or the first problem's preconditioner, can fail
@@ -66,26 +56,18 @@ class DenseQP:
         re-initialised: ProxQP's ``init`` keeps the failed solve's box multipliers (2e10 on
         the Panda circle of issue 26) and its proximal parameters μ (lowered to 1e-8 as
         solves converge), and a retry from them ran 6356 iterations to fail on a QP that a
-        new problem solves in 18. With ``retry=False`` the failed problem is dropped without
-        the retry (the next solve starts cold), and after at most NO_RETRY_MAX_ITER outer
-        iterations: for a caller whose fallback solves the same QP's relaxation, where a
-        failure is mostly a QP with no solution (the collision-row QPs: a retry there ran
-        ProxQP's iteration limit once more, 7–25 ms, measured)."""
+        new problem solves in 18."""
         if self.ready:
             self.qp.update(H, g, A, b, C, l, u, lb, ub, update_preconditioner=False)
         else:
             self.qp.init(H, g, A, b, C, l, u, lb, ub)
             self.ready = True
-        self.qp.settings.max_iter = MAX_ITER if retry else min(MAX_ITER, NO_RETRY_MAX_ITER)
         self.qp.solve()
         r = self.qp.results
-        if r.info.status.name != "PROXQP_SOLVED" and retry:
+        if r.info.status.name != "PROXQP_SOLVED":
             self.qp = self._new()
             self.qp.init(H, g, A, b, C, l, u, lb, ub)
             self.qp.solve()
             r = self.qp.results
         problem = Problem(H, g, A, b, C, l, u, lb, ub, r.x.copy(), r.y.copy(), r.z.copy())
-        status, iterations = r.info.status.name, int(r.info.iter)
-        if status != "PROXQP_SOLVED" and not retry:  # dropped: the next solve starts cold
-            self.qp, self.ready = self._new(), False
-        return problem, status, iterations
+        return problem, r.info.status.name, int(r.info.iter)

@@ -67,6 +67,7 @@ import pinocchio as pin
 
 from stack._checks import as_gain
 from stack.controllers import dense_qp
+from stack.controllers.active_set import solve_with_rows
 from stack.controllers.avoidance import Avoidance, rate_with_rows, stack_rows
 from stack.controllers.base import Controller
 from stack.controllers.dense_qp import DenseQP
@@ -190,8 +191,7 @@ class QPLaw(Controller):
             # ProxQP's settings read from dense_qp at each build, as DenseQP reads them
             "qp": {"eps_abs": dense_qp.EPS_ABS, "eps_primal_inf": dense_qp.EPS_PRIMAL_INF,
                    "rho": dense_qp.RHO, "max_iter": dense_qp.MAX_ITER,
-                   "max_iter_in": dense_qp.MAX_ITER_IN,
-                   "no_retry_max_iter": dense_qp.NO_RETRY_MAX_ITER, "w_slack": W_SLACK,
+                   "max_iter_in": dense_qp.MAX_ITER_IN, "w_slack": W_SLACK,
                    "w_slack_quadratic": W_SLACK_QUADRATIC, "regularisation": REGULARISATION,
                    "posture_weight": POSTURE_WEIGHT, "active_tol": ACTIVE_TOL,
                    "torque_rounding": TORQUE_ROUNDING},
@@ -261,12 +261,10 @@ class _AccelerationQP(QPLaw):
             self.last = Problem(H, g, None, None, C, cl, cu, a_lo, a_hi, a, None, None)
             self.solved = []
             return np.clip(tau, -tau_max, tau_max)  # (on its bound to rounding: onto it)
-        qp = self._qp if rows is None else self._sized_qp(len(g), 0, len(cl))
-        # (with collision rows a failure goes to the relaxed QP without a cold retry: there it
-        # is mostly a conflict of the rows with the torque bounds, and the relaxation's exact
-        # penalty gives the QP's own solution where it has one)
-        problem, status, iterations = qp.solve(H, g, None, None, C, cl, cu, a_lo, a_hi,
-                                               retry=rows is None)
+        if rows is None:
+            problem, status, iterations = self._qp.solve(H, g, None, None, C, cl, cu, a_lo, a_hi)
+        else:  # exactly, by the active-set method (stack.controllers.active_set says why)
+            problem, status, iterations = solve_with_rows(H, g, C, cl, cu, a_lo, a_hi)
         code = 1
         if not is_solved(status):  # torque, acceleration (and collision) bounds in conflict
             problem, status, iterations = self._solve_relaxed(H, g, M, l, u, a_lo, a_hi, rows)

@@ -72,7 +72,8 @@ def singular_damping(JJt: np.ndarray) -> float:
 
 
 def is_solved(status: str) -> bool:
-    return status == "PROXQP_SOLVED"
+    """ProxQP's status, or the active-set method's (:mod:`stack.controllers.active_set`)."""
+    return status in ("PROXQP_SOLVED", "SOLVED")
 
 
 def active_count(problem: Problem) -> int:

@@ -42,21 +42,16 @@ DenseQP::DenseQP(Eigen::Index n, Eigen::Index n_in, const QPSettings & s)
 DenseQP::~DenseQP() = default;
 
 bool DenseQP::solve(const Mat & H, const Vec & g, const Mat & C, const Vec & l, const Vec & u,
-                    const Vec & lb, const Vec & ub, bool retry) {
+                    const Vec & lb, const Vec & ub) {
   using proxsuite::nullopt;
   if (ready_) {
     qp_->update(H, g, nullopt, nullopt, C, l, u, lb, ub, false);
   } else {
-    if (dropped_) qp_ = make();
     qp_->init(H, g, nullopt, nullopt, C, l, u, lb, ub);
-    ready_ = true, dropped_ = false;
+    ready_ = true;
   }
-  qp_->settings.max_iter =
-      retry ? settings_.max_iter : std::min(settings_.max_iter, settings_.no_retry_max_iter);
   qp_->solve();
-  if (!solved() && !retry) {  // dropped: the next solve starts cold (its results kept till then)
-    ready_ = false, dropped_ = true;
-  } else if (!solved()) {
+  if (!solved()) {
     qp_ = make();
     qp_->init(H, g, nullopt, nullopt, C, l, u, lb, ub);
     qp_->solve();

@@ -1,9 +1,10 @@
 // The QP laws' pieces for the compiled kernels (qp_laws.cpp), each the twin of a Python function
 // that stays the reference: JointBounds::acceleration_bounds (stack.model.limits.acceleration_bounds
-// and exact_acceleration_bounds), task_damping (stack.controllers.qp._damping) and DenseQP
+// and exact_acceleration_bounds), task_damping (stack.controllers.qp._damping), DenseQP
 // (stack.controllers.dense_qp.DenseQP, ProxQP's dense solver through its C++ API, with the same
-// settings, warm start and cold retry). DenseQP's ProxQP problem is defined in qp.cpp, the one
-// file that includes ProxQP's headers (its solver is most of a QP law's build).
+// settings, warm start and cold retry) and ActiveSetQP (stack.controllers.active_set). DenseQP's
+// ProxQP problem is defined in qp.cpp, the one file that includes ProxQP's headers (its solver
+// is most of a QP law's build).
 
 #pragma once
 
@@ -97,24 +98,20 @@ double task_damping(const Mat & JJt, double rcond);
 struct QPSettings {
   double eps_abs = 1e-10, eps_primal_inf = 1e-9, rho = 1e-9;
   long max_iter = 200, max_iter_in = 200;
-  long no_retry_max_iter = 50;  // a solve with retry false stops at min(this, max_iter)
 };
 
 // stack.controllers.dense_qp.DenseQP: min ½ xᵀHx + gᵀx s.t. l ≤ C x ≤ u, lb ≤ x ≤ ub (no equality
 // rows), set up at its first solve and warm-started from the last after; a failed warm solve
-// is retried cold, on a new ProxQP problem, unless the caller asks for no retry (init keeps
-// the failed solve's multipliers and proximal parameters, from which a retry failed on QPs a
-// new problem solves)
+// is retried cold, on a new ProxQP problem (init keeps the failed solve's multipliers and
+// proximal parameters, from which a retry failed on QPs a new problem solves)
 class DenseQP {
  public:
   DenseQP(Eigen::Index n, Eigen::Index n_in, const QPSettings & s);
   ~DenseQP();
 
-  // true when ProxQP solved it; with retry false a solve stops at no_retry_max_iter outer
-  // iterations and a failed one is not retried but dropped, the next solve starting cold on a
-  // new problem (DenseQP.solve(..., retry=False))
+  // true when ProxQP solved it
   bool solve(const Mat & H, const Vec & g, const Mat & C, const Vec & l, const Vec & u,
-             const Vec & lb, const Vec & ub, bool retry = true);
+             const Vec & lb, const Vec & ub);
   bool solved() const;
   const char * status() const;
   long iterations() const;
@@ -130,7 +127,30 @@ class DenseQP {
   QPSettings settings_;
   std::unique_ptr<Problem> qp_;
   bool ready_ = false;
-  bool dropped_ = false;  // the last solve failed without a retry: a new problem at the next
+};
+
+// stack.controllers.active_set.solve_with_rows: the same QP (H positive definite, infinite
+// bounds no constraint) solved exactly by the dual active-set method of Goldfarb and Idnani,
+// eiquadprog's EiquadprogFast (active_set.cpp, the one file that includes its header), its
+// one-sided rows in quadprog's order: the finite lower bounds of [C; I], then the upper ones
+class ActiveSetQP {
+ public:
+  ActiveSetQP();
+  ~ActiveSetQP();
+
+  // true when solved; false when the constraints have no feasible point
+  bool solve(const Mat & H, const Vec & g, const Mat & C, const Vec & l, const Vec & u,
+             const Vec & lb, const Vec & ub);
+  long iterations() const;
+  // the active rows whose multiplier is above tol
+  long active(double tol) const;
+  const Vec & x() const { return x_; }
+
+ private:
+  struct Solver;  // EiquadprogFast
+  std::unique_ptr<Solver> solver_;
+  Mat CI_, CE_;
+  Vec ci0_, ce0_, x_;
 };
 
 }  // namespace stack_qp

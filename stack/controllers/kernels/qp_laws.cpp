@@ -1,6 +1,7 @@
 // The QP laws' kernels (stack.controllers.qp: the same QPs, settings and record; the docstring
 // there derives them). Their state is the QPState that law.hpp declares without defining;
-// ProxQP's solver is behind qp.hpp's DenseQP (qp.cpp).
+// ProxQP's solver is behind qp.hpp's DenseQP (qp.cpp), eiquadprog's behind its ActiveSetQP
+// (active_set.cpp).
 
 #include "qp.hpp"
 
@@ -61,7 +62,9 @@ struct QPState {
   double w_slack = 0.0, w_slack_quadratic = 0.0, regularisation = 0.0, posture_weight = 0.0,
          active_tol = 0.0, torque_rounding = 0.0;
   std::unique_ptr<stack_qp::DenseQP> qp, relaxed, box;
-  // with collision rows: ProxQP's problems by size (variables, rows), made once a run
+  stack_qp::ActiveSetQP with_rows;  // the QP with collision rows (stack.controllers.active_set)
+  // with collision rows: the relaxed QP's ProxQP problems by size (variables, rows), made once
+  // a run
   std::map<std::pair<Eigen::Index, Eigen::Index>, std::unique_ptr<stack_qp::DenseQP>> sized;
   std::unique_ptr<CollisionState> collision;  // null: no collision rows
   std::vector<std::array<double, 4>> record;  // status, iterations, active, solve_us
@@ -133,7 +136,6 @@ void Law::read_qp(const bp::dict & params) {
   st->settings.rho = bp::extract<double>(s["rho"]);
   st->settings.max_iter = bp::extract<long>(s["max_iter"]);
   st->settings.max_iter_in = bp::extract<long>(s["max_iter_in"]);
-  st->settings.no_retry_max_iter = bp::extract<long>(s["no_retry_max_iter"]);
   st->w_slack = bp::extract<double>(s["w_slack"]);
   st->w_slack_quadratic = bp::extract<double>(s["w_slack_quadratic"]);
   st->regularisation = bp::extract<double>(s["regularisation"]);
@@ -276,23 +278,26 @@ Vec Law::qp_torque(double t, const Mat & H, const Vec & g, const Mat & M, const 
     s.record.push_back({0.0, 0.0, 0.0, elapsed_us()});
     return tau.cwiseMax(-tau_max).cwiseMin(tau_max);
   }
-  int code = 1;
   stack_qp::DenseQP * solver = s.qp.get();
-  bool solved;
-  if (m) {  // the torque rows and the collision rows as one block, C a ∈ [l, u]; a failure
-    // goes to the relaxed QP without a cold retry (_AccelerationQP._torque says why)
+  if (m) {  // the torque rows and the collision rows as one block, C a ∈ [l, u], solved exactly
+    // by the active-set method (stack.controllers.active_set says why)
     const Eigen::Index rows = nv_ + m;
     Mat C(rows, nv_);
     C << M, cs->out.J;
     Vec cl(rows), cu(rows);
     cl << l, cs->lower;
     cu << u, Vec::Constant(m, stack_qp::kInf);
-    solver = &s.sized_qp(nv_, rows);
-    solved = solver->solve(H, g, C, cl, cu, a_lo, a_hi, false);
-  } else {
-    solved = s.qp->solve(H, g, M, l, u, a_lo, a_hi);
+    stack_qp::ActiveSetQP & exact = s.with_rows;
+    if (exact.solve(H, g, C, cl, cu, a_lo, a_hi)) {
+      s.record.push_back({1.0, static_cast<double>(exact.iterations()),
+                          static_cast<double>(exact.active(s.active_tol)), elapsed_us()});
+      tau = M * exact.x() + n;
+      return tau.cwiseMax(-tau_max).cwiseMin(tau_max);
+    }
   }
-  if (!solved) {  // torque, acceleration (and collision) bounds in conflict
+  int code = 1;
+  if (m || !s.qp->solve(H, g, M, l, u, a_lo, a_hi)) {
+    // torque, acceleration (and collision) bounds in conflict
     solver = m ? &s.solve_relaxed(H, g, M, l, u, a_lo, a_hi, cs->out.J, cs->lower)
                : &s.solve_relaxed(H, g, M, l, u, a_lo, a_hi, Mat(0, nv_), Vec(0));
     code = 2;
