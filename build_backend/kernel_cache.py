@@ -8,13 +8,14 @@ the file's name and the versions it was built with. A kept kernel is valid for a
 - its manifest's digest is the digest of the sources being built (every kernel .cpp/.hpp by
   name and content, so an added or removed file counts, and CMakeLists.txt),
 - it is built for this Python (the file name carries the ABI tag), and
-- each of Pinocchio, ProxQP and crocoddyl that the manifest names is either absent from the build
-  environment or there at the same version (a rebuild against a newer one with
+- each of Pinocchio, ProxQP, crocoddyl and eiquadprog that the manifest names is either absent
+  from the build environment or there at the same version (a rebuild against a newer one with
   ``--no-build-isolation`` then compiles).
 
-The Pinocchio, ProxQP and crocoddyl that will run it are not known at this point in an isolated build;
-the kernels' import check (stack/controllers/kernels/__init__.py) refuses a kernel built
-against another version and the law runs its Python body with a note. Standard library only:
+The Pinocchio, ProxQP, crocoddyl and eiquadprog that will run it are not known at this point in
+an isolated build; the kernels' import check (stack/controllers/kernels/__init__.py) refuses a
+kernel built against another Pinocchio, ProxQP or crocoddyl, and the law runs its Python body
+with a note (eiquadprog, a shared library, is found by the kernel's rpath). Standard library only:
 the build backend (stack_backend.py) imports it before any build requirement is installed.
 """
 

@@ -393,7 +393,8 @@ def test_the_collision_row_qps_are_solved_exactly_by_the_active_set_method():
         assert qp.is_solved(status) and iterations >= 1
         assert check_kkt(problem) >= 1  # (the tolerances ProxQP is held to)
         cost = 0.5 * problem.x @ H @ problem.x + g @ problem.x
-        prox, prox_status, _ = dense_qp.DenseQP(7, 0, 7 + m).solve(H, g, None, None, C, l, u, lb, ub)
+        prox, prox_status, _ = dense_qp.DenseQP(7, 0, 7 + m).solve(H, g, None, None, C, l, u,
+                                                                    lb, ub)
         assert qp.is_solved(prox_status)
         prox_cost = 0.5 * prox.x @ H @ prox.x + g @ prox.x
         assert cost <= prox_cost + 1e-9 * max(1.0, abs(prox_cost))

@@ -21,7 +21,6 @@ import numpy as np
 
 from stack.controllers.qp_problem import Problem
 
-
 SOLVED, INFEASIBLE = "SOLVED", "INFEASIBLE"  # its statuses (qp_problem.is_solved reads them)
 
 
