@@ -80,10 +80,10 @@ FIGURES = (
         ("mpc (CSQP), every limit kept", ()),
         ("qp-inverse-dynamics", ("--controller", "qp-inverse-dynamics")),
         ("operational space, torques clipped", ("--controller", "operational-space")))),
-    # the Panda's circle past the sphere, paused at its closest approach (9.8 mm at 2.4 s)
+    # the Panda's circle past the sphere, paused at its closest approach (9.74 mm at 2.76 s)
     Figure("obstacle_panda.png", "track.py", (
         "--preset", "obstacle-panda-circle", "--controller", "qp-inverse-dynamics", "--no-plot",
-        "--html", "page.html"), "html", at=2.4, camera=((0.72, 0.31, 0.56), (0.3, 0.1, 0.43))),
+        "--html", "page.html"), "html", at=2.76, camera=((0.72, 0.31, 0.56), (0.3, 0.1, 0.43))),
 )
 BY_NAME = {f.name: f for f in FIGURES}
 
