@@ -219,16 +219,21 @@ def test_the_compiled_backend_takes_the_torque_laws_rows_and_other_laws_are_unch
     assert free.controller.avoidance is None
 
 
-def test_the_qp_law_keeps_the_folding_arm_off_itself():
+@pytest.mark.parametrize("name, floor", [("qp-computed-torque", 1.0),
+                                         ("qp-inverse-dynamics", 1.0),
+                                         ("qp-resolved-rate", 0.5)])
+def test_the_qp_laws_keep_the_folding_arm_off_itself(name, floor):
     """self-collision-panda: computed torque folds the Panda's fingers into its first link
-    (32.6 mm, panda_link1_0 into panda_leftfinger_3, test_collision); qp-computed-torque,
-    whose rows cover the self pairs as they do obstacles, keeps every self pair ≥ the margin
-    − 1 mm at every step (measured: 10.0 mm closest, panda_link1_0 to panda_rightfinger_3),
-    recomputed from the logged q by coal alone."""
-    log, setup = run(preset("self-collision-panda").replace(controller="qp-computed-torque"))
+    (32.6 mm, panda_link1_0 into panda_leftfinger_3, test_collision); the QP laws, whose rows
+    cover the self pairs as they do obstacles, keep every self pair apart at every step,
+    recomputed from the logged q by coal alone: the torque laws ≥ the margin − 1 mm
+    (measured: 10.0 and 9.60 mm closest), qp-resolved-rate ≥ half the margin (measured:
+    6.50 mm, 1.15 s inside the margin with every QP solved: docs/obstacles.md)."""
+    log, setup = run(preset("self-collision-panda").replace(controller=name))
     settings = setup.settings["collision"]
     names = [tuple(p) for p in settings["pair_names"]]
     d = _coal_min_distances(setup.robot, log.q, settings["obstacles"], names)
-    assert d.min() >= settings["margin"] - 1e-3, (d.min(), log.t[np.argmin(d)])
+    margin = settings["margin"]
+    assert d.min() >= min(margin - 1e-3, floor * margin), (d.min(), log.t[np.argmin(d)])
     assert log.metrics()["collision"]["penetration"] is None
     assert np.count_nonzero(setup.controller.row_counts()) > 50  # the rows held it
