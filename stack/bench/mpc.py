@@ -117,6 +117,8 @@ def loop_floor(solver: str, duration: float, filter: str = "qp") -> dict:
     iteration, a second solver of the same class (:func:`bare_solver`). Medians [µs] and the
     step's ratio to the floor, and ``floor_apart``: the largest difference of the floor's
     controls from the law's [N·m] (the same problem solved twice: 0 up to rounding);
+    ``kept``: the share of the timed bare solves whose line search accepted no step (the plan
+    left exactly as its initial guess), and the median µs of those and of the others;
     ``filter="none"``: the law without its limit filter (the plan's command as it is).
     (The start-state rows of :func:`mpc_step` re-solve one held plan; this is the floor of
     the steps the law takes in its loop.)"""
@@ -128,7 +130,7 @@ def loop_floor(solver: str, duration: float, filter: str = "qp") -> dict:
                                                      mpc_filter=filter))
     law = setup.controller
     law_solver, twin = law.solver, bare_solver(law)
-    compute, floor_us, apart = law.compute, [], [0.0]
+    compute, floor_us, apart, kept = law.compute, [], [0.0], []
 
     def step(t, q, v, ref):
         u = compute(t, q, v, ref)  # (a solve at every step: mpc_every 1)
@@ -137,6 +139,7 @@ def loop_floor(solver: str, duration: float, filter: str = "qp") -> dict:
         twin.solve(xs, us, iters, False)
         if iters == law.iters:  # (the first, cold solve not timed)
             floor_us.append((time.perf_counter() - start) * 1e6)
+            kept.append(all(np.array_equal(a, b) for a, b in zip(twin.us, us)))
         plan = np.array(law_solver.us)  # the law's plan, its solver's still
         apart[0] = max(apart[0], float(np.abs(np.array(twin.us) - plan).max()))
         return u
@@ -153,6 +156,10 @@ def loop_floor(solver: str, duration: float, filter: str = "qp") -> dict:
                solve_us=float(np.median(solve_us)), floor_us=float(np.median(floor_us)),
                floor_apart=apart[0])
     out["ratio"] = out["step_us"] / out["floor_us"]
+    kept, floor = np.array(kept, dtype=bool), np.array(floor_us)
+    out["kept"] = float(kept.mean()) if kept.size else float("nan")
+    out["kept_us"] = float(np.median(floor[kept])) if kept.any() else float("nan")
+    out["moved_us"] = float(np.median(floor[~kept])) if (~kept).any() else float("nan")
     return out
 
 
@@ -202,7 +209,9 @@ def format_mpc(results: dict) -> list[str]:
                      f"{f['steps']} steps: step {f['step_us']:.0f} µs, its solve "
                      f"{f['solve_us']:.0f}, the bare solve of the same problem "
                      f"{f['floor_us']:.0f}: ratio {f['ratio']:.2f} (medians; its controls "
-                     f"{f['floor_apart']:.1e} N·m from the law's)")
+                     f"{f['floor_apart']:.1e} N·m from the law's); the bare solve kept its "
+                     f"guess (no step accepted) on {100 * f['kept']:.0f} %, "
+                     f"{f['kept_us']:.0f} µs against {f['moved_us']:.0f}")
     o = results.get("obstacle_loop")
     if o:
         lines.append(f"closed loop, {o['preset']} by mpc ({o['solver']}, {o['pairs']} pairs), "
