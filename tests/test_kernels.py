@@ -577,7 +577,8 @@ def test_the_torque_qp_laws_kernels_keep_the_collision_rows_as_their_python_body
     # solvers' rounding by up to 1/ε along the self-motion, so 1e-9 on 99 % of the steps and
     # 1e-7 on all (measured: 2 steps of 1401 above 1e-9, at most 3.1e-9); with ProxQP held to
     # 3 iterations, a relaxed QP at the edge of its iteration limit can solve in one body and
-    # fail in the other (1 step of 601, measured), so statuses on 99 % of the steps
+    # fail in the other (0 or 1 step of 601, measured), so statuses on 99 % of the steps, and
+    # ProxQP's warm starts then differ: its iterations equal on 98 % (measured: 1 of 142 apart)
     from stack.controllers import dense_qp
     from stack.scenario import simulate_setup
 
@@ -612,13 +613,15 @@ def test_the_torque_qp_laws_kernels_keep_the_collision_rows_as_their_python_body
     assert np.count_nonzero(active_set) > 50
     same = got["qp_status"] == want["qp_status"]
     proxqp = same & ~active_set
-    np.testing.assert_array_equal(got["qp_iterations"][proxqp], want["qp_iterations"][proxqp])
+    iterations_equal = got["qp_iterations"][proxqp] == want["qp_iterations"][proxqp]
     if law == "qp-computed-torque" or name == "obstacle-2dof":
         for key in ("qp_status", "qp_active"):
             np.testing.assert_array_equal(got[key], want[key], err_msg=key)
+        assert iterations_equal.all()
         assert apart.max() <= 1e-9, apart.max()
-    else:
+    else:  # (after a step one body solved and the other relaxed, ProxQP's warm starts differ)
         assert np.mean(same) >= 0.99 and np.mean(apart <= 1e-9) >= 0.99
+        assert np.mean(iterations_equal) >= 0.98
         if max_iter is None:  # (ProxQP held to 3 iterations: a solve at its edge goes apart)
             assert same.all() and apart.max() <= 1e-7, apart.max()
     summary = fast.diagnostics_summary()["collision_rows"]
