@@ -375,7 +375,7 @@ def test_the_collision_row_qps_are_solved_exactly_by_the_active_set_method():
     # rows, a box; the cost's curvature 1e-6 along four directions, as a redundant arm's
     # posture), x = 0 feasible and the cost's minimiser not: the active-set method's solution
     # meets the KKT conditions, and its cost is never above ProxQP's on the same QP
-    from stack.controllers.active_set import INFEASIBLE, solve_with_rows
+    from stack.controllers.active_set import FAILED, INFEASIBLE, solve_with_rows
 
     rng = np.random.default_rng(29)
     for _ in range(40):
@@ -400,9 +400,13 @@ def test_the_collision_row_qps_are_solved_exactly_by_the_active_set_method():
         assert cost <= prox_cost + 1e-9 * max(1.0, abs(prox_cost))
     # x₀ ≥ 1 and x₀ ≤ 0: no feasible point, said as such (the torque laws then relax the rows)
     C = np.array([[1.0, 0.0], [1.0, 0.0]])
+    box = np.full(2, -9.0), np.full(2, 9.0)
     assert solve_with_rows(np.eye(2), np.zeros(2), C, np.array([1.0, -np.inf]),
-                           np.array([np.inf, 0.0]), np.full(2, -9.0), np.full(2, 9.0)) == (
-        None, INFEASIBLE, 0)
+                           np.array([np.inf, 0.0]), *box) == (None, INFEASIBLE, 0)
+    # a cost it cannot take (not positive definite, not finite): a failure, the fallbacks next
+    for H in (np.diag([1.0, -1.0]), np.diag([1.0, np.nan])):
+        assert solve_with_rows(H, np.zeros(2), C, np.full(2, -1.0), np.full(2, 1.0), *box) == (
+            None, FAILED, 0)
 
 
 def test_a_failed_solve_is_retried_cold_on_a_new_problem():

@@ -21,7 +21,9 @@ import numpy as np
 
 from stack.controllers.qp_problem import Problem
 
-SOLVED, INFEASIBLE = "SOLVED", "INFEASIBLE"  # its statuses (qp_problem.is_solved reads them)
+# its statuses (qp_problem.is_solved reads them); FAILED: a QP it could not take (a cost that
+# is not positive definite, or not finite)
+SOLVED, INFEASIBLE, FAILED = "SOLVED", "INFEASIBLE", "FAILED"
 
 
 def solve_with_rows(H, g, C, l, u, lb, ub) -> tuple[Problem | None, str, int]:
@@ -29,7 +31,9 @@ def solve_with_rows(H, g, C, l, u, lb, ub) -> tuple[Problem | None, str, int]:
     are no constraint), as :meth:`~stack.controllers.dense_qp.DenseQP.solve` returns it: (the
     problem with its solution x and multipliers z in ProxQP's convention, H x + g + [C; I]ᵀ z
     = 0, z > 0 at an upper bound and < 0 at a lower one; SOLVED; the active-set iterations),
-    or (None, INFEASIBLE, 0) where the constraints have no feasible point."""
+    or (None, INFEASIBLE, 0) where the constraints have no feasible point, (None, FAILED, 0)
+    where the QP is not one it can take (then the caller's fallbacks run, as after a failed
+    ProxQP solve)."""
     import quadprog
 
     n = len(g)
@@ -41,10 +45,10 @@ def solve_with_rows(H, g, C, l, u, lb, ub) -> tuple[Problem | None, str, int]:
     b = np.concatenate((lo[low], -hi[high]))
     try:
         x, _, _, iterations, lam, _ = quadprog.solve_qp(H, -g, A, b, 0)
-    except ValueError as e:  # "constraints are inconsistent, no solution"
-        if "inconsistent" not in str(e):
-            raise
-        return None, INFEASIBLE, 0
+    except ValueError as e:  # "constraints are inconsistent, no solution", or H not definite
+        return None, INFEASIBLE if "inconsistent" in str(e) else FAILED, 0
+    if not np.all(np.isfinite(x)):
+        return None, FAILED, 0
     z = np.zeros(len(lo))
     k = int(np.count_nonzero(low))
     z[low] -= lam[:k]

@@ -288,7 +288,7 @@ Vec Law::qp_torque(double t, const Mat & H, const Vec & g, const Mat & M, const 
     cl << l, cs->lower;
     cu << u, Vec::Constant(m, stack_qp::kInf);
     stack_qp::ActiveSetQP & exact = s.with_rows;
-    if (exact.solve(H, g, C, cl, cu, a_lo, a_hi)) {
+    if (exact.solve(H, g, C, cl, cu, a_lo, a_hi) && exact.x().allFinite()) {
       s.record.push_back({1.0, static_cast<double>(exact.iterations()),
                           static_cast<double>(exact.active(s.active_tol)), elapsed_us()});
       tau = M * exact.x() + n;
