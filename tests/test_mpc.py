@@ -103,6 +103,17 @@ def test_the_benchs_loop_floor_solves_the_very_problem_of_each_step(solver):
     assert row["floor_us"] > 0 and row["step_us"] > 0
 
 
+def test_the_benchs_yardstick_times_iterations_at_a_converged_plan():
+    """The bench's yardstick (issue 28's pre-filing measure, Panda reaching by FDDP, rebuilt)
+    times one iteration from a plan that met FDDP's stop, as "warm-started" meant there: the
+    timed iterations barely move it (measured 1.5e-4 N·m)."""
+    from stack.bench.mpc import filing_yardstick
+
+    row = filing_yardstick(5)
+    assert row["converged"] and row["iters_to_converge"] < 100
+    assert row["apart_after"] <= 1e-3  # [N·m]
+
+
 def test_a_warm_start_is_nearer_the_solution_than_a_cold_one(ur5_reach):
     """At states of the run where the torques bind: the problem of step k − 1 solved to
     convergence, its plan shifted to step k (the law's warm start) against the cold start.

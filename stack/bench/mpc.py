@@ -5,7 +5,10 @@ of the same crocoddyl solver on the law's own problem (its references and x0 as 
 set them), from the plan the law holds, called directly (no reference preview, no warm-start
 shift, no record). :func:`mpc_step` measures µs per step of the law and of that floor at a
 state, for docs/mpc.md's figures; :func:`loop_floor` measures them along the 1 kHz closed
-loop, each step beside the bare solve of the very problem it solved.
+loop, each step beside the bare solve of the very problem it solved. :func:`iteration_parts`
+splits one Box-FDDP iteration of the Panda's problem into its parts (the least an iteration
+costs), and :func:`filing_yardstick` re-times issue 28's own pre-filing measure, so a run's
+figures can be read against the machine's speed at the time.
 """
 
 from __future__ import annotations
@@ -85,7 +88,101 @@ def mpc_figures(number: int = 200, loop_duration: float = 1.0) -> dict:
     floors = [loop_floor(solver, loop_duration, filter) for solver in ("fddp", "csqp")
               for filter in ("qp", "none")]
     return {"steps": steps, "loops": loops, "loop_floors": floors,
-            "obstacle_loop": obstacle_loop()}
+            "obstacle_loop": obstacle_loop(), "iteration": iteration_parts(number),
+            "yardstick": filing_yardstick(number)}
+
+
+def _median_us(call, number: int) -> float:
+    times = []
+    for _ in range(number):
+        start = time.perf_counter()
+        call()
+        times.append(time.perf_counter() - start)
+    return float(np.median(times) * 1e6)
+
+
+def iteration_parts(number: int = 200) -> dict:
+    """The parts of one Box-FDDP iteration of mpc-panda-circle's problem (the law's own, 25
+    knots, at the preset's start after the law's first solve), each called directly on a
+    second solver [µs, medians]: the knots' values and derivatives (the solver's ``calcDiff``:
+    crocoddyl's ``calc`` and ``calcDiff`` of every knot, as a solve's first iteration does
+    them), the backward pass,
+    one forward pass at the full step (a line-search trial), and ``one_iteration_us``, their
+    sum: the least any iteration costs, before its line search's further trials."""
+    import crocoddyl
+
+    from stack.presets import preset
+    from stack.scenario import build
+
+    setup = build(preset("mpc-panda-circle").replace(controller="mpc", mpc_solver="fddp"))
+    law = setup.controller
+    law.reset(setup.scenario.dt)
+    law.compute(0.0, setup.q0, setup.v0, setup.reference.at(0))
+    problem = law.mpc.problem
+    solver = crocoddyl.SolverBoxFDDP(problem)
+    solver.setCandidate([x.copy() for x in law.mpc.solver.xs],
+                        [u.copy() for u in law.mpc.solver.us], False)
+    out = dict(arm="panda", preset="mpc-panda-circle", solver="fddp",
+               horizon=len(problem.runningModels),
+               derivatives_us=_median_us(solver.calcDiff, number),
+               backward_us=_median_us(solver.backwardPass, number),
+               trial_us=_median_us(lambda: solver.forwardPass(1.0), number))
+    out["one_iteration_us"] = out["derivatives_us"] + out["backward_us"] + out["trial_us"]
+    return out
+
+
+# issue 28's own measure before it was filed, "Panda reaching, one warm-started iteration":
+# FDDP at 25 knots took 0.32 ms on this machine then (its costs rebuilt here as a yardstick)
+FILED_REACH_US = 320.0
+
+
+def filing_yardstick(number: int = 200) -> dict:
+    """A stand-in for the measure issue 28 quotes from before its filing (FDDP, 25 knots of
+    10 ms, Panda reaching: 0.32 ms a warm-started iteration, :data:`FILED_REACH_US`): the
+    Panda from the mpc-panda-circle start toward a point 0.1 m away, costs 1e3 ‖p − p*‖² of
+    the tracked frame, 1e-1 ‖x ⊖ x_start‖², 1e-3 ‖u‖², solved to convergence and then timed
+    one iteration at a time from that plan [µs, median]; ``converged``: that plan met FDDP's
+    stop, and ``apart_after``: the timed iterations moved its controls by at most that [N·m].
+    ``scale`` is this run's time over
+    the filed one: the machine's speed now against then, to read the other rows by."""
+    import crocoddyl
+    import pinocchio as pin
+
+    from stack.presets import preset
+    from stack.scenario import build
+
+    setup = build(preset("mpc-panda-circle"))
+    model, frame = setup.robot.model, setup.task.frame_id
+    state = crocoddyl.StateMultibody(model)
+    actuation = crocoddyl.ActuationModelFull(state)
+    x0 = np.concatenate([setup.q0, np.zeros(model.nv)])
+    data = model.createData()
+    pin.framesForwardKinematics(model, data, setup.q0)
+    goal = data.oMf[frame].translation + np.array([0.1, 0.0, 0.0])
+
+    def knot(dt):
+        costs = crocoddyl.CostModelSum(state, model.nv)
+        costs.addCost("goal", crocoddyl.CostModelResidual(
+            state, crocoddyl.ResidualModelFrameTranslation(state, frame, goal, model.nv)), 1e3)
+        costs.addCost("state", crocoddyl.CostModelResidual(
+            state, crocoddyl.ResidualModelState(state, x0, model.nv)), 1e-1)
+        if dt > 0:
+            costs.addCost("control", crocoddyl.CostModelResidual(
+                state, crocoddyl.ResidualModelControl(state, model.nv)), 1e-3)
+        return crocoddyl.IntegratedActionModelEuler(
+            crocoddyl.DifferentialActionModelFreeFwdDynamics(state, actuation, costs), dt)
+
+    problem = crocoddyl.ShootingProblem(x0, [knot(0.01) for _ in range(25)], knot(0.0))
+    problem.nthreads = 1
+    solver = crocoddyl.SolverFDDP(problem)
+    converged = solver.solve([x0] * 26, [np.zeros(model.nv)] * 25, 100, False)
+    xs, us = [x.copy() for x in solver.xs], [u.copy() for u in solver.us]
+    iters = int(solver.iter)
+    reach_us = _median_us(lambda: solver.solve(xs, us, 1, False), number)
+    return dict(arm="panda", solver="fddp", horizon=25, knot_dt=0.01, reach_us=reach_us,
+                filed_us=FILED_REACH_US, scale=reach_us / FILED_REACH_US,
+                converged=bool(converged), iters_to_converge=iters,
+                apart_after=float(np.abs(np.array(solver.us) - np.array(us)).max()))
 
 
 # (solver, every): the Panda's 1 kHz loop solving at every control period, and at every 10th
@@ -212,6 +309,19 @@ def format_mpc(results: dict) -> list[str]:
                      f"{f['floor_apart']:.1e} N·m from the law's); the bare solve kept its "
                      f"guess (no step accepted) on {100 * f['kept']:.0f} %, "
                      f"{f['kept_us']:.0f} µs against {f['moved_us']:.0f}")
+    it = results.get("iteration")
+    if it:
+        lines.append(f"one Box-FDDP iteration of {it['preset']}'s problem ({it['horizon']} "
+                     f"knots), its parts: the knots' values and derivatives "
+                     f"{it['derivatives_us']:.0f} µs, backward pass {it['backward_us']:.0f}, "
+                     f"one line-search trial "
+                     f"{it['trial_us']:.0f}: {it['one_iteration_us']:.0f} µs before further "
+                     f"trials (medians)")
+    y = results.get("yardstick")
+    if y:
+        lines.append(f"yardstick, issue 28's Panda reaching (fddp, {y['horizon']} knots, one "
+                     f"warm-started iteration): {y['reach_us']:.0f} µs, {y['filed_us']:.0f} "
+                     f"when filed: this machine ×{y['scale']:.2f} the filing's time")
     o = results.get("obstacle_loop")
     if o:
         lines.append(f"closed loop, {o['preset']} by mpc ({o['solver']}, {o['pairs']} pairs), "
