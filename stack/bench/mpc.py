@@ -106,9 +106,9 @@ def iteration_parts(number: int = 200) -> dict:
     knots, at the preset's start after the law's first solve), each called directly on a
     second solver [µs, medians]: the knots' values and derivatives (the solver's ``calcDiff``:
     crocoddyl's ``calc`` and ``calcDiff`` of every knot, as a solve's first iteration does
-    them), the backward pass,
-    one forward pass at the full step (a line-search trial), and ``one_iteration_us``, their
-    sum: the least any iteration costs, before its line search's further trials."""
+    them), the backward pass, one forward pass at the full step (a line-search trial), and
+    ``one_iteration_us``, their sum: the least any iteration costs, before its line search's
+    further trials."""
     import crocoddyl
 
     from stack.presets import preset
@@ -143,8 +143,8 @@ def filing_yardstick(number: int = 200) -> dict:
     the tracked frame, 1e-1 ‖x ⊖ x_start‖², 1e-3 ‖u‖², solved to convergence and then timed
     one iteration at a time from that plan [µs, median]; ``converged``: that plan met FDDP's
     stop, and ``apart_after``: the timed iterations moved its controls by at most that [N·m].
-    ``scale`` is this run's time over
-    the filed one: the machine's speed now against then, to read the other rows by."""
+    ``scale`` is this run's time over the filed one: the machine's speed now against then,
+    to read the other rows by."""
     import crocoddyl
     import pinocchio as pin
 
@@ -314,9 +314,8 @@ def format_mpc(results: dict) -> list[str]:
         lines.append(f"one Box-FDDP iteration of {it['preset']}'s problem ({it['horizon']} "
                      f"knots), its parts: the knots' values and derivatives "
                      f"{it['derivatives_us']:.0f} µs, backward pass {it['backward_us']:.0f}, "
-                     f"one line-search trial "
-                     f"{it['trial_us']:.0f}: {it['one_iteration_us']:.0f} µs before further "
-                     f"trials (medians)")
+                     f"one line-search trial {it['trial_us']:.0f}: "
+                     f"{it['one_iteration_us']:.0f} µs before further trials (medians)")
     y = results.get("yardstick")
     if y:
         lines.append(f"yardstick, issue 28's Panda reaching (fddp, {y['horizon']} knots, one "
